@@ -1,0 +1,1 @@
+"""Imitation-learning methods: BC, NoiseBC and CCIL, and what they share."""

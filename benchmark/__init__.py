@@ -1,0 +1,1 @@
+"""Study runner, evaluation protocol, statistics, MLflow tracking and the command line."""

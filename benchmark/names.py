@@ -1,0 +1,76 @@
+"""Every name the MLflow record uses: experiments, params, metrics, tags and artifacts.
+
+This module is the contract between the runner (which writes the record) and the reports and users
+(which read it). Change a name here and nowhere else.
+"""
+
+from __future__ import annotations
+
+# --- experiments and runs -------------------------------------------------------------------------
+EXPERIMENT_PREFIX = ""  # one experiment per study, named exactly as the study's `name`
+RUN_KIND = "ccil_bench.kind"  # tag on every run: one of the RUN_KIND_* values
+RUN_KIND_PARENT = "study"  # one parent run per `benchmark run` invocation
+RUN_KIND_CELL = "cell"  # one child run per cell (trained + evaluated agent, or dynamics-only)
+RUN_KIND_REPORT = "report"  # the one run per experiment that holds the latest report
+PARENT_RUN_ID = "mlflow.parentRunId"  # MLflow's own tag for nesting
+
+# --- params of a cell run ------------------------------------------------------------------------
+P_TASK = "task"
+P_TASK_VERSION = "task_version"
+P_METHOD = "method"
+P_METHOD_VERSION = "method_version"
+P_NUM_DEMOS = "num_demos"
+P_SEED = "seed"
+P_DATA_SEED = "data_seed"
+P_EVAL_SEED = "eval_seed"
+P_CELL_KIND = "cell_kind"  # "agent" or "dynamics"
+# Hyperparameters are logged under their own names (as in the method's config dataclass), e.g.
+# "lipschitz", "quantile", "label_selection", "generator", "noise_std", "train_steps", "hidden_sizes".
+P_LIPSCHITZ = "lipschitz"
+P_QUANTILE = "quantile"
+P_LABEL_SELECTION = "label_selection"
+P_GENERATOR = "generator"
+P_NOISE_STD = "noise_std"
+CELL_PARAMS = (P_TASK, P_TASK_VERSION, P_METHOD, P_METHOD_VERSION, P_NUM_DEMOS, P_SEED, P_DATA_SEED,
+               P_EVAL_SEED, P_CELL_KIND)
+
+# --- metrics of a cell run -----------------------------------------------------------------------
+M_SUCCESS_RATE = "success_rate"
+M_N_SUCCESS = "n_success"
+M_N_TRIALS = "n_trials"
+M_CI_LOW = "success_ci_low"  # Wilson 95%
+M_CI_HIGH = "success_ci_high"
+M_TRAIN_SECONDS = "train_seconds"
+M_EVAL_SECONDS = "eval_seconds"
+# CCIL only
+M_NUM_LABELS = "num_labels"
+M_NUM_LABELS_SELECTED = "num_labels_selected"
+M_DYNAMICS_TRAIN_MSE = "dynamics_train_mse"
+M_LOCAL_L_MEAN = "local_lipschitz_mean"
+M_LOCAL_L_P2_5 = "local_lipschitz_p2_5"
+M_LOCAL_L_P97_5 = "local_lipschitz_p97_5"
+EVAL_METRICS = (M_SUCCESS_RATE, M_N_SUCCESS, M_N_TRIALS, M_CI_LOW, M_CI_HIGH)
+CCIL_METRICS = (M_NUM_LABELS, M_NUM_LABELS_SELECTED, M_DYNAMICS_TRAIN_MSE, M_LOCAL_L_MEAN,
+                M_LOCAL_L_P2_5, M_LOCAL_L_P97_5)
+
+# --- tags ------------------------------------------------------------------------------------------
+T_STUDY = "ccil_bench.study"
+T_CELL_ID = "cell_id"
+T_PAIRED_BC_CELL_ID = "paired_bc_cell_id"  # empty on BC cells and dynamics cells
+T_STATUS = "ccil_bench.status"  # "finished" or "failed"; a cell counts as done only when "finished"
+T_ERROR = "ccil_bench.error"  # the error message of a failed cell
+T_GIT_COMMIT = "git_commit"
+T_PACKAGE_VERSIONS = "package_versions"  # JSON {package: version}
+T_DATASET_SHA256 = "dataset_sha256"
+T_MACHINE = "machine"
+STATUS_FINISHED = "finished"
+STATUS_FAILED = "failed"
+
+# --- artifacts (paths inside a run's artifact root) ---------------------------------------------------
+A_TRIALS_CSV = "trials.csv"  # 48 rows: ic, trial, success, steps
+A_POLICY = "policy.pt"  # the policy file (baselines' format)
+A_DIAGNOSTICS = "ccil_diagnostics.npz"  # CCIL diagnostics (documented array names in baselines.ccil)
+A_CELL_CONFIG = "cell_config.json"  # the resolved cell configuration
+A_VIDEO = "rollout.mp4"  # a rollout video of a few trials
+A_REPORT_PDF = "report.pdf"  # on the report run
+A_FIGURES_DIR = "figures"  # on the report run: <figure>.png and <figure>.pdf

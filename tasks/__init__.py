@@ -1,0 +1,1 @@
+"""Simulated fine-manipulation tasks (MuJoCo, chopstick end effector), scripted experts and datasets."""
