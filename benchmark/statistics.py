@@ -1,8 +1,36 @@
-"""Statistics for binary success outcomes: intervals and two-agent comparisons."""
+"""Statistics for binary success outcomes: intervals, two-agent tests and method comparisons.
+
+Two kinds of claim, kept apart on purpose:
+
+- About one trained agent (one training seed): its 48 trials (16 initial conditions x 3) are the
+  sample. `compare_agents` gives the paper's pooled two-proportion z-test and, beside it, Boschloo's
+  exact test, because the z-test's normal approximation is unreliable near 0 and 1 at n = 48.
+- About a method (several training seeds): the training seed is the unit of replication, so the 48
+  trials of different seeds are not pooled as if independent. `seed_bootstrap_interval` resamples
+  seeds and, within each seed, initial conditions; `compare_methods` tests the per-seed paired
+  differences with an exact sign-flip permutation test (distribution-free; with k seeds its smallest
+  possible p-value is 2 / 2**k, so fewer than 5 seeds can never reach p < 0.1) and gives a paired
+  cluster-bootstrap interval for the mean difference.
+"""
 
 from __future__ import annotations
 
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import boschloo_exact, norm
 from statsmodels.stats.proportion import proportion_confint
+
+# The paper's significance levels, strictest first: p < threshold earns the stars.
+STAR_LEVELS: tuple[tuple[float, str], ...] = ((0.001, "****"), (0.01, "***"), (0.05, "**"), (0.1, "*"))
+NOT_SIGNIFICANT = "ns"
+Z_TEST = "z"  # the paper's pooled two-proportion z-test, two-sided
+EXACT_TEST = "Boschloo"  # scipy.stats.boschloo_exact, two-sided
+SIGN_FLIP_TEST = "sign-flip"  # exact permutation test on per-seed paired differences
+BOOTSTRAP_SEED = 0  # fixed, so that the same record gives the same intervals (and report bytes)
 
 
 def wilson_interval(n_success: int, n_trials: int, alpha: float = 0.05) -> tuple[float, float]:
@@ -11,3 +39,186 @@ def wilson_interval(n_success: int, n_trials: int, alpha: float = 0.05) -> tuple
         return (0.0, 1.0)
     low, high = proportion_confint(n_success, n_trials, alpha=alpha, method="wilson")
     return float(low), float(high)
+
+
+def stars(p_value: float) -> str:
+    """The paper's notation: **** p < 0.001, *** p < 0.01, ** p < 0.05, * p < 0.1, else ns."""
+    for threshold, mark in STAR_LEVELS:
+        if p_value < threshold:
+            return mark
+    return NOT_SIGNIFICANT
+
+
+def _check_counts(n_success: int, n_trials: int) -> None:
+    if n_trials <= 0 or not 0 <= n_success <= n_trials:
+        raise ValueError(f"need 0 <= n_success <= n_trials and n_trials > 0, got {n_success} of {n_trials}")
+
+
+def two_proportion_ztest(success_a: int, trials_a: int, success_b: int, trials_b: int) -> tuple[float, float]:
+    """Pooled two-proportion z-test, two-sided: (z, p), z > 0 when a's rate is higher.
+
+    Equals statsmodels' `proportions_ztest([success_a, success_b], [trials_a, trials_b])`. A degenerate
+    table (both all failures or both all successes: the pooled variance is 0) has no evidence of a
+    difference, so it gives z = 0, p = 1 instead of a division by zero.
+    """
+    _check_counts(success_a, trials_a)
+    _check_counts(success_b, trials_b)
+    pooled = (success_a + success_b) / (trials_a + trials_b)
+    variance = pooled * (1.0 - pooled) * (1.0 / trials_a + 1.0 / trials_b)
+    if variance == 0.0:
+        return 0.0, 1.0
+    z = (success_a / trials_a - success_b / trials_b) / math.sqrt(variance)
+    return z, float(2.0 * norm.sf(abs(z)))
+
+
+def exact_test(success_a: int, trials_a: int, success_b: int, trials_b: int) -> float:
+    """Boschloo's exact unconditional test, two-sided (more powerful than Fisher's, exact at any n)."""
+    _check_counts(success_a, trials_a)
+    _check_counts(success_b, trials_b)
+    table = [[success_a, success_b], [trials_a - success_a, trials_b - success_b]]
+    p = float(boschloo_exact(table, alternative="two-sided").pvalue)
+    return min(1.0, p)  # scipy's numerical integration may overshoot 1 by rounding
+
+
+def holm(p_values: Sequence[float]) -> list[float]:
+    """Holm's step-down adjusted p-values (controls the family-wise error across one family)."""
+    m = len(p_values)
+    order = sorted(range(m), key=lambda i: (p_values[i], i))
+    adjusted = [0.0] * m
+    running = 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (m - rank) * p_values[i]))
+        adjusted[i] = running
+    return adjusted
+
+
+@dataclass(frozen=True)
+class AgentComparison:
+    """One agent (a) against its paired reference (b, BC): both tests on the same 2 x 2 table."""
+
+    success_a: int
+    trials_a: int
+    success_b: int
+    trials_b: int
+    z: float
+    p_z: float
+    p_exact: float
+
+    @property
+    def stars_z(self) -> str:
+        return stars(self.p_z)
+
+    @property
+    def stars_exact(self) -> str:
+        return stars(self.p_exact)
+
+
+def compare_agents(success_a: int, trials_a: int, success_b: int, trials_b: int) -> AgentComparison:
+    """The z-test (the paper's) and the exact test (Boschloo) of agent a against agent b."""
+    z, p_z = two_proportion_ztest(success_a, trials_a, success_b, trials_b)
+    p_exact = exact_test(success_a, trials_a, success_b, trials_b)
+    return AgentComparison(success_a, trials_a, success_b, trials_b, z, p_z, p_exact)
+
+
+# --- several training seeds --------------------------------------------------------------------------
+
+def _as_outcomes(outcomes: np.ndarray | Sequence) -> np.ndarray:
+    """Outcomes as a float array [seeds, initial conditions, trials] of 0/1."""
+    array = np.asarray(outcomes, dtype=float)
+    if array.ndim != 3 or array.size == 0:
+        raise ValueError(f"outcomes must be [seeds, initial conditions, trials], got shape {array.shape}")
+    return array
+
+
+def _bootstrap_means(outcomes: np.ndarray, rng: np.random.Generator, n_boot: int,
+                     seed_idx: np.ndarray | None = None, ic_idx: np.ndarray | None = None) -> np.ndarray:
+    """Two-stage bootstrap of the mean rate: resample seeds, then initial conditions within each seed.
+
+    The initial condition carries its trials with it (trials at one placement are not independent).
+    Passing the same indices for two methods gives a paired bootstrap.
+    """
+    n_seeds, n_ics, _ = outcomes.shape
+    if seed_idx is None:
+        seed_idx = rng.integers(0, n_seeds, size=(n_boot, n_seeds))
+    if ic_idx is None:
+        ic_idx = rng.integers(0, n_ics, size=(n_boot, n_seeds, n_ics))
+    per_ic = outcomes.mean(axis=2)  # [seeds, ics]
+    sampled = per_ic[seed_idx[:, :, None], ic_idx]  # [boot, seeds, ics]
+    return sampled.mean(axis=(1, 2))
+
+
+def per_seed_rates(outcomes: np.ndarray | Sequence) -> np.ndarray:
+    """Success rate of each seed's agent, from outcomes [seeds, initial conditions, trials]."""
+    return _as_outcomes(outcomes).mean(axis=(1, 2))
+
+
+def seed_bootstrap_interval(outcomes: np.ndarray | Sequence, level: float = 0.95, n_boot: int = 4000,
+                            seed: int = BOOTSTRAP_SEED) -> tuple[float, float, float]:
+    """(mean rate over seeds, low, high): percentile bootstrap over seeds and initial conditions."""
+    array = _as_outcomes(outcomes)
+    means = _bootstrap_means(array, np.random.default_rng(seed), n_boot)
+    tail = (1.0 - level) / 2.0
+    low, high = np.quantile(means, [tail, 1.0 - tail])
+    return float(per_seed_rates(array).mean()), float(low), float(high)
+
+
+def sign_flip_test(differences: Sequence[float]) -> float:
+    """Exact two-sided sign-flip permutation test that the mean paired difference is 0.
+
+    Under the null each seed's difference is as likely positive as negative; all 2**k sign patterns
+    are enumerated (k seeds), so the smallest possible p-value is 2 / 2**k.
+    """
+    d = np.asarray(differences, dtype=float)
+    if d.ndim != 1 or d.size == 0:
+        raise ValueError("need at least one paired difference")
+    observed = abs(d.mean())
+    signs = np.array(list(itertools.product((1.0, -1.0), repeat=d.size)))
+    flipped = np.abs((signs * d).mean(axis=1))
+    # A tolerance, so that patterns equal to the observed statistic up to rounding count as extreme.
+    return float(np.mean(flipped >= observed - 1e-12))
+
+
+@dataclass(frozen=True)
+class MethodComparison:
+    """A method against BC over paired training seeds (seed s of each shares data and trial noise)."""
+
+    n_seeds: int
+    rates_a: tuple[float, ...]
+    rates_b: tuple[float, ...]
+    mean_difference: float
+    ci_low: float  # paired cluster bootstrap (seeds, then initial conditions), 95%
+    ci_high: float
+    p_value: float  # exact sign-flip test on per-seed differences
+
+    @property
+    def stars(self) -> str:
+        return stars(self.p_value)
+
+
+def compare_methods(outcomes_a: np.ndarray | Sequence, outcomes_b: np.ndarray | Sequence,
+                    n_boot: int = 4000, seed: int = BOOTSTRAP_SEED) -> MethodComparison:
+    """Method a against method b; row s of both is training seed s (a paired design).
+
+    The bootstrap draws the same seeds and the same initial conditions for a and b (they were
+    evaluated at the same placements with the same trial noise), so the interval is of the paired
+    difference; the p-value treats the seed, not the trial, as the unit.
+    """
+    a, b = _as_outcomes(outcomes_a), _as_outcomes(outcomes_b)
+    if a.shape[:2] != b.shape[:2]:
+        raise ValueError(f"paired outcomes need equal seeds and initial conditions: {a.shape} vs {b.shape}")
+    rng = np.random.default_rng(seed)
+    n_seeds, n_ics, _ = a.shape
+    seed_idx = rng.integers(0, n_seeds, size=(n_boot, n_seeds))
+    ic_idx = rng.integers(0, n_ics, size=(n_boot, n_seeds, n_ics))
+    diffs = _bootstrap_means(a, rng, n_boot, seed_idx, ic_idx) - _bootstrap_means(b, rng, n_boot, seed_idx, ic_idx)
+    low, high = np.quantile(diffs, [0.025, 0.975])
+    rates_a, rates_b = per_seed_rates(a), per_seed_rates(b)
+    return MethodComparison(
+        n_seeds=n_seeds,
+        rates_a=tuple(float(r) for r in rates_a),
+        rates_b=tuple(float(r) for r in rates_b),
+        mean_difference=float((rates_a - rates_b).mean()),
+        ci_low=float(low),
+        ci_high=float(high),
+        p_value=sign_flip_test(rates_a - rates_b),
+    )
