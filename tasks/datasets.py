@@ -1,0 +1,174 @@
+"""Demonstration datasets: collection with the scripted expert, HDF5 files, the cache, nested subsets.
+
+File layout (robomimic's): `data/demo_<i>/{obs, next_obs, actions, states, rewards, dones}` with
+`num_samples` on each demo group, and on `data` the attributes that say how it was made: `task`,
+`task_version`, `obs_layout`, `act_layout` (JSON), `expert`, `seed`, `attempts`, `kept`, `total`,
+`env_args` (JSON: gym id, control rate, time limit, noise model). `obs` is the flat observation vector
+described by `obs_layout`. Demos are stored in collection order; each starts from a placement drawn at
+random, so the first N demos of a file are a random subset of it and a larger N contains a smaller one
+(nested subsets for data-size ablations).
+
+The same arguments give the same bytes: every attempt has its own seed derived from (task, seed,
+attempt), HDF5 object timestamps are off, and the file is written to a temporary name and renamed, so
+an interrupted collection never leaves a partial file under the final name.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from tasks.errors import InputError
+from tasks.layout import Layout
+from tasks.registry import get_task
+from tasks.rollout import Episode, run_episodes
+from tasks.seeding import derive_seed
+from tasks.task import Task
+
+BATCH = 16  # attempts stepped together
+ARRAYS = ("obs", "next_obs", "actions", "states", "rewards", "dones")
+
+
+@dataclass
+class Demos:
+    """Transitions of the first `num_demos` demos of a file, flattened in demo order."""
+
+    obs: np.ndarray  # float32 [N, obs_dim]
+    next_obs: np.ndarray  # float32 [N, obs_dim]
+    actions: np.ndarray  # float32 [N, act_dim]
+    demo_index: np.ndarray  # int64 [N], which demo each transition belongs to
+    time_index: np.ndarray  # int64 [N], control step within its demo
+    obs_layout: Layout
+    act_layout: Layout
+    num_demos: int
+    task: str
+    task_version: int
+    sha256: str  # of the whole file
+
+
+def attempt_seed(task: str, seed: int, attempt: int) -> int:
+    return derive_seed("demo", task, seed, attempt)
+
+
+def collect_demos(task_name: str, num: int, seed: int,
+                  progress: Callable[[int], None] | None = None) -> tuple[list[Episode], int]:
+    """Run the expert from random placements until `num` successes; return them (in attempt order) and
+    the number of attempts up to the last kept one. `progress(n)` is called with each new success count."""
+    task = get_task(task_name)
+    if num < 1:
+        raise InputError(f"--num {num}: the number of demos must be at least 1")
+    expert = task.make_expert()
+    kept: list[Episode] = []
+    attempts = 0
+    max_attempts = 20 * num + 100
+    batch_index = 0
+    while len(kept) < num:
+        if attempts >= max_attempts:
+            raise RuntimeError(f"{task_name}: only {len(kept)} of {attempts} expert attempts succeeded")
+        seeds = [attempt_seed(task_name, seed, attempts + i) for i in range(BATCH)]
+        episodes = run_episodes(task, expert, seeds, [None] * BATCH,
+                                derive_seed("expert", task_name, seed, batch_index), record=True)
+        batch_index += 1
+        for episode in episodes:
+            attempts += 1
+            if episode.success:
+                kept.append(episode)
+                if progress is not None:
+                    progress(len(kept))
+                if len(kept) == num:
+                    break
+    return kept, attempts
+
+
+def env_args(task: Task) -> dict:
+    return {"gym_id": task.gym_id, "control_hz": task.control_hz, "max_steps": task.max_steps,
+            "noise": task.noise.to_dict()}
+
+
+def write_dataset(path: Path, task: Task, episodes: list[Episode], expert: str, seed: int,
+                  attempts: int) -> None:
+    """Write the demos atomically (temporary file in the same directory, then rename)."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        # Fixed file format version and no object timestamps: the same demos give the same bytes.
+        with h5py.File(tmp, "w", libver=("v110", "v110")) as f:
+            data = f.create_group("data")
+            for i, episode in enumerate(episodes):
+                group = data.create_group(f"demo_{i}")
+                group.attrs["num_samples"] = episode.steps
+                for name in ARRAYS:
+                    group.create_dataset(name, data=episode.arrays[name], track_times=False)
+            attrs = {"task": task.name, "task_version": task.version, "obs_layout": task.obs_layout.to_json(),
+                     "act_layout": task.act_layout.to_json(), "expert": expert, "seed": seed,
+                     "attempts": attempts, "kept": len(episodes), "total": sum(e.steps for e in episodes),
+                     "env_args": json.dumps(env_args(task), sort_keys=True)}
+            for key, value in attrs.items():
+                data.attrs[key] = value
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def make_dataset(task_name: str, num: int, seed: int, path: Path,
+                 progress: Callable[[int], None] | None = None) -> tuple[int, int]:
+    """Collect `num` demos and write them to `path`; returns (kept, attempts)."""
+    task = get_task(task_name)
+    episodes, attempts = collect_demos(task_name, num, seed, progress)
+    write_dataset(path, task, episodes, task.make_expert().name, seed, attempts)
+    return len(episodes), attempts
+
+
+def dataset_path(task: str, seed: int, results_dir: str | Path = "results") -> Path:
+    """The cached dataset of (task, task version, seed) under results_dir/datasets/."""
+    spec = get_task(task)
+    return Path(results_dir) / "datasets" / f"{spec.name}-v{spec.version}-seed{seed}.hdf5"
+
+
+def ensure_dataset(task: str, seed: int, results_dir: str | Path = "results",
+                   progress: Callable[[int], None] | None = None) -> Path:
+    """The cached dataset of the task's default size, collected the first time it is asked for."""
+    path = dataset_path(task, seed, results_dir)
+    if not path.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        make_dataset(task, get_task(task).default_num_demos, seed, path, progress)
+    return path
+
+
+def load_demos(path: str | Path, num_demos: int | None = None) -> Demos:
+    """The first `num_demos` demos of a dataset file (all when None), as flat transition arrays."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"dataset {path}: no such file")
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    with h5py.File(path, "r") as f:
+        if "data" not in f or "kept" not in f["data"].attrs:
+            raise InputError(f"dataset {path}: not a ccil-bench dataset (no data group with attributes)")
+        data = f["data"]
+        available = int(data.attrs["kept"])
+        n = available if num_demos is None else int(num_demos)
+        if not 1 <= n <= available:
+            raise InputError(f"dataset {path}: num_demos {n} must be in 1..{available} (demos in the file)")
+        groups = [data[f"demo_{i}"] for i in range(n)]
+        obs = np.concatenate([g["obs"][()] for g in groups]).astype(np.float32)
+        next_obs = np.concatenate([g["next_obs"][()] for g in groups]).astype(np.float32)
+        actions = np.concatenate([g["actions"][()] for g in groups]).astype(np.float32)
+        lengths = [len(g["actions"]) for g in groups]
+        return Demos(
+            obs=obs, next_obs=next_obs, actions=actions,
+            demo_index=np.repeat(np.arange(n, dtype=np.int64), lengths),
+            time_index=np.concatenate([np.arange(k, dtype=np.int64) for k in lengths]),
+            obs_layout=Layout.from_json(data.attrs["obs_layout"]),
+            act_layout=Layout.from_json(data.attrs["act_layout"]),
+            num_demos=n, task=str(data.attrs["task"]), task_version=int(data.attrs["task_version"]),
+            sha256=digest)

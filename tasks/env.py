@@ -1,0 +1,160 @@
+"""The gymnasium environment shared by every task: a chopstick end effector in a task's scene.
+
+Observation (float32, `task.obs_layout`): end-effector position and orientation, chopstick opening,
+object pose, then the task's extra parts; each with sensor noise. Action (float32, `task.act_layout`):
+an absolute target pose (position, quaternion) and opening, held for one control step (50 physics
+steps at 1 kHz) after actuation noise is added. Episodes end on success (terminated) or at the task's
+time limit (truncated); the reward is 1 on the step that succeeds, else 0.
+
+Reset options: `{"initial_condition": k}` starts at the task's k-th fixed initial condition,
+`{"placement": array}` at a given placement; otherwise the placement is drawn from the task's workspace
+distribution away from the initial conditions (demonstrations). Everything random comes from the reset
+seed, so a trial is exactly repeatable.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+import mujoco
+import numpy as np
+
+from tasks import chopsticks, quat
+from tasks.task import Task
+
+
+class ChopstickEnv(gymnasium.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": chopsticks.CONTROL_HZ}
+
+    def __init__(self, task: str | Task, render_mode: str | None = None, width: int = 320,
+                 height: int = 240, camera: str = "front"):
+        if isinstance(task, str):
+            from tasks.registry import get_task  # the registry imports this module
+            task = get_task(task)
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode {render_mode!r}: allowed None or 'rgb_array'")
+        self.task = task
+        self.render_mode = render_mode
+        self.model = task.model()
+        self.data = mujoco.MjData(self.model)
+        self._ee_qpos = np.array([self.model.joint(j).qposadr[0] for j in chopsticks.EE_JOINTS])
+        self._stick_qpos = np.array([self.model.joint(j).qposadr[0] for j in chopsticks.STICK_JOINTS])
+        self._ee_body = self.model.body("ee").id
+        self._tcp = self.model.site("tcp").id
+        self._object = self.model.body(task.object_body).id
+        self._width, self._height, self._camera = width, height, camera
+        self._renderer: mujoco.Renderer | None = None
+
+        act_low = np.concatenate([chopsticks.POS_LOW, -np.ones(4), [chopsticks.OPENING_LOW]])
+        act_high = np.concatenate([chopsticks.POS_HIGH, np.ones(4), [chopsticks.OPENING_HIGH]])
+        self.action_space = gymnasium.spaces.Box(act_low.astype(np.float32), act_high.astype(np.float32),
+                                                 dtype=np.float32)
+        dim = task.obs_layout.dim
+        self.observation_space = gymnasium.spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32)
+        self._steps = 0
+        self._actuation_error = np.zeros(7)
+        self._placement = np.zeros(0)
+        self._initial_condition = -1
+
+    # ---- gymnasium API ------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        rng, task, m, d = self.np_random, self.task, self.model, self.data
+        options = options or {}
+        self._initial_condition = int(options.get("initial_condition", -1))
+        if self._initial_condition >= 0:
+            placement = task.initial_conditions[self._initial_condition]
+        elif "placement" in options:
+            placement = np.asarray(options["placement"], dtype=np.float64)
+        else:
+            placement = task.sample_demo_placement(rng)
+        self._placement = np.array(placement, dtype=np.float64)
+
+        mujoco.mj_resetData(m, d)
+        task.place(m, d, self._placement, rng)
+        start = chopsticks.HOME_POS + task.noise.start_pos * rng.uniform(-1, 1, 3)
+        theta = float(chopsticks.opening_to_angle(chopsticks.HOME_OPENING))
+        setpoint = np.concatenate([start, np.zeros(3), [theta, theta]])
+        d.qpos[self._ee_qpos] = setpoint[:6]
+        d.qpos[self._stick_qpos] = theta
+        d.ctrl[:] = setpoint
+        d.act[:] = setpoint  # the servos' filtered set points start at rest
+        mujoco.mj_forward(m, d)
+        self._actuation_error = task.noise.initial_actuation(rng)
+        self._steps = 0
+        return self._observe(), self._info(False)
+
+    def step(self, action):
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != self.action_space.shape or not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be {self.action_space.shape[0]} finite floats, got {a!r}")
+        self.data.ctrl[:] = self._servo_setpoints(a)
+        mujoco.mj_step(self.model, self.data, nstep=chopsticks.PHYSICS_STEPS_PER_ACTION)
+        self._steps += 1
+        success = self.task.is_success(self.model, self.data)
+        truncated = not success and self._steps >= self.task.max_steps
+        return self._observe(), float(success), success, truncated, self._info(success)
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.model, self._height, self._width)
+        self._renderer.update_scene(self.data, camera=self._camera)
+        return self._renderer.render()
+
+    def close(self):
+        # Close the renderer explicitly: left to interpreter shutdown it raises a ctypes error (OSMesa).
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ---- internals -----------------------------------------------------------------------------------
+    def state(self) -> np.ndarray:
+        """The full physics state (MuJoCo's mjSTATE_FULLPHYSICS), e.g. for the dataset's `states`."""
+        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        out = np.empty(mujoco.mj_stateSize(self.model, spec))
+        mujoco.mj_getState(self.model, self.data, out, spec)
+        return out
+
+    def _servo_setpoints(self, a: np.ndarray) -> np.ndarray:
+        """Joint set points for action `a` after actuation noise (the AR(1) error advances one step)."""
+        noise, rng = self.task.noise, self.np_random
+        self._actuation_error = noise.next_actuation(self._actuation_error, rng)
+        err = self._actuation_error
+        pos = np.clip(a[0:3], chopsticks.POS_LOW, chopsticks.POS_HIGH) + err[0:3]
+        q = quat.mul(quat.normalize(a[3:7]), quat.from_rotvec(err[3:6]))
+        euler = np.clip(quat.to_euler_xyz(q), chopsticks.EULER_LOW, chopsticks.EULER_HIGH)
+        opening = np.clip(a[7], chopsticks.OPENING_LOW, chopsticks.OPENING_HIGH) + err[6]
+        theta = float(chopsticks.opening_to_angle(opening))
+        return np.concatenate([pos, euler, [theta, theta]])
+
+    def _observe(self) -> np.ndarray:
+        noise, rng, d = self.task.noise, self.np_random, self.data
+        stick = d.qpos[self._stick_qpos]
+        parts = [
+            d.site_xpos[self._tcp] + noise.sensor_pos * rng.standard_normal(3),
+            quat.normalize(noise.rotate(d.xquat[self._ee_body], noise.sensor_rot, rng)),
+            [chopsticks.angles_to_opening(stick[0], stick[1]) + noise.sensor_opening * rng.standard_normal()],
+            d.xpos[self._object] + noise.sensor_pos * rng.standard_normal(3),
+            quat.normalize(noise.rotate(d.xquat[self._object], noise.sensor_rot, rng)),
+        ]
+        if self.task.extra_obs:
+            extra = np.array(self.task.extra_observation(self.model, d), dtype=np.float64)
+            for part in self.task.obs_layout.parts[len(parts):]:
+                value = extra[part.start - self._base_dim: part.stop - self._base_dim]
+                if part.kind == "position":
+                    value = value + noise.sensor_pos * rng.standard_normal(part.size)
+                elif part.kind == "quaternion":
+                    value = quat.normalize(noise.rotate(value, noise.sensor_rot, rng))
+                parts.append(value)
+        return np.concatenate(parts).astype(np.float32)
+
+    @property
+    def _base_dim(self) -> int:
+        return self.task.obs_layout["object_quat"].stop
+
+    def _info(self, success: bool) -> dict[str, Any]:
+        return {"success": success, "steps": self._steps, "initial_condition": self._initial_condition,
+                "placement": self._placement.copy()}

@@ -1,0 +1,69 @@
+"""GraspCoin: pick up a coin (28 mm diameter, 3 mm thick) lying flat, and hold it 3 cm above the table.
+
+Success (true state, after every control step): the coin's centre is at least LIFT_HEIGHT above its
+resting height and both sticks touch it. Time limit: MAX_STEPS control steps (5 s at 20 Hz).
+
+The coin is thin and round: the rounded stick tips ride over its edge unless they are pressed about
+1 mm below the table surface and closed at a limited rate (measured, DESIGN.md); the expert does both.
+Placements: (x, y, heading) uniform in the box below (the heading only matters for the coin's texture:
+it is round). Noise magnitudes: NOISE below.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from tasks.grasp_cube import GraspExpert, GraspParams, held
+from tasks.noise import NoiseModel
+from tasks.task import Task, grid_initial_conditions, place_free_body
+
+COIN_RADIUS = 0.014  # m
+COIN_HALF_THICKNESS = 0.0015  # m
+COIN_MASS = 0.007  # kg
+LIFT_HEIGHT = 0.03  # m above the resting height
+MAX_STEPS = 100  # 5 s
+PLACE_LOW = np.array([-0.07, -0.07, -np.pi])
+PLACE_HIGH = np.array([0.07, 0.07, np.pi])
+NOISE = NoiseModel(
+    sensor_pos=0.0005, sensor_rot=0.01, sensor_opening=0.0003,
+    actuation_pos=0.0015, actuation_rot=0.015, actuation_opening=0.001, actuation_corr=0.7,
+    placement_pos=0.003, placement_yaw=0.1, start_pos=0.01)
+
+COIN_GRASP = GraspParams(
+    width=2 * COIN_RADIUS, symmetry=0.0, speed=(0.08, 0.14), hover=(0.025, 0.04),
+    grasp_z=(-0.0015, -0.0007), wide=(0.036, 0.042), squeeze=(0.016, 0.02), close_rate=(0.0015, 0.0025),
+    offset=0.001, lift_z=(0.05, 0.06), lift_speed=(0.05, 0.08))
+
+
+class GraspCoin(Task):
+    name = "GraspCoin"
+    version = 1
+    max_steps = MAX_STEPS
+    default_num_demos = 200
+    noise = NOISE
+    initial_conditions = grid_initial_conditions((-0.05, -0.017, 0.017, 0.05), (-0.05, -0.017, 0.017, 0.05),
+                                                 yaw_span=np.pi * 0.9)
+
+    def worldbody_xml(self) -> str:
+        return f'''<body name="object">
+      <freejoint name="object"/>
+      <geom name="coin" type="cylinder" size="{COIN_RADIUS} {COIN_HALF_THICKNESS}" mass="{COIN_MASS}"
+            rgba="0.8 0.65 0.3 1"/>
+    </body>'''
+
+    def sample_placement(self, rng: np.random.Generator) -> np.ndarray:
+        return rng.uniform(PLACE_LOW, PLACE_HIGH)
+
+    def place(self, model: mujoco.MjModel, data: mujoco.MjData, placement: np.ndarray,
+              rng: np.random.Generator) -> None:
+        x, y, yaw = placement + np.array([self.noise.placement_pos] * 2 + [self.noise.placement_yaw]) \
+            * rng.standard_normal(3)
+        place_free_body(model, data, "object", x, y, COIN_HALF_THICKNESS, yaw)
+
+    def is_success(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
+        lifted = data.xpos[model.body("object").id][2] - COIN_HALF_THICKNESS >= LIFT_HEIGHT
+        return bool(lifted and held(model, data, "object"))
+
+    def make_expert(self) -> GraspExpert:
+        return GraspExpert(self.obs_layout, self.act_layout, COIN_GRASP)

@@ -1,0 +1,53 @@
+"""The noise model of a task: what a real robot adds, all drawn from the trial's seed.
+
+Three sources, each a named magnitude (standard deviations; metres and radians) so that a task can raise
+one in a new task version:
+
+- sensor noise: Gaussian, independent per control step, on every observed position, orientation and
+  the chopstick opening (motion capture and joint encoders);
+- actuation noise: added to the tracked target (pose and opening) before the joint servos see it. It is
+  an AR(1) process with per-step correlation `actuation_corr`, so an error persists for a few control
+  steps: a feedback expert corrects it, a cloned policy drifts into states the demos never visited;
+- placement jitter: the object's placement (position, heading) and the end effector's start position
+  are jittered around the nominal placement.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from tasks import quat
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    sensor_pos: float = 0.0005  # m, on each observed position coordinate
+    sensor_rot: float = 0.01  # rad, random rotation of each observed orientation
+    sensor_opening: float = 0.0003  # m, on the observed chopstick opening
+    actuation_pos: float = 0.002  # m, stationary std of the target position error
+    actuation_rot: float = 0.02  # rad, stationary std of the target orientation error
+    actuation_opening: float = 0.001  # m, stationary std of the target opening error
+    actuation_corr: float = 0.7  # AR(1) correlation of the actuation error between control steps
+    placement_pos: float = 0.003  # m, object position jitter around its placement
+    placement_yaw: float = 0.1  # rad, object heading jitter around its placement
+    start_pos: float = 0.01  # m, end-effector start position jitter around home
+
+    def to_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+    def initial_actuation(self, rng: np.random.Generator) -> np.ndarray:
+        """A draw from the stationary distribution of the actuation error: [pos(3), rotvec(3), opening]."""
+        return self._scale() * rng.standard_normal(7)
+
+    def next_actuation(self, error: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        rho = self.actuation_corr
+        return rho * error + np.sqrt(1.0 - rho * rho) * self._scale() * rng.standard_normal(7)
+
+    def _scale(self) -> np.ndarray:
+        return np.array([self.actuation_pos] * 3 + [self.actuation_rot] * 3 + [self.actuation_opening])
+
+    def rotate(self, q: np.ndarray, sigma: float, rng: np.random.Generator) -> np.ndarray:
+        """q rotated by a random rotation vector of std `sigma` per axis."""
+        return quat.mul(q, quat.from_rotvec(sigma * rng.standard_normal(3)))

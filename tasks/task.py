@@ -1,0 +1,151 @@
+"""What a task file provides on top of the shared chopstick scene (`tasks.chopsticks`).
+
+A task is one file with one `Task` subclass (plus its scripted expert) and one line in `tasks.registry`.
+It states, in one place: its name and version, its object bodies (an MJCF fragment), its placement
+distribution and 16 fixed initial conditions, its noise magnitudes, its time limit and its success
+predicate. The environment (`tasks.env.ChopstickEnv`) does everything else: observation and action
+vectors, noise, servo targets, stepping, rendering.
+
+A placement is a small float vector the task defines (for the grasp tasks: x, y, heading of the object);
+`place` puts the objects there, with jitter drawn from the trial's generator.
+"""
+
+from __future__ import annotations
+
+from functools import cached_property
+from typing import ClassVar
+
+import mujoco
+import numpy as np
+
+from tasks import chopsticks
+from tasks.layout import Kind, Layout
+from tasks.noise import NoiseModel
+from tasks.policy import Policy
+
+BASE_OBS: tuple[tuple[str, int, Kind], ...] = (
+    ("ee_pos", 3, "position"), ("ee_quat", 4, "quaternion"), ("opening", 1, "opening"),
+    ("object_pos", 3, "position"), ("object_quat", 4, "quaternion"))
+ACTION: tuple[tuple[str, int, Kind], ...] = (
+    ("target_pos", 3, "position"), ("target_quat", 4, "quaternion"), ("target_opening", 1, "opening"))
+
+_MODELS: dict[str, mujoco.MjModel] = {}
+
+
+class Task:
+    """Base class of a task. Subclasses set the class attributes and implement the four methods marked
+    'task-specific'."""
+
+    name: ClassVar[str]
+    version: ClassVar[int]  # bump whenever the task's behaviour changes (scene, noise, ICs, predicate)
+    max_steps: ClassVar[int]  # time limit in control steps (20 Hz)
+    default_num_demos: ClassVar[int]
+    noise: ClassVar[NoiseModel] = NoiseModel()
+    object_body: ClassVar[str] = "object"  # the body whose pose is `object_pos`, `object_quat`
+    extra_obs: ClassVar[tuple[tuple[str, int, Kind], ...]] = ()  # task-specific observation parts
+    # 16 fixed placements [16, placement_dim]; the protocol's initial conditions.
+    initial_conditions: ClassVar[np.ndarray]
+    # Demo placements closer than this (in the placement's x, y) to an initial condition are redrawn, so
+    # that no demonstration starts at an evaluation condition.
+    ic_exclusion_radius: ClassVar[float] = 0.004
+    control_hz: ClassVar[int] = chopsticks.CONTROL_HZ
+
+    # ---- task-specific ------------------------------------------------------------------------
+    def worldbody_xml(self) -> str:
+        """MJCF of the task's bodies (inside <worldbody>); the object body is `object_body`."""
+        raise NotImplementedError
+
+    def sample_placement(self, rng: np.random.Generator) -> np.ndarray:
+        """A nominal placement drawn from the task's workspace distribution (for demonstrations)."""
+        raise NotImplementedError
+
+    def place(self, model: mujoco.MjModel, data: mujoco.MjData, placement: np.ndarray,
+              rng: np.random.Generator) -> None:
+        """Put the objects at `placement` (jittered by `noise.placement_*` drawn from rng) in data.qpos."""
+        raise NotImplementedError
+
+    def is_success(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
+        """The success predicate on the true simulator state (checked after every control step)."""
+        raise NotImplementedError
+
+    def make_expert(self) -> Policy:
+        raise NotImplementedError
+
+    # ---- optional ---------------------------------------------------------------------------------
+    def assets_xml(self) -> str:
+        return ""
+
+    def contact_xml(self) -> str:
+        return ""
+
+    def extra_observation(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+        """True values of `extra_obs` (noise is added by kind: positions and quaternions get sensor noise)."""
+        return np.zeros(0)
+
+    # ---- derived --------------------------------------------------------------------------------
+    @property
+    def gym_id(self) -> str:
+        return f"ccil_bench/{self.name}-v{self.version}"
+
+    @cached_property
+    def obs_layout(self) -> Layout:
+        return Layout.build(*BASE_OBS, *self.extra_obs)
+
+    @cached_property
+    def act_layout(self) -> Layout:
+        return Layout.build(*ACTION)
+
+    def mjcf(self) -> str:
+        return chopsticks.scene_xml(self.name, self.worldbody_xml(), self.assets_xml(), self.contact_xml())
+
+    def model(self) -> mujoco.MjModel:
+        """The compiled model, shared (read-only) by every environment of this task in the process."""
+        key = f"{self.name}-v{self.version}"
+        if key not in _MODELS:
+            _MODELS[key] = mujoco.MjModel.from_xml_string(self.mjcf())
+        return _MODELS[key]
+
+    def near_initial_condition(self, placement: np.ndarray) -> bool:
+        d = np.linalg.norm(self.initial_conditions[:, :2] - np.asarray(placement)[:2], axis=1)
+        return bool(d.min() < self.ic_exclusion_radius)
+
+    def sample_demo_placement(self, rng: np.random.Generator) -> np.ndarray:
+        """A placement from the workspace distribution, away from every initial condition."""
+        while True:
+            placement = self.sample_placement(rng)
+            if not self.near_initial_condition(placement):
+                return placement
+
+
+# ---- helpers task files share ---------------------------------------------------------------------
+def geom_ids(model: mujoco.MjModel, body: str) -> set[int]:
+    """Ids of the geoms of one body."""
+    body_id = model.body(body).id
+    return {i for i in range(model.ngeom) if model.geom_bodyid[i] == body_id}
+
+
+def touching(data: mujoco.MjData, geoms_a: set[int], geoms_b: set[int]) -> bool:
+    """True if any active contact joins a geom of `geoms_a` with one of `geoms_b`."""
+    for i in range(data.ncon):
+        g1, g2 = int(data.contact.geom1[i]), int(data.contact.geom2[i])
+        if (g1 in geoms_a and g2 in geoms_b) or (g2 in geoms_a and g1 in geoms_b):
+            return True
+    return False
+
+
+def grid_initial_conditions(xs: tuple[float, ...], ys: tuple[float, ...], yaw_span: float) -> np.ndarray:
+    """16 placements (x, y, heading) on a 4 x 4 grid, headings spread over [-yaw_span, yaw_span] in a
+    fixed shuffled order so that heading is not tied to the grid position."""
+    order = (0, 11, 6, 13, 4, 9, 2, 15, 8, 3, 14, 5, 12, 7, 10, 1)
+    cells = [(x, y) for y in ys for x in xs]
+    yaws = np.linspace(-yaw_span, yaw_span, len(cells))
+    return np.array([(x, y, yaws[order[k]]) for k, (x, y) in enumerate(cells)])
+
+
+def place_free_body(model: mujoco.MjModel, data: mujoco.MjData, body: str, x: float, y: float, z: float,
+                    yaw: float) -> None:
+    """Set a free-jointed body's pose (heading `yaw` about z) in data.qpos."""
+    joint = model.body(body).jntadr[0]
+    adr = model.jnt_qposadr[joint]
+    data.qpos[adr:adr + 3] = (x, y, z)
+    data.qpos[adr + 3:adr + 7] = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
