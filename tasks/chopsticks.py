@@ -72,6 +72,16 @@ def _servo(joint: str, gains: tuple[float, float, float, float], ctrlrange: tupl
             f'ctrlrange="{ctrlrange[0]:.6g} {ctrlrange[1]:.6g}" forcerange="{-force} {force}"/>')
 
 
+def _look_at(pos: tuple[float, float, float], target: tuple[float, float, float]) -> str:
+    """MJCF camera attributes: at `pos`, looking at `target`, the image's up towards +z."""
+    back = np.subtract(pos, target)
+    back /= np.linalg.norm(back)
+    right = np.cross([0.0, 0.0, 1.0], back)
+    right /= np.linalg.norm(right)
+    up = np.cross(back, right)
+    return f'pos="{pos[0]} {pos[1]} {pos[2]}" xyaxes="{" ".join(f"{v:.4f}" for v in (*right, *up))}"'
+
+
 def scene_xml(name: str, worldbody: str, assets: str = "", contact: str = "") -> str:
     """The full MJCF of a task: the shared scene plus the task's bodies (`worldbody`), assets and
     contact pairs/excludes."""
@@ -100,13 +110,14 @@ def scene_xml(name: str, worldbody: str, assets: str = "", contact: str = "") ->
     <geom condim="4" friction="1 0.005 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
   </default>
   <asset>
+    <texture name="sky" type="skybox" builtin="gradient" rgb1=".75 .8 .9" rgb2=".3 .35 .4" width="64" height="64"/>
     <texture name="grid" type="2d" builtin="checker" rgb1=".55 .5 .45" rgb2=".5 .45 .4" width="64" height="64"/>
     <material name="table" texture="grid" texrepeat="12 12"/>
     {assets}
   </asset>
   <worldbody>
     <light pos="0.1 -0.2 0.6" dir="-0.1 0.2 -0.6" directional="true"/>
-    <camera name="front" pos="0.22 -0.22 0.17" xyaxes="0.707 0.707 0 -0.35 0.35 0.87"/>
+    <camera name="front" {_look_at((0.16, -0.16, 0.12), (0.0, 0.0, 0.035))}/>
     <camera name="top" pos="0 0 0.45" xyaxes="1 0 0 0 1 0"/>
     <geom name="table" type="box" pos="0 0 -0.02" size="0.3 0.3 0.02" material="table"/>
     <body name="ee" gravcomp="1">

@@ -73,9 +73,9 @@ class ChopstickEnv(gymnasium.Env):
 
         mujoco.mj_resetData(m, d)
         task.place(m, d, self._placement, rng)
-        start = chopsticks.HOME_POS + task.noise.start_pos * rng.uniform(-1, 1, 3)
-        theta = float(chopsticks.opening_to_angle(chopsticks.HOME_OPENING))
-        setpoint = np.concatenate([start, np.zeros(3), [theta, theta]])
+        start, euler, opening = task.start_setpoint(self._placement, rng)
+        theta = float(chopsticks.opening_to_angle(opening))
+        setpoint = np.concatenate([start, euler, [theta, theta]])
         d.qpos[self._ee_qpos] = setpoint[:6]
         d.qpos[self._stick_qpos] = theta
         d.ctrl[:] = setpoint

@@ -27,7 +27,7 @@ PLACE_LOW = np.array([-0.07, -0.07, -np.pi])
 PLACE_HIGH = np.array([0.07, 0.07, np.pi])
 NOISE = NoiseModel(
     sensor_pos=0.0005, sensor_rot=0.01, sensor_opening=0.0003,
-    actuation_pos=0.0015, actuation_rot=0.015, actuation_opening=0.001, actuation_corr=0.7,
+    actuation_pos=0.003, actuation_rot=0.03, actuation_opening=0.002, actuation_corr=0.7,
     placement_pos=0.003, placement_yaw=0.1, start_pos=0.01)
 
 COIN_GRASP = GraspParams(
@@ -38,7 +38,7 @@ COIN_GRASP = GraspParams(
 
 class GraspCoin(Task):
     name = "GraspCoin"
-    version = 1
+    version = 2  # v2: actuation noise doubled (the expert now fails sometimes)
     max_steps = MAX_STEPS
     default_num_demos = 200
     noise = NOISE

@@ -29,13 +29,13 @@ PLACE_LOW = np.array([-0.08, -0.08, -np.pi / 4])
 PLACE_HIGH = np.array([0.08, 0.08, np.pi / 4])
 NOISE = NoiseModel(
     sensor_pos=0.0005, sensor_rot=0.01, sensor_opening=0.0003,
-    actuation_pos=0.002, actuation_rot=0.02, actuation_opening=0.001, actuation_corr=0.7,
+    actuation_pos=0.004, actuation_rot=0.04, actuation_opening=0.002, actuation_corr=0.7,
     placement_pos=0.003, placement_yaw=0.1, start_pos=0.01)
 
 
 class GraspCube(Task):
     name = "GraspCube"
-    version = 1
+    version = 2  # v2: actuation noise doubled (the expert now fails sometimes)
     max_steps = MAX_STEPS
     default_num_demos = 500
     noise = NOISE

@@ -78,6 +78,12 @@ class Task:
     def contact_xml(self) -> str:
         return ""
 
+    def start_setpoint(self, placement: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, float]:
+        """Where the end effector starts, at rest: (TCP position, intrinsic x-y-z Euler angles, opening).
+        Default: home, sticks vertical, jittered by `noise.start_pos`."""
+        start = chopsticks.HOME_POS + self.noise.start_pos * rng.uniform(-1, 1, 3)
+        return start, np.zeros(3), chopsticks.HOME_OPENING
+
     def extra_observation(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
         """True values of `extra_obs` (noise is added by kind: positions and quaternions get sensor noise)."""
         return np.zeros(0)

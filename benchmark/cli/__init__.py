@@ -15,6 +15,8 @@ from tasks.errors import InputError
 
 # command name -> module in benchmark.cli (one registry line per command)
 COMMANDS: dict[str, str] = {
+    "demos": "demos",
+    "evaluate": "evaluate",
 }
 
 

@@ -1,0 +1,85 @@
+"""`python -m benchmark demos` and `evaluate`: outputs and bad input."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from benchmark.cli import main
+
+
+def test_demos_writes_file_and_refuses_existing(tmp_path, capsys):
+    out = tmp_path / "d.hdf5"
+    assert main(["demos", "GraspCube", "--num", "2", "--seed", "1", "--out", str(out)]) == 0
+    first = out.read_bytes()
+    assert "kept 2 of" in capsys.readouterr().out
+    assert main(["demos", "GraspCube", "--num", "2", "--seed", "1", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: --out") and "exists" in err and "\n" not in err
+    assert main(["demos", "GraspCube", "--num", "2", "--seed", "1", "--out", str(out), "--overwrite"]) == 0
+    assert out.read_bytes() == first
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["demos", "NoSuchTask"], "known tasks: GraspCube"),
+    (["demos", "GraspCube", "--num", "0"], "--num 0"),
+    (["demos", "GraspCube", "--num", "-3"], "--num -3"),
+    (["demos", "GraspCube", "--seed", "-1"], "--seed -1"),
+    (["demos", "GraspCube", "--out", "/nonexistent-dir/x.hdf5"], "does not exist"),
+    (["evaluate", "NoSuchTask", "--policy", "expert"], "known tasks"),
+    (["evaluate", "GraspCube", "--policy", "/nonexistent/policy.pt"], "no such file"),
+])
+def test_bad_input_one_line_exit_2(argv, needle, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("error: ") and needle in err
+
+
+def test_unwritable_out(tmp_path, capsys):
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        if os.access(locked, os.W_OK):
+            pytest.skip("running as a user who can write anywhere (root)")
+        assert main(["demos", "GraspCube", "--num", "1", "--out", str(locked / "x.hdf5")]) == 2
+        assert "not writable" in capsys.readouterr().err
+    finally:
+        locked.chmod(0o700)
+
+
+def test_unwritable_out_as_file_parent(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["demos", "GraspCube", "--num", "1", "--out", str(blocker / "x.hdf5")]) == 2
+    assert "error: --out" in capsys.readouterr().err
+
+
+def test_interrupted_demos_leave_no_file(tmp_path):
+    out = tmp_path / "big.hdf5"
+    proc = subprocess.Popen([sys.executable, "-m", "benchmark", "demos", "GraspCube", "--num", "400",
+                             "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            cwd=os.getcwd())
+    time.sleep(4.0)
+    proc.send_signal(signal.SIGINT)
+    proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    assert not out.exists()
+    assert not list(tmp_path.iterdir())  # no temporary file left either
+
+
+def test_evaluate_json_identical_twice(capsys):
+    assert main(["evaluate", "GraspCoin", "--policy", "expert", "--seed", "2", "--json"]) == 0
+    first = capsys.readouterr().out
+    assert main(["evaluate", "GraspCoin", "--policy", "expert", "--seed", "2", "--json"]) == 0
+    assert capsys.readouterr().out == first
+    result = json.loads(first)
+    assert set(result) >= {"task", "task_version", "policy", "seed", "n_trials", "n_success", "success_rate",
+                           "per_ic", "trials"}
+    assert result["n_trials"] == 48 and len(result["per_ic"]) == 16 and len(result["trials"]) == 48
+    assert set(result["trials"][0]) == {"ic", "trial", "success", "steps"}
+    assert result["policy"] == "expert" and result["success_rate"] >= 0.8
