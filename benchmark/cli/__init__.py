@@ -17,6 +17,7 @@ from tasks.errors import InputError
 COMMANDS: dict[str, str] = {
     "demos": "demos",
     "evaluate": "evaluate",
+    "report": "report",
 }
 
 

@@ -1,0 +1,98 @@
+"""Build a study's report from its MLflow record: the PDF, the figure files, and the report run."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+from benchmark import names
+
+from . import pages as P
+from .figures import FigureOut, draw_figures, ic_grids
+from .pdf import add_footer, report_date, save_figure, write_pdf
+from .record import Record, load_record
+
+DEFAULT_REPORTS_DIR = Path("results") / "reports"
+
+
+def default_tracking_uri() -> str:
+    """The store the runner writes by default (benchmark.tracking owns the rule when it exists)."""
+    try:
+        from benchmark.tracking import resolve_tracking_uri
+    except ImportError:
+        return os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{Path.cwd() / 'results' / 'mlflow.db'}"
+    return resolve_tracking_uri(None)
+
+
+def build_report(study_name: str, tracking_uri: str | None = None, out: Path | None = None) -> Path:
+    """Write the study's PDF (default results/reports/<study>.pdf) and its figures, log them, return the path.
+
+    Raises tasks.errors.InputError for an unknown study or one without finished cell runs.
+    """
+    uri = tracking_uri or default_tracking_uri()
+    record = load_record(study_name, uri)
+    out = Path(out) if out is not None else DEFAULT_REPORTS_DIR / f"{study_name}.pdf"
+    figures_dir = out.with_name(out.stem + "_figures")
+    date = report_date(record.newest_time_ms)
+
+    figures = draw_figures(record)
+    grids = ic_grids(record)
+    tables = P.section_tables(record)
+    files = []
+    if figures_dir.exists():
+        shutil.rmtree(figures_dir)  # a figure skipped this time must not survive from an older report
+    for f in figures:  # the numbered figures, as files (the grids are pages of the PDF only)
+        if f.figure is not None:
+            files += save_figure(f.figure, f.name, figures_dir, date)
+
+    body = [P.protocol_page(record), *tables]
+    body += [f.figure for f in figures if f.figure is not None]
+    skipped = P.skipped_page(figures)
+    body += ([skipped] if skipped else []) + [g.figure for g in grids] + [P.closing_page(record)]
+    contents = _contents(record, figures, grids, tables, skipped is not None)
+    pages = [P.title_page(record, date, contents), *body]
+    for number, page in enumerate(pages, start=1):
+        add_footer(page, f"ccil-bench report: {record.study} - page {number} of {len(pages)}")
+    write_pdf(pages, out, f"ccil-bench report: {record.study}", date)
+    log_report(record, out, files)
+    return out
+
+
+def _contents(record: Record, figures: list[FigureOut], grids: list[FigureOut], tables: list, skipped: bool) -> list[str]:
+    page = 3 + len(tables)  # title, protocol, then the tables
+    lines = ["Page 2: protocol.", f"Pages 3-{2 + len(tables)}: results tables per task (per agent; per method where "
+             "several training seeds)."]
+    for f in figures:
+        if f.figure is not None:
+            lines.append(f"Page {page}: figure {f.title}.")
+            page += 1
+    if skipped:
+        lines.append(f"Page {page}: figures skipped, and why: "
+                     + "; ".join(f.title.split(".")[0] for f in figures if f.figure is None) + ".")
+        page += 1
+    lines.append(f"Pages {page}-{page + len(grids) - 1}: success per initial condition, per task.")
+    lines.append(f"Page {page + len(grids)}: what these statistics can and cannot claim.")
+    return lines
+
+
+def log_report(record: Record, pdf: Path, figure_files: list[Path]) -> str:
+    """Log the PDF and figures to the experiment's one report run (the previous one is deleted)."""
+    from mlflow.tracking import MlflowClient
+
+    client = MlflowClient(tracking_uri=record.tracking_uri)
+    old = client.search_runs([record.experiment_id],
+                             filter_string=f"tags.`{names.RUN_KIND}` = '{names.RUN_KIND_REPORT}'")
+    for run in old:  # soft delete: the experiment keeps exactly one active report run
+        client.delete_run(run.info.run_id)
+    run = client.create_run(record.experiment_id, run_name=f"report-{record.study}",
+                            tags={names.RUN_KIND: names.RUN_KIND_REPORT, names.T_STUDY: record.study})
+    with tempfile.TemporaryDirectory() as tmp:
+        named = Path(tmp) / names.A_REPORT_PDF
+        shutil.copyfile(pdf, named)
+        client.log_artifact(run.info.run_id, str(named))
+    for path in figure_files:
+        client.log_artifact(run.info.run_id, str(path), artifact_path=names.A_FIGURES_DIR)
+    client.set_terminated(run.info.run_id)
+    return run.info.run_id

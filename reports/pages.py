@@ -1,0 +1,273 @@
+"""The report's text pages: title, protocol, results tables, skipped figures and what the statistics claim."""
+
+from __future__ import annotations
+
+import math
+import textwrap
+from datetime import datetime
+
+from matplotlib.figure import Figure
+
+from benchmark import names
+from benchmark import statistics as st
+from tasks.errors import InputError
+
+from .estimates import estimate, versus_bc
+from .figures import PAGE, FigureOut
+from .record import Record
+
+TABLE_ROWS = 24  # rows per table page
+
+
+def text_page(title: str, blocks: list[tuple[str, list[str]]]) -> Figure:
+    """A page of headed paragraphs; each line is wrapped to the page width."""
+    fig = Figure(figsize=PAGE, dpi=100)
+    fig.text(0.05, 0.93, title, fontsize=16, fontweight="bold", va="top")
+    y = 0.86
+    for heading, lines in blocks:
+        if heading:
+            fig.text(0.05, y, heading, fontsize=11.5, fontweight="bold", va="top")
+            y -= 0.035
+        for line in lines:
+            for wrapped in textwrap.wrap(line, 150, initial_indent="• ", subsequent_indent="   ") or [""]:
+                fig.text(0.06, y, wrapped, fontsize=9, va="top")
+                y -= 0.024
+        y -= 0.015
+    if y < 0.02:  # a page that overflows is a bug in the caller's split, not something to hide
+        raise ValueError(f"text page {title!r} overflows")
+    return fig
+
+
+def table_pages(title: str, columns: list[str], rows: list[list[str]], notes: list[str],
+                widths: list[float]) -> list[Figure]:
+    """A table split over pages of TABLE_ROWS rows, with its notes under every part."""
+    chunks = [rows[i:i + TABLE_ROWS] for i in range(0, len(rows), TABLE_ROWS)] or [[]]
+    pages = []
+    for index, chunk in enumerate(chunks, start=1):
+        fig = Figure(figsize=PAGE, dpi=100)
+        suffix = f" ({index}/{len(chunks)})" if len(chunks) > 1 else ""
+        fig.text(0.05, 0.94, title + suffix, fontsize=14, fontweight="bold", va="top")
+        ax = fig.add_axes((0.03, 0.2, 0.94, 0.68))
+        ax.set_axis_off()
+        if chunk:
+            table = ax.table(cellText=chunk, colLabels=columns, colWidths=widths, loc="upper center",
+                             cellLoc="left", colLoc="left")
+            table.auto_set_font_size(False)
+            table.set_fontsize(7.5)
+            table.scale(1.0, 1.25)
+            for (r, _), cell in table.get_celld().items():
+                cell.set_linewidth(0.3)
+                if r == 0:
+                    cell.set_text_props(fontweight="bold")
+                    cell.set_facecolor("0.9")
+        else:
+            ax.text(0.5, 0.5, "no rows", ha="center")
+        text = "\n".join(w for note in notes for w in textwrap.wrap(note, 175))
+        fig.text(0.05, 0.03, text, fontsize=8, va="bottom")
+        pages.append(fig)
+    return pages
+
+
+def _pct(x: float) -> str:
+    return f"{100 * x:.0f}%"
+
+
+def _p(p: float) -> str:
+    return f"{p:.2g}" if p >= 1e-4 else f"{p:.1e}"
+
+
+# --- title and protocol -----------------------------------------------------------------------------
+
+def title_page(record: Record, date: datetime, contents: list[str]) -> Figure:
+    cells = record.cells
+    agents = record.agents
+    kinds = f"{len(agents)} evaluated agents, {len(cells) - len(agents)} dynamics-only cells"
+    prov = record.provenance
+    blocks = [
+        ("Record", [f"Study: {record.study} (MLflow experiment {record.experiment_id}); {len(cells)} finished cell "
+                    f"runs: {kinds}.",
+                    f"Date of the newest run in the record: {date.strftime('%Y-%m-%d %H:%M UTC')}.",
+                    f"Git commit: {', '.join(prov['git commit']) or 'not recorded'}.",
+                    f"Package versions: {'; '.join(prov['package versions']) or 'not recorded'}.",
+                    f"Machine: {'; '.join(prov['machine']) or 'not recorded'}."]),
+        ("Contents", contents),
+    ]
+    return text_page(f"ccil-bench report: {record.study}", blocks)
+
+
+def _task_notes(task: str, version: int) -> list[str]:
+    """The task code's own word on its success predicate and noise (this checkout's version of it)."""
+    import inspect
+
+    from tasks.registry import get_task
+
+    try:
+        spec = get_task(task)
+    except InputError:  # a task the record has but this checkout does not: say so rather than guess
+        return [f"{task}: not in this checkout's task registry; see the task's code at the recorded commit."]
+    notes = []
+    if spec.version != version:
+        notes.append(f"{task}: this checkout has version {spec.version}, the record version {version}; what "
+                     "follows describes the checkout's version.")
+    paragraphs = [" ".join(p.split()) for p in (inspect.getmodule(type(spec)).__doc__ or "").split("\n\n")]
+    success = [p for p in paragraphs if p.startswith("Success")]
+    if paragraphs and paragraphs[0]:
+        notes.append(f"{task}: {paragraphs[0]}")
+    if success:
+        notes.append(f"{task} - {success[0]}")
+    noise = getattr(spec, "noise", None)
+    if noise is not None and hasattr(noise, "to_dict"):
+        notes.append(f"{task} - noise (standard deviations, m and rad): "
+                     + ", ".join(f"{k} {v:g}" for k, v in noise.to_dict().items()) + ".")
+    return notes
+
+
+def protocol_page(record: Record) -> Figure:
+    lines = []
+    for task in sorted(record.agents[names.P_TASK].unique()):
+        a = record.agents[record.agents[names.P_TASK] == task]
+        shapes = sorted({record.outcomes(c).shape for c in a[names.T_CELL_ID]})
+        versions = sorted({int(v) for v in a[names.P_TASK_VERSION]})
+        protocol = ", ".join(f"{ics} initial conditions x {trials} trials = {ics * trials} per agent"
+                             for ics, trials in shapes)
+        seeds = {k: sorted({int(v) for v in a[k] if not math.isnan(v)})
+                 for k in (names.P_DATA_SEED, names.P_EVAL_SEED, names.P_SEED)}
+        lines.append(f"{task} (version {', '.join(map(str, versions))}): {protocol}; data seeds {seeds['data_seed']}, "
+                     f"evaluation seeds {seeds['eval_seed']}, training seeds {seeds['seed']}; "
+                     f"demonstrations {sorted({int(n) for n in a[names.P_NUM_DEMOS]})}.")
+        lines += _task_notes(task, versions[-1])
+    methods = []
+    for method, g in record.agents.groupby(names.P_METHOD, sort=True):
+        versions = sorted({int(v) for v in g[names.P_METHOD_VERSION] if not math.isnan(v)})
+        methods.append(f"{method} (version {', '.join(map(str, versions))}): {len(g)} agents, configs: "
+                       + ", ".join(sorted(g["config"].unique())) + ".")
+    blocks = [
+        ("Evaluation", ["Every agent is evaluated on the task's fixed initial conditions (object placements across "
+                        "the workspace), several trials each; a trial is a binary success by the task's success "
+                        "predicate. The trial noise (actuation and sensing) is drawn from seeds derived from the "
+                        "task, the initial condition, the trial and the evaluation seed, so two agents with the "
+                        "same evaluation seed meet the same noise: a paired comparison.", *lines]),
+        ("Methods", methods),
+        ("Pairing", ["Every non-BC agent is compared with the BC agent of the same task, number of demonstrations, "
+                     "training seed, data seed and evaluation seed (the runner's paired_bc_cell_id tag)."]),
+    ]
+    return text_page("Protocol", blocks)
+
+
+# --- results tables ----------------------------------------------------------------------------------
+
+AGENT_COLUMNS = ["agent", "demos", "seed", "successes", "rate", "Wilson 95%", "p z-test", "p Boschloo",
+                 "p Boschloo (Holm)"]
+AGENT_WIDTHS = [0.3, 0.06, 0.05, 0.08, 0.06, 0.1, 0.11, 0.11, 0.13]
+
+
+def agent_table(record: Record, task: str) -> list[Figure]:
+    """One row per agent of the task: its counts, Wilson interval and both tests against its paired BC."""
+    agents = record.agents[record.agents[names.P_TASK] == task]
+    rows, versus = [], []
+    for row in agents.itertuples(index=False):
+        cell_id = getattr(row, names.T_CELL_ID)
+        est = estimate(record, [cell_id])
+        v = None if getattr(row, names.P_METHOD) == "bc" else versus_bc(record, [cell_id])
+        versus.append(v)
+        rows.append([row.config, str(getattr(row, names.P_NUM_DEMOS)), str(getattr(row, names.P_SEED)),
+                     f"{est.n_success}/{est.n_trials}", _pct(est.rate), f"{_pct(est.low)}-{_pct(est.high)}"])
+    present = [v for v in versus if v is not None]
+    adjusted = iter(st.holm([v.agent.p_exact for v in present]))
+    for cells, v, row in zip(rows, versus, agents.itertuples(index=False), strict=True):
+        if v is None:
+            reference = "reference" if getattr(row, names.P_METHOD) == "bc" else "no paired BC"
+            cells += [reference, "", ""]
+        else:
+            holm_p = next(adjusted)
+            cells += [f"{_p(v.agent.p_z)} {v.agent.stars_z}", f"{_p(v.agent.p_exact)} {v.agent.stars_exact}",
+                      f"{_p(holm_p)} {st.stars(holm_p)}"]
+    notes = [f"Each row is one trained agent (one training seed): claims here are about that agent, not about its "
+             f"method. p-values against the paired BC agent, two-sided: the paper's pooled two-proportion z-test, "
+             f"Boschloo's exact test, and the exact test Holm-adjusted over this table's {len(present)} comparisons. "
+             "**** p<0.001, *** p<0.01, ** p<0.05, * p<0.1, ns otherwise. A table of all failures (or all successes) "
+             "on both sides has p = 1."]
+    return table_pages(f"Results: {task} (per agent)", AGENT_COLUMNS, rows, notes, AGENT_WIDTHS)
+
+
+METHOD_COLUMNS = ["config", "demos", "seeds", "per-seed rates", "mean (bootstrap 95%)", "vs BC: mean diff",
+                  "paired bootstrap 95%", "p sign-flip"]
+METHOD_WIDTHS = [0.26, 0.06, 0.05, 0.17, 0.14, 0.1, 0.12, 0.1]
+
+
+def method_table(record: Record, task: str) -> list[Figure]:
+    """Configs run with several training seeds: the method-level estimate and comparison with BC."""
+    agents = record.agents[record.agents[names.P_TASK] == task]
+    rows = []
+    for (config, n), g in agents.groupby(["config", names.P_NUM_DEMOS], sort=False):
+        ids = sorted(g[names.T_CELL_ID])
+        if len(ids) < 2:
+            continue
+        est = estimate(record, ids)
+        v = None if g[names.P_METHOD].iloc[0] == "bc" else versus_bc(record, ids)
+        rates = ", ".join(_pct(r) for r in est.seed_rates)
+        row = [config, str(n), str(est.n_seeds), rates, f"{_pct(est.rate)} ({_pct(est.low)}-{_pct(est.high)})"]
+        if v is None or v.method is None:
+            row += ["reference" if g[names.P_METHOD].iloc[0] == "bc" else "no paired BC seeds", "", ""]
+        else:
+            m = v.method
+            row += [f"{100 * m.mean_difference:+.0f} pts", f"{100 * m.ci_low:+.0f} to {100 * m.ci_high:+.0f} pts",
+                    f"{_p(m.p_value)} {m.stars} (k={m.n_seeds})"]
+        rows.append(row)
+    if not rows:
+        return []
+    notes = ["Configs trained with several seeds: claims here are about the method at that config. The training seed "
+             "is the unit: the interval resamples seeds and, within a seed, initial conditions (with their trials); the "
+             "comparison with BC pairs seed s of each (same data and trial noise). The sign-flip test is exact and "
+             "assumes nothing about the distribution, so with k seeds its smallest p-value is 2/2^k (k = 4: 0.125): "
+             "a method-level star needs at least 5 seeds."]
+    return table_pages(f"Results: {task} (per method, over training seeds)", METHOD_COLUMNS, rows, notes,
+                       METHOD_WIDTHS)
+
+
+# --- skipped figures and the closing page --------------------------------------------------------
+
+def skipped_page(figures: list[FigureOut]) -> Figure | None:
+    skipped = [f for f in figures if f.figure is None]
+    if not skipped:
+        return None
+    return text_page("Figures this study cannot support",
+                     [("", [f"{f.title}: skipped, because {f.skipped}." for f in skipped])])
+
+
+def closing_page(record: Record) -> Figure:
+    seeds = record.agents.groupby(["task", "config", names.P_NUM_DEMOS])[names.P_SEED].nunique()
+    most = int(seeds.max()) if len(seeds) else 0
+    min_p = 2.0 / 2 ** most if most else 1.0
+    blocks = [
+        ("What these statistics can claim", [
+            "Per agent (the results tables, figures with one seed): whether this trained agent succeeds more or less "
+            "often than its paired BC agent on this task's initial conditions and trial noise. The 48 trials are "
+            "the sample; the agent is fixed.",
+            "Per method (the tables over seeds, figures with several seeds): whether the method at that config beats "
+            f"BC over training seeds. The most seeds of any config here is {most}; the smallest sign-flip p-value "
+            f"{most} seeds can give is {min_p:.3g}.",
+            "Wilson intervals are sound at n = 48 near 0% and 100%, where Wald intervals under-cover badly.",
+        ]),
+        ("What they cannot claim", [
+            "A star on one agent says nothing about training-seed variance: another seed of the same method may "
+            "land elsewhere. The paper's stars are of this kind.",
+            "The z-test is the paper's and is shown for comparison; near 0% or 100% its normal approximation is "
+            "unreliable at this n, which is why Boschloo's exact test stands beside it. Where they disagree, trust "
+            "the exact test.",
+            "Many comparisons in one figure inflate false positives: the exact-test stars in figures are "
+            "Holm-adjusted within the figure, the z-test stars are not (as in the paper).",
+            "Hyperparameters chosen by looking at test success (as the reference code's were) would make every p "
+            "here optimistic; the study file says how its K and q were chosen.",
+            "Results hold for these simulated tasks, initial conditions and noise; they are not real-robot results.",
+        ]),
+    ]
+    return text_page("What these statistics can and cannot claim", blocks)
+
+
+def section_tables(record: Record) -> list[Figure]:
+    pages = []
+    for task in sorted(record.agents[names.P_TASK].unique()):
+        pages += agent_table(record, task) + method_table(record, task)
+    return pages
+

@@ -1,0 +1,245 @@
+"""Read a study's MLflow record into pandas frames (the only input of the figures and the PDF).
+
+Only cell runs tagged finished count. Everything is sorted by cell id, so the same record always
+gives the same frames in the same order (and the report the same bytes).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from urllib.parse import unquote, urlparse
+
+import numpy as np
+import pandas as pd
+
+from benchmark import names
+from tasks.errors import InputError
+
+# Params that are integers or floats in the record (MLflow stores every param as a string).
+INT_PARAMS = (names.P_TASK_VERSION, names.P_METHOD_VERSION, names.P_NUM_DEMOS, names.P_SEED,
+              names.P_DATA_SEED, names.P_EVAL_SEED)
+FLOAT_PARAMS = (names.P_LIPSCHITZ, names.P_QUANTILE, names.P_NOISE_STD)
+# Params that identify an agent's cell but are not hyperparameters of its method.
+NON_HYPER_PARAMS = set(names.CELL_PARAMS)
+TRIAL_COLUMNS = ("ic", "trial", "success", "steps")
+
+
+def _param_value(key: str, value: str | None) -> object:
+    if value is None or value == "":
+        return math.nan if key in INT_PARAMS + FLOAT_PARAMS else ""
+    if key in INT_PARAMS:
+        return int(value)
+    if key in FLOAT_PARAMS:
+        return float(value)  # float("inf") is the unconstrained Lipschitz constraint
+    return value
+
+
+def sqlite_path(tracking_uri: str) -> Path | None:
+    """The database file of a `sqlite:///...` tracking URI, or None for other stores."""
+    parsed = urlparse(tracking_uri)
+    if parsed.scheme != "sqlite":
+        return None
+    return Path(unquote(parsed.path[1:] if parsed.path.startswith("//") else parsed.path))
+
+
+@dataclass
+class Record:
+    """A study's finished cells, their trials, and where their artifacts live."""
+
+    study: str
+    tracking_uri: str
+    experiment_id: str
+    cells: pd.DataFrame  # one row per finished cell run, sorted by cell_id
+    trials: pd.DataFrame  # cell_id, ic, trial, success, steps (agent cells only)
+    hyperparameters: tuple[str, ...]  # the hyperparameter params present in the record
+    provenance: dict[str, list[str]]  # git commits, package versions, machines (distinct, sorted)
+    newest_time_ms: int  # end time of the newest finished cell run
+    _client: object = field(repr=False, default=None)
+    _diagnostics: dict[str, dict[str, np.ndarray] | None] = field(repr=False, default_factory=dict)
+
+    @cached_property
+    def agents(self) -> pd.DataFrame:
+        """The evaluated agents (cell_kind agent), sorted by task, method, config, demos, seed."""
+        agents = self.cells[self.cells[names.P_CELL_KIND] == "agent"]
+        return agents.sort_values([names.P_TASK, "method_order", "config", names.P_NUM_DEMOS, names.P_SEED,
+                                   names.T_CELL_ID], kind="stable")
+
+    @cached_property
+    def _rows(self) -> pd.DataFrame:
+        return self.cells.set_index(names.T_CELL_ID)
+
+    def cell(self, cell_id: str) -> pd.Series:
+        """The record's row of one cell."""
+        return self._rows.loc[cell_id]
+
+    def seed_of(self, cell_id: str) -> int:
+        return int(self._rows.at[cell_id, names.P_SEED])
+
+    def diagnostics(self, cell_id: str) -> dict[str, np.ndarray] | None:
+        """The cell's ccil_diagnostics.npz arrays, or None if it has none."""
+        if cell_id not in self._diagnostics:
+            run_id = self._rows.at[cell_id, "run_id"]
+            data = _download(self._client, run_id, names.A_DIAGNOSTICS)
+            self._diagnostics[cell_id] = None if data is None else dict(np.load(io.BytesIO(data)))
+        return self._diagnostics[cell_id]
+
+    @cached_property
+    def _outcomes(self) -> dict[str, np.ndarray]:
+        return {cell_id: rows.pivot(index="ic", columns="trial", values="success").sort_index()
+                .sort_index(axis=1).to_numpy(dtype=float)
+                for cell_id, rows in self.trials.groupby(names.T_CELL_ID, sort=True)}
+
+    def outcomes(self, cell_id: str) -> np.ndarray:
+        """The cell's trial outcomes as [initial conditions, trials] of 0/1, by ic then trial."""
+        return self._outcomes[cell_id]
+
+
+def _download(client, run_id: str, artifact: str) -> bytes | None:
+    with tempfile.TemporaryDirectory() as tmp:
+        try:
+            path = client.download_artifacts(run_id, artifact, tmp)
+        except Exception:  # MLflow raises different types per artifact store for a missing file
+            return None
+        return Path(path).read_bytes()
+
+
+def _search(client, experiment_id: str, filter_string: str) -> list:
+    runs, token = [], None
+    while True:
+        page = client.search_runs([experiment_id], filter_string=filter_string, max_results=1000,
+                                  page_token=token)
+        runs += list(page)
+        token = page.token
+        if not token:
+            return runs
+
+
+def _method_order(method: str) -> int:
+    order = ("bc", "noise_bc", "ccil")
+    return order.index(method) if method in order else len(order)
+
+
+def config_label(row: pd.Series, varying: tuple[str, ...]) -> str:
+    """A short name for an agent's hyperparameters, e.g. 'ccil K=inf q=0.8' (only what varies)."""
+    short = {names.P_LIPSCHITZ: "K", names.P_QUANTILE: "q", names.P_NOISE_STD: "sigma",
+             names.P_LABEL_SELECTION: "sel", names.P_GENERATOR: "gen"}
+    parts = [row[names.P_METHOD]]
+    for key in varying:
+        value = row[key]
+        if isinstance(value, float):
+            if math.isnan(value):
+                continue
+            value = "inf" if math.isinf(value) else f"{value:g}"
+        if value == "":
+            continue
+        parts.append(f"{short.get(key, key)}={value}")
+    return " ".join(parts)
+
+
+# Hyperparameters first in a config label, in this order; the rest follow alphabetically.
+LABEL_ORDER = (names.P_LIPSCHITZ, names.P_QUANTILE, names.P_LABEL_SELECTION, names.P_GENERATOR,
+               names.P_NOISE_STD)
+
+
+def _add_config_columns(cells: pd.DataFrame, hyper: tuple[str, ...]) -> pd.DataFrame:
+    """`config`: the method's hyperparameters that vary among its agents (seed and size excluded)."""
+    cells = cells.copy()
+    cells["method_order"] = cells[names.P_METHOD].map(_method_order)
+    ordered = [k for k in LABEL_ORDER if k in hyper] + [k for k in hyper if k not in LABEL_ORDER]
+    labels = pd.Series("", index=cells.index, dtype=object)
+    for _, group in cells.groupby(names.P_METHOD, sort=True):
+        agents = group[group[names.P_CELL_KIND] == "agent"]
+        varying = tuple(k for k in ordered if agents[k].astype(str).nunique() > 1)
+        for index, row in group.iterrows():
+            labels[index] = config_label(row, varying)
+    cells["config"] = labels
+    return cells
+
+
+def load_record(study: str, tracking_uri: str) -> Record:
+    """The study's record; InputError for an unknown study or one without finished cell runs."""
+    from mlflow.tracking import MlflowClient  # heavy (about 2 s): only when a record is read
+
+    os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")  # one bar per artifact
+
+    db = sqlite_path(tracking_uri)
+    if db is not None and not db.is_file():
+        raise InputError(f"no MLflow store at {db} (tracking URI {tracking_uri!r}): run the study first")
+    client = MlflowClient(tracking_uri=tracking_uri)
+    experiment = client.get_experiment_by_name(names.EXPERIMENT_PREFIX + study)
+    if experiment is None or experiment.lifecycle_stage != "active":
+        known = sorted(e.name for e in client.search_experiments() if e.name != "Default")
+        raise InputError(f"unknown study {study!r}: no experiment of that name at {tracking_uri}; "
+                         f"experiments there: {', '.join(known) or 'none'}")
+    runs = _search(client, experiment.experiment_id,
+                   f"tags.`{names.RUN_KIND}` = '{names.RUN_KIND_CELL}' and "
+                   f"tags.`{names.T_STATUS}` = '{names.STATUS_FINISHED}'")
+    if not runs:
+        raise InputError(f"experiment {study!r} at {tracking_uri} has no finished cell runs: "
+                         f"run `python -m benchmark run {study}` first")
+
+    # A resumed study may hold an older finished run of the same cell: the newest wins.
+    by_cell: dict[str, object] = {}
+    for run in sorted(runs, key=lambda r: (r.info.end_time or 0, r.info.run_id)):
+        by_cell[run.data.tags.get(names.T_CELL_ID, run.info.run_id)] = run
+    hyper = sorted({k for run in by_cell.values() for k in run.data.params} - NON_HYPER_PARAMS)
+    rows = []
+    for cell_id in sorted(by_cell):
+        run = by_cell[cell_id]
+        row = {"run_id": run.info.run_id, names.T_CELL_ID: cell_id,
+               names.T_PAIRED_BC_CELL_ID: run.data.tags.get(names.T_PAIRED_BC_CELL_ID, ""),
+               "end_time": int(run.info.end_time or run.info.start_time or 0)}
+        for key in (*names.CELL_PARAMS, *hyper):
+            row[key] = _param_value(key, run.data.params.get(key))
+        for key, value in run.data.metrics.items():
+            row[key] = float(value)
+        for key in (names.T_GIT_COMMIT, names.T_PACKAGE_VERSIONS, names.T_MACHINE):
+            row[key] = run.data.tags.get(key, "")
+        rows.append(row)
+    cells = _add_config_columns(pd.DataFrame(rows), tuple(hyper))
+    # Columns the figures read exist even when no cell of this study has them (e.g. no CCIL at all).
+    for column in (*names.EVAL_METRICS, *names.CCIL_METRICS, *FLOAT_PARAMS):
+        if column not in cells:
+            cells[column] = math.nan
+    for column in (names.P_LABEL_SELECTION, names.P_GENERATOR):
+        if column not in cells:
+            cells[column] = ""
+
+    trials = []
+    for row in cells[cells[names.P_CELL_KIND] == "agent"].itertuples():
+        data = _download(client, row.run_id, names.A_TRIALS_CSV)
+        if data is None:
+            raise InputError(f"cell {getattr(row, names.T_CELL_ID)} of study {study!r} is finished but "
+                             f"has no {names.A_TRIALS_CSV} artifact")
+        frame = pd.read_csv(io.BytesIO(data))
+        frame.insert(0, names.T_CELL_ID, getattr(row, names.T_CELL_ID))
+        trials.append(frame[[names.T_CELL_ID, *TRIAL_COLUMNS]])
+    trials_frame = (pd.concat(trials, ignore_index=True) if trials
+                    else pd.DataFrame(columns=[names.T_CELL_ID, *TRIAL_COLUMNS]))
+
+    provenance = {
+        "git commit": sorted(set(cells[names.T_GIT_COMMIT]) - {""}),
+        "machine": sorted(set(cells[names.T_MACHINE]) - {""}),
+        "package versions": sorted({_format_versions(v) for v in cells[names.T_PACKAGE_VERSIONS]} - {""}),
+    }
+    return Record(study=study, tracking_uri=tracking_uri, experiment_id=experiment.experiment_id,
+                  cells=cells, trials=trials_frame, hyperparameters=tuple(hyper), provenance=provenance,
+                  newest_time_ms=int(cells["end_time"].max()), _client=client)
+
+
+def _format_versions(value: str) -> str:
+    """'{"torch": "2.13.0", ...}' as 'torch 2.13.0, ...' (sorted); other strings unchanged."""
+    try:
+        versions = json.loads(value)
+    except (TypeError, ValueError):
+        return value
+    if not isinstance(versions, dict):
+        return value
+    return ", ".join(f"{k} {versions[k]}" for k in sorted(versions))

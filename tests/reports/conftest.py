@@ -1,0 +1,18 @@
+"""Fixtures of the reports tests: a real SQLite MLflow store holding synthetic studies."""
+
+from __future__ import annotations
+
+import pytest
+from synthetic_study import write_study
+
+
+@pytest.fixture(scope="session")
+def synthetic_store(tmp_path_factory: pytest.TempPathFactory) -> str:
+    """Tracking URI of a SQLite store holding the synthetic study (built once per session)."""
+    root = tmp_path_factory.mktemp("store")
+    uri = f"sqlite:///{root / 'mlflow.db'}"
+    write_study(uri, root / "artifacts")
+    # A second study the figures cannot support: one data size, no CCIL diagnostics.
+    tiny = [{"task": "GraspCube", "method": m, "num_demos": 20, "seed": 0, "cell_kind": "agent"} for m in ("bc", "ccil")]
+    write_study(uri, root / "artifacts-tiny", "tiny", cells=tiny, diagnostics=False)
+    return uri
