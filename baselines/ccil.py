@@ -1,0 +1,152 @@
+"""CCIL (Algorithm 1 of the paper): learn a locally Lipschitz dynamics model, generate corrective labels,
+keep those with a small error bound, and train the BC policy on expert transitions plus kept labels.
+
+Sharing: the dynamics model depends only on `config.dynamics_key()` (plus the data and the seed), so a
+runner trains it once (`train_dynamics`) and passes it to `fit(..., dynamics=model)` for every quantile /
+selection / generator cell.
+
+Diagnostics (`FitResult.diagnostics`, saved as ccil_diagnostics.npz), one row per generated label:
+`local_lipschitz` (||J_f|| at the expert point), `label_distance`, `label_bound`, `label_cluster`
+(0 = low-error cluster, 1 = high), `label_selected` (bool), `source_state` [n, obs_dim] (the expert state
+the label aims at), `label_state` [n, obs_dim] (s_G), `demo_index`, `time_index` (of the source state);
+scalars `dynamics_train_mse`, `lipschitz_constraint` (inf = unconstrained). All distances, coefficients
+and bounds are in the dynamics model's standardised coordinates (dynamics.py).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import torch
+
+from baselines.config import PolicyConfig, hp
+from baselines.dynamics import DynamicsModel, fit_dynamics
+from baselines.labels import GENERATORS, Labels, backtrack, disturbed_action
+from baselines.method import FitResult, Method, check_demos
+from baselines.mlp_policy import fit_policy
+from baselines.selection import SELECTIONS, select
+from baselines.training import STREAM_LABELS, generator
+from tasks.errors import InputError
+
+if TYPE_CHECKING:
+    from tasks.datasets import Demos
+
+# Metric names, spelled exactly as benchmark.names.CCIL_METRICS (baselines must not import benchmark;
+# tests/baselines/test_names.py checks they agree).
+M_NUM_LABELS = "num_labels"
+M_NUM_LABELS_SELECTED = "num_labels_selected"
+M_DYNAMICS_TRAIN_MSE = "dynamics_train_mse"
+M_LOCAL_L_MEAN = "local_lipschitz_mean"
+M_LOCAL_L_P2_5 = "local_lipschitz_p2_5"
+M_LOCAL_L_P97_5 = "local_lipschitz_p97_5"
+METRICS = (M_NUM_LABELS, M_NUM_LABELS_SELECTED, M_DYNAMICS_TRAIN_MSE, M_LOCAL_L_MEAN, M_LOCAL_L_P2_5,
+           M_LOCAL_L_P97_5)
+
+_DYNAMICS_FIELDS = ("lipschitz", "dynamics_hidden_sizes", "dynamics_steps", "dynamics_batch_size",
+                    "dynamics_lr", "dynamics_weight_decay")
+
+
+@dataclass
+class CCILConfig(PolicyConfig):
+    """CCIL: the policy hyperparameters of BC plus the dynamics model's, the generator's and the filter's."""
+
+    method = "ccil"
+
+    lipschitz: float = hp(math.inf, "K, Lipschitz bound of the whole dynamics network in standardised "
+                                    "coordinates (each of its n layers capped at K^(1/n)); inf = unconstrained")
+    dynamics_hidden_sizes: tuple[int, ...] = hp((512, 512), "dynamics MLP hidden layer widths (ReLU)")
+    dynamics_steps: int = hp(3000, "dynamics model gradient steps")
+    dynamics_batch_size: int = hp(512, "dynamics minibatch size")
+    dynamics_lr: float = hp(1e-3, "dynamics Adam learning rate")
+    dynamics_weight_decay: float = hp(1e-5, "dynamics Adam weight decay")
+    generator: str = hp("backtrack", f"label generator, one of {list(GENERATORS)}")
+    label_selection: str = hp("quantile", f"which labels to keep, one of {list(SELECTIONS)}: quantile keeps "
+                                          "the floor(q*n) smallest bounds, low/high one 2-means cluster, all all")
+    quantile: float = hp(0.8, "q in [0, 1] for label_selection = quantile (0: no labels, i.e. BC)")
+    action_noise: float = hp(0.1, "disturbed_action: noise std in standardised action units")
+    labels_per_transition: int = hp(1, "disturbed_action: labels generated per expert transition")
+
+    def validate(self) -> None:
+        super().validate()
+        self._check("lipschitz", self.lipschitz > 0, "a number > 0, or inf (unconstrained)")
+        self._check("dynamics_hidden_sizes", len(self.dynamics_hidden_sizes) >= 1
+                    and all(h > 0 for h in self.dynamics_hidden_sizes), "one or more positive integers")
+        self._check("dynamics_steps", self.dynamics_steps >= 1, "an integer >= 1")
+        self._check("dynamics_batch_size", self.dynamics_batch_size >= 1, "an integer >= 1")
+        self._check("dynamics_lr", 0 < self.dynamics_lr < math.inf, "a finite number > 0")
+        self._check("dynamics_weight_decay", 0 <= self.dynamics_weight_decay < math.inf, "a finite number >= 0")
+        self._check_choice("generator", GENERATORS)
+        self._check_choice("label_selection", SELECTIONS)
+        self._check("quantile", 0 <= self.quantile <= 1, "a number in [0, 1]")
+        self._check("action_noise", 0 <= self.action_noise < math.inf, "a finite number >= 0")
+        self._check("labels_per_transition", self.labels_per_transition >= 1, "an integer >= 1")
+
+    def dynamics_key(self) -> dict[str, Any]:
+        """The hyperparameters the dynamics model depends on (JSON-able; the data and seed come on top)."""
+        full = self.to_dict()
+        return {name: full[name] for name in _DYNAMICS_FIELDS}
+
+
+def train_dynamics(demos: Demos, config: CCILConfig | dict[str, Any] | None, seed: int) -> DynamicsModel:
+    """The dynamics model a CCIL cell with this config and seed uses."""
+    if not isinstance(config, CCILConfig):
+        config = CCILConfig.from_dict(config)
+    check_demos(demos)
+    meta = {"key": config.dynamics_key(), "seed": int(seed), "task": getattr(demos, "task", None),
+            "num_demos": int(demos.num_demos), "dataset_sha256": getattr(demos, "sha256", None)}
+    return fit_dynamics(demos.obs, demos.actions, demos.next_obs, demos.obs_layout, demos.act_layout,
+                        hidden_sizes=config.dynamics_hidden_sizes, lipschitz=config.lipschitz,
+                        steps=config.dynamics_steps, batch_size=config.dynamics_batch_size, lr=config.dynamics_lr,
+                        weight_decay=config.dynamics_weight_decay, seed=seed, meta=meta)
+
+
+def generate_labels(model: DynamicsModel, demos: Demos, config: CCILConfig, seed: int) -> Labels:
+    if config.generator == "backtrack":
+        return backtrack(model, demos)
+    return disturbed_action(model, demos, config.action_noise, config.labels_per_transition,
+                            generator(seed, STREAM_LABELS))
+
+
+def dynamics_diagnostics(model: DynamicsModel, demos: Demos) -> dict[str, np.ndarray]:
+    """What a dynamics-only cell records: ||J_f|| per expert transition and the training error."""
+    local = model.local_lipschitz(torch.as_tensor(demos.obs, dtype=torch.float32),
+                                  torch.as_tensor(demos.actions, dtype=torch.float32))
+    return {"local_lipschitz": local.numpy(), "dynamics_train_mse": np.asarray(model.train_mse),
+            "lipschitz_constraint": np.asarray(model.lipschitz)}
+
+
+def summary_metrics(local_lipschitz: np.ndarray, train_mse: float) -> dict[str, float]:
+    return {M_DYNAMICS_TRAIN_MSE: float(train_mse), M_LOCAL_L_MEAN: float(np.mean(local_lipschitz)),
+            M_LOCAL_L_P2_5: float(np.percentile(local_lipschitz, 2.5)),
+            M_LOCAL_L_P97_5: float(np.percentile(local_lipschitz, 97.5))}
+
+
+def fit(demos: Demos, config: CCILConfig, seed: int, *, dynamics: DynamicsModel | None = None) -> FitResult:
+    if dynamics is None:
+        dynamics = train_dynamics(demos, config, seed)
+    elif dynamics.meta.get("key") != config.dynamics_key():
+        raise InputError(f"ccil: the dynamics model passed was trained with {dynamics.meta.get('key')}, "
+                         f"but the config asks for {config.dynamics_key()}")
+    labels = generate_labels(dynamics, demos, config, seed)
+    selected, clusters = select(config.label_selection, config.quantile, labels.local_lipschitz,
+                                labels.distance, labels.bound)
+    obs = np.concatenate([demos.obs, labels.states[selected]])
+    actions = np.concatenate([demos.actions, labels.actions[selected]])
+    policy = fit_policy(obs, actions, demos.obs_layout, demos.act_layout, config, seed,
+                        METHOD.meta(demos, config, seed), stats_from=len(demos.obs))
+    metrics = {M_NUM_LABELS: float(len(labels)), M_NUM_LABELS_SELECTED: float(selected.sum())}
+    metrics |= summary_metrics(labels.local_lipschitz, dynamics.train_mse)
+    diagnostics = {
+        "local_lipschitz": labels.local_lipschitz, "label_distance": labels.distance,
+        "label_bound": labels.bound, "label_cluster": clusters, "label_selected": selected,
+        "source_state": labels.source_states, "label_state": labels.states,
+        "demo_index": labels.demo_index, "time_index": labels.time_index,
+        "dynamics_train_mse": np.asarray(dynamics.train_mse), "lipschitz_constraint": np.asarray(dynamics.lipschitz),
+    }
+    return FitResult(policy, metrics, diagnostics)
+
+
+METHOD = Method("ccil", 1, CCILConfig, fit, doc=__doc__.splitlines()[0])

@@ -1,0 +1,157 @@
+"""Hyperparameter dataclasses: parsing from study files / the CLI, validation, JSON round trip.
+
+A method's config is a dataclass whose fields carry their help text in `metadata["help"]`. `from_dict`
+accepts what a TOML study, a JSON file or `--set KEY=VALUE` gives (numbers, strings such as "inf" or
+"256,256", lists) and raises `InputError` naming the field, the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import math
+import typing
+from dataclasses import MISSING, dataclass, field, fields
+from typing import Any, ClassVar, Self
+
+from tasks.errors import InputError
+
+
+def hp(default: Any, help: str) -> Any:
+    """A hyperparameter field with its documentation."""
+    if isinstance(default, tuple | list):
+        value = tuple(default)
+        return field(default_factory=lambda: value, metadata={"help": help})
+    return field(default=default, metadata={"help": help})
+
+
+@dataclass
+class MethodConfig:
+    """Base of every method's hyperparameters."""
+
+    method: ClassVar[str] = "?"
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any] | None = None) -> Self:
+        """The config with `values` overriding the defaults; validated."""
+        values = dict(values or {})
+        hints = typing.get_type_hints(cls)
+        known = {f.name: f for f in fields(cls)}
+        unknown = sorted(set(values) - set(known))
+        if unknown:
+            raise InputError(f"method {cls.method!r}: unknown hyperparameter(s) {unknown}; "
+                             f"allowed: {sorted(known)}")
+        kwargs = {name: _coerce(cls.method, name, hints[name], value) for name, value in values.items()}
+        config = cls(**kwargs)
+        config.validate()
+        return config
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able: tuples become lists, infinities the strings "inf"/"-inf"."""
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, tuple):
+                value = list(value)
+            elif isinstance(value, float) and math.isinf(value):
+                value = "inf" if value > 0 else "-inf"
+            out[f.name] = value
+        return out
+
+    @classmethod
+    def help(cls) -> dict[str, str]:
+        """Field name -> (default) help text."""
+        out = {}
+        for f in fields(cls):
+            default = f.default if f.default is not MISSING else f.default_factory()  # type: ignore[misc]
+            out[f.name] = f"{f.metadata.get('help', '')} (default {default!r})"
+        return out
+
+    def validate(self) -> None:
+        """Raise InputError on a bad value; subclasses extend."""
+
+    # helpers for validate()
+    def _check(self, name: str, ok: bool, allowed: str) -> None:
+        if not ok:
+            raise InputError(f"method {self.method!r}: hyperparameter {name!r} = {getattr(self, name)!r} "
+                             f"is invalid; allowed: {allowed}")
+
+    def _check_choice(self, name: str, choices: tuple[str, ...]) -> None:
+        self._check(name, getattr(self, name) in choices, f"one of {list(choices)}")
+
+
+def _coerce(method: str, name: str, kind: Any, value: Any) -> Any:
+    def bad(allowed: str) -> InputError:
+        return InputError(f"method {method!r}: hyperparameter {name!r} = {value!r} is invalid; "
+                          f"allowed: {allowed}")
+
+    if kind is bool:
+        if isinstance(value, bool):
+            return value
+        if isinstance(value, str) and value.lower() in ("true", "false", "1", "0"):
+            return value.lower() in ("true", "1")
+        raise bad("true or false")
+    if kind is int:
+        if isinstance(value, bool):
+            raise bad("an integer")
+        if isinstance(value, int):
+            return value
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+        if isinstance(value, str):
+            try:
+                return int(value)
+            except ValueError:
+                pass
+        raise bad("an integer")
+    if kind is float:
+        if isinstance(value, bool):
+            raise bad("a number")
+        if isinstance(value, int | float):
+            value_f = float(value)
+        elif isinstance(value, str):
+            try:
+                value_f = float(value)
+            except ValueError:
+                raise bad("a number (or 'inf')") from None
+        else:
+            raise bad("a number (or 'inf')")
+        if math.isnan(value_f):
+            raise bad("a number, not NaN")
+        return value_f
+    if kind is str:
+        if isinstance(value, str):
+            return value
+        raise bad("a string")
+    if typing.get_origin(kind) is tuple:  # tuple[int, ...]
+        items = value.split(",") if isinstance(value, str) else value
+        if not isinstance(items, list | tuple):
+            raise bad("a list of positive integers, e.g. [256, 256] or '256,256'")
+        try:
+            return tuple(_coerce(method, name, int, item.strip() if isinstance(item, str) else item)
+                         for item in items)
+        except InputError:
+            raise bad("a list of positive integers, e.g. [256, 256] or '256,256'") from None
+    raise TypeError(f"config field {name!r}: unsupported type {kind!r}")  # a bug in a config class
+
+
+@dataclass
+class PolicyConfig(MethodConfig):
+    """What BC, NoiseBC and CCIL share: the policy network and its training."""
+
+    hidden_sizes: tuple[int, ...] = hp((256, 256), "policy MLP hidden layer widths (ReLU)")
+    train_steps: int = hp(3000, "policy gradient steps, the same for every method (equal compute)")
+    batch_size: int = hp(512, "policy minibatch size (sampled with replacement)")
+    lr: float = hp(1e-3, "policy Adam learning rate")
+    weight_decay: float = hp(0.0, "policy Adam weight decay")
+    position_weight: float = hp(10.0, "pose loss weight of squared position error (normalised coordinates)")
+    rotation_weight: float = hp(1.0, "pose loss weight of the squared rotation angle (radians)")
+    opening_weight: float = hp(10.0, "pose loss weight of squared opening error (normalised coordinates)")
+
+    def validate(self) -> None:
+        self._check("hidden_sizes", len(self.hidden_sizes) >= 1 and all(h > 0 for h in self.hidden_sizes),
+                    "one or more positive integers")
+        self._check("train_steps", self.train_steps >= 1, "an integer >= 1")
+        self._check("batch_size", self.batch_size >= 1, "an integer >= 1")
+        self._check("lr", 0 < self.lr < math.inf, "a finite number > 0")
+        self._check("weight_decay", 0 <= self.weight_decay < math.inf, "a finite number >= 0")
+        for name in ("position_weight", "rotation_weight", "opening_weight"):
+            self._check(name, 0 <= getattr(self, name) < math.inf, "a finite number >= 0")

@@ -1,0 +1,120 @@
+"""CCIL's learned dynamics: residual s' = s + f(s, a), f an MLP, optionally K-Lipschitz.
+
+Coordinates (one system for K, Jacobians, label distances, error bounds and cluster features): f's input
+is (s, a) standardised (state by the states' mean/std, action by the actions'); its output is the delta
+s' - s standardised by the deltas' mean/std (a delta dim that never varies is fixed to its mean, masked).
+K bounds f in exactly these coordinates (networks.py), and the local Lipschitz coefficient of a label is
+||J_f||_2 w.r.t. these inputs, so bound = ||J_f|| * distance is in f's output units when the distance is
+measured in the same standardised input coordinates.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from baselines.files import read_model_file, write_model_file
+from baselines.networks import MLP, jacobian_spectral_norm
+from baselines.normalization import Normalizer
+from baselines.training import STREAM_DYNAMICS_BATCHES, STREAM_DYNAMICS_INIT, generator, train
+from tasks.layout import Layout
+
+KIND = "dynamics"
+
+
+class DynamicsModel:
+    """A trained, frozen dynamics model."""
+
+    def __init__(self, net: MLP, state_norm: Normalizer, action_norm: Normalizer, delta_norm: Normalizer,
+                 obs_layout: Layout, act_layout: Layout, meta: dict[str, Any]):
+        self.net, self.state_norm, self.action_norm, self.delta_norm = net, state_norm, action_norm, delta_norm
+        self.obs_layout, self.act_layout = obs_layout, act_layout
+        self.meta = meta  # lipschitz, train_mse, key (the hyperparameters), seed, task, num_demos
+
+    @property
+    def lipschitz(self) -> float:
+        return float(self.meta["lipschitz"])
+
+    @property
+    def train_mse(self) -> float:
+        return float(self.meta["train_mse"])
+
+    def inputs(self, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """(s, a) in the standardised coordinates f sees."""
+        return torch.cat([self.state_norm.normalize(states), self.action_norm.normalize(actions)], dim=-1)
+
+    def _f(self, z: torch.Tensor) -> torch.Tensor:
+        return self.net(z) * self.delta_norm.mask
+
+    @torch.no_grad()
+    def predict_delta(self, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """s' - s in physical units."""
+        return self.delta_norm.denormalize(self._f(self.inputs(states, actions)))
+
+    @torch.no_grad()
+    def local_lipschitz(self, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """||J_f(s, a)||_2 per row, in the standardised coordinates."""
+        return jacobian_spectral_norm(self.net, self.inputs(states, actions), self.delta_norm.mask)
+
+    @torch.no_grad()
+    def mse(self, states: torch.Tensor, actions: torch.Tensor, next_states: torch.Tensor) -> float:
+        """Mean squared error of the standardised delta over the dims that vary."""
+        target = self.delta_norm.normalize(next_states - states) * self.delta_norm.mask
+        err = (self._f(self.inputs(states, actions)) - target) ** 2
+        return float(err.sum() / (len(states) * self.delta_norm.mask.sum().clamp(min=1)))
+
+    def save(self, path: str | Path) -> Path:
+        tensors = {f"net.w{i}": w for i, w in enumerate(self.net.weights)}
+        tensors |= {f"net.b{i}": b for i, b in enumerate(self.net.biases)}
+        for name in ("state_norm", "action_norm", "delta_norm"):
+            tensors |= getattr(self, name).state_dict(name)
+        meta = dict(self.meta, obs_layout=self.obs_layout.to_json(), act_layout=self.act_layout.to_json(),
+                    net_sizes=self.net.sizes)
+        if math.isinf(meta["lipschitz"]):
+            meta["lipschitz"] = "inf"  # strict JSON
+        return write_model_file(path, KIND, tensors, meta)
+
+    @classmethod
+    def load(cls, path: str | Path) -> DynamicsModel:
+        tensors, meta = read_model_file(path, KIND)
+        net = MLP(meta.pop("net_sizes"), torch.Generator().manual_seed(0))
+        with torch.no_grad():
+            for i in range(net.num_layers):
+                net.weights[i].copy_(tensors[f"net.w{i}"])
+                net.biases[i].copy_(tensors[f"net.b{i}"])
+        net.eval()
+        meta["lipschitz"] = float(meta["lipschitz"])
+        norms = [Normalizer.from_state_dict(tensors, n) for n in ("state_norm", "action_norm", "delta_norm")]
+        return cls(net, *norms, Layout.from_json(meta.pop("obs_layout")), Layout.from_json(meta.pop("act_layout")),
+                   meta)
+
+
+def fit_dynamics(obs: np.ndarray, actions: np.ndarray, next_obs: np.ndarray, obs_layout: Layout,
+                 act_layout: Layout, *, hidden_sizes: tuple[int, ...], lipschitz: float, steps: int,
+                 batch_size: int, lr: float, weight_decay: float, seed: int, meta: dict[str, Any]) -> DynamicsModel:
+    """Train f on the transitions (MSE on the standardised delta), then freeze its Lipschitz cap."""
+    s = torch.as_tensor(obs, dtype=torch.float32)
+    a = torch.as_tensor(actions, dtype=torch.float32)
+    s_next = torch.as_tensor(next_obs, dtype=torch.float32)
+    delta_norm = Normalizer.fit(next_obs.astype(np.float64) - obs.astype(np.float64))
+    net = MLP([obs_layout.dim + act_layout.dim, *hidden_sizes, obs_layout.dim],
+              generator(seed, STREAM_DYNAMICS_INIT), lipschitz=lipschitz)
+    model = DynamicsModel(net, Normalizer.fit(obs), Normalizer.fit(actions), delta_norm, obs_layout, act_layout,
+                          dict(meta, lipschitz=float(lipschitz)))
+    z = model.inputs(s, a)
+    target = delta_norm.normalize(s_next - s) * delta_norm.mask
+    denominator = float(delta_norm.mask.sum().clamp(min=1))
+
+    def loss_of_batch(indices: torch.Tensor) -> torch.Tensor:
+        return ((model._f(z[indices]) - target[indices]) ** 2).sum(-1).mean() / denominator
+
+    net.train()
+    train(net.parameters(), loss_of_batch, len(s), steps=steps, batch_size=batch_size, lr=lr,
+          weight_decay=weight_decay, batches=generator(seed, STREAM_DYNAMICS_BATCHES), what="dynamics model", after_step=net.project)
+    net.freeze()
+    model.meta["train_mse"] = model.mse(s, a, s_next)
+    return model

@@ -1,0 +1,123 @@
+"""The trained policy of every method here: observations -> MLP -> actions, and its training.
+
+Coordinates: observations are standardised (normalization.py); the network predicts the non-quaternion
+action dims standardised and each quaternion part raw, renormalised to unit length at the output (a
+constant action dim is fixed to its mean). The loss (losses.py) is taken in these output coordinates.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from baselines.config import PolicyConfig
+from baselines.files import read_model_file, write_model_file
+from baselines.losses import ActionLoss
+from baselines.networks import MLP
+from baselines.normalization import Normalizer
+from baselines.training import STREAM_POLICY_BATCHES, STREAM_POLICY_INIT, generator, train
+from tasks.layout import Layout
+
+KIND = "policy"
+
+
+def unit_quaternions(x: torch.Tensor, layout: Layout) -> torch.Tensor:
+    """x with every quaternion part of `layout` scaled to unit length (out of place: autograd-safe)."""
+    parts = layout.of_kind("quaternion")
+    if not parts:
+        return x
+    scale = torch.ones_like(x)
+    for part in parts:
+        norm = torch.linalg.vector_norm(x[..., part.slice], dim=-1, keepdim=True).clamp(min=1e-12)
+        scale = torch.cat([scale[..., :part.start], (1 / norm).expand_as(x[..., part.slice]),
+                           scale[..., part.stop:]], dim=-1)
+    return x * scale
+
+
+def quaternion_dims(layout: Layout) -> list[int]:
+    return [i for part in layout.of_kind("quaternion") for i in range(part.start, part.stop)]
+
+
+class MLPPolicy:
+    """A deterministic, stateless policy (implements tasks.policy.Policy)."""
+
+    def __init__(self, net: MLP, obs_norm: Normalizer, act_norm: Normalizer, obs_layout: Layout,
+                 act_layout: Layout, meta: dict[str, Any]):
+        self.net, self.obs_norm, self.act_norm = net, obs_norm, act_norm
+        self.obs_layout, self.act_layout = obs_layout, act_layout
+        self.meta = meta  # method, method_version, config, task, num_demos, seed, ...
+
+    def output(self, obs_normalized: torch.Tensor) -> torch.Tensor:
+        """Predictions in output coordinates (what the loss compares)."""
+        return unit_quaternions(self.net(obs_normalized) * self.act_norm.mask, self.act_layout)
+
+    def reset(self, num_envs: int, seed: int | None = None) -> None:
+        """Stateless: nothing to reset."""
+
+    @torch.no_grad()
+    def act(self, observations: np.ndarray, env_ids: np.ndarray | None = None) -> np.ndarray:
+        obs = torch.as_tensor(np.asarray(observations, dtype=np.float32))
+        if obs.ndim != 2 or obs.shape[1] != self.obs_layout.dim:
+            raise ValueError(f"observations of shape {tuple(obs.shape)}; expected [b, {self.obs_layout.dim}]")
+        actions = self.act_norm.denormalize(self.output(self.obs_norm.normalize(obs)))
+        return unit_quaternions(actions, self.act_layout).numpy().astype(np.float32)
+
+    def save(self, path: str | Path) -> Path:
+        tensors = {f"net.w{i}": w for i, w in enumerate(self.net.weights)}
+        tensors |= {f"net.b{i}": b for i, b in enumerate(self.net.biases)}
+        tensors |= self.obs_norm.state_dict("obs_norm") | self.act_norm.state_dict("act_norm")
+        meta = dict(self.meta, obs_layout=self.obs_layout.to_json(), act_layout=self.act_layout.to_json(),
+                    net_sizes=self.net.sizes)
+        return write_model_file(path, KIND, tensors, meta)
+
+    @classmethod
+    def load(cls, path: str | Path) -> MLPPolicy:
+        tensors, meta = read_model_file(path, KIND)
+        net = MLP(meta["net_sizes"], torch.Generator().manual_seed(0))
+        with torch.no_grad():
+            for i in range(net.num_layers):
+                net.weights[i].copy_(tensors[f"net.w{i}"])
+                net.biases[i].copy_(tensors[f"net.b{i}"])
+        net.eval()
+        obs_layout, act_layout = Layout.from_json(meta.pop("obs_layout")), Layout.from_json(meta.pop("act_layout"))
+        meta.pop("net_sizes")
+        return cls(net, Normalizer.from_state_dict(tensors, "obs_norm"),
+                   Normalizer.from_state_dict(tensors, "act_norm"), obs_layout, act_layout, meta)
+
+
+def fit_policy(obs: np.ndarray, actions: np.ndarray, obs_layout: Layout, act_layout: Layout,
+               config: PolicyConfig, seed: int, meta: dict[str, Any], *, stats_from: int | None = None,
+               noise_std: float = 0.0, noise_fraction: float = 0.0) -> MLPPolicy:
+    """Train an MLPPolicy on (obs, actions) rows, equally weighted.
+
+    `stats_from`: normalisation statistics from the first `stats_from` rows only (CCIL: the expert rows,
+    so that with no labels its policy is BC's bit for bit). `noise_std`: Gaussian noise of this standard
+    deviation is added to the standardised observations of the first round(noise_fraction * batch) rows
+    of each minibatch (NoiseBC).
+    """
+    n = stats_from if stats_from is not None else len(obs)
+    obs_norm = Normalizer.fit(obs[:n])
+    act_norm = Normalizer.fit(actions[:n], skip=quaternion_dims(act_layout))
+    obs_t = obs_norm.normalize(torch.as_tensor(obs, dtype=torch.float32))
+    target = unit_quaternions(act_norm.normalize(torch.as_tensor(actions, dtype=torch.float32)), act_layout)
+    net = MLP([obs_layout.dim, *config.hidden_sizes, act_layout.dim], generator(seed, STREAM_POLICY_INIT))
+    policy = MLPPolicy(net, obs_norm, act_norm, obs_layout, act_layout, meta)
+    loss_fn = ActionLoss(act_layout, config.position_weight, config.rotation_weight, config.opening_weight)
+    batches = generator(seed, STREAM_POLICY_BATCHES)
+    num_noisy = round(noise_fraction * config.batch_size) if noise_std > 0 else 0
+
+    def loss_of_batch(indices: torch.Tensor) -> torch.Tensor:
+        x = obs_t[indices]
+        if num_noisy:
+            noise = torch.randn(num_noisy, x.shape[1], generator=batches) * noise_std
+            x = torch.cat([x[:num_noisy] + noise, x[num_noisy:]])
+        return loss_fn(policy.output(x), target[indices])
+
+    net.train()
+    train(net.parameters(), loss_of_batch, len(obs), steps=config.train_steps, batch_size=config.batch_size,
+          lr=config.lr, weight_decay=config.weight_decay, batches=batches, what=f"{meta.get('method', '')} policy")
+    net.eval()
+    return policy
