@@ -60,9 +60,13 @@ def build_report(study_name: str, tracking_uri: str | None = None, out: Path | N
     return out
 
 
+def _span(first: int, count: int) -> str:
+    return f"Page {first}" if count == 1 else f"Pages {first}-{first + count - 1}"
+
+
 def _contents(record: Record, figures: list[FigureOut], grids: list[FigureOut], tables: list, skipped: bool) -> list[str]:
     page = 3 + len(tables)  # title, protocol, then the tables
-    lines = ["Page 2: protocol.", f"Pages 3-{2 + len(tables)}: results tables per task (per agent; per method where "
+    lines = ["Page 2: protocol.", f"{_span(3, len(tables))}: results tables per task (per agent; per method where "
              "several training seeds)."]
     for f in figures:
         if f.figure is not None:
@@ -72,7 +76,7 @@ def _contents(record: Record, figures: list[FigureOut], grids: list[FigureOut], 
         lines.append(f"Page {page}: figures skipped, and why: "
                      + "; ".join(f.title.split(".")[0] for f in figures if f.figure is None) + ".")
         page += 1
-    lines.append(f"Pages {page}-{page + len(grids) - 1}: success per initial condition, per task.")
+    lines.append(f"{_span(page, len(grids))}: success per initial condition, per task.")
     lines.append(f"Page {page + len(grids)}: what these statistics can and cannot claim.")
     return lines
 

@@ -46,6 +46,7 @@ class Versus:
 
     agent: st.AgentComparison | None  # one seed
     method: st.MethodComparison | None  # several seeds
+    per_seed: tuple[st.AgentComparison, ...] = ()  # several seeds: each seed's agent against its BC
 
     @property
     def p(self) -> float:
@@ -57,11 +58,12 @@ class Versus:
         return st.EXACT_TEST if self.agent is not None else st.SIGN_FLIP_TEST
 
     def label(self, p_adjusted: float | None = None) -> str:
-        """Stars naming their test, e.g. 'z **** / B ***' (one seed) or 'sf ns' (several seeds)."""
+        """Stars naming their test: 'z **** / B ***' (one seed); 'sf ns' over a line of each seed's z-test
+        stars, 'z/seed **** ***' (several seeds)."""
         p = self.p if p_adjusted is None else p_adjusted
         if self.agent is not None:
             return f"z {self.agent.stars_z} / B {st.stars(p)}"
-        return f"sf {st.stars(p)}"
+        return f"sf {st.stars(p)}\nz/seed {' '.join(c.stars_z for c in self.per_seed)}"
 
 
 def estimate(record: Record, cell_ids: Sequence[str]) -> Estimate:
@@ -103,4 +105,5 @@ def versus_bc(record: Record, cell_ids: Sequence[str]) -> Versus | None:
         return Versus(st.compare_agents(int(a.sum()), a.size, int(b.sum()), b.size), None)
     a = _stack([record.outcomes(c) for c, _ in pairs])
     b = _stack([record.outcomes(b) for _, b in pairs])
-    return Versus(None, st.compare_methods(a, b))
+    per_seed = tuple(st.compare_agents(int(x.sum()), x.size, int(y.sum()), y.size) for x, y in zip(a, b, strict=True))
+    return Versus(None, st.compare_methods(a, b), per_seed)

@@ -35,7 +35,8 @@ CLUSTER_NAMES = {0: "low-error cluster", 1: "high-error cluster"}
 MAX_SCATTER = 4000  # labels drawn per scatter (a fixed subsample): enough to see clusters, small PDFs
 STAR_NOTE = ("Stars: z = the paper's pooled two-proportion z-test (unadjusted, as in the paper); B = Boschloo's "
              "exact test, Holm-adjusted over this figure's {m} comparisons with BC; with several training seeds "
-             "sf = exact sign-flip test on per-seed paired differences (Holm-adjusted), the seed being the unit. "
+             "sf = exact sign-flip test on per-seed paired differences (Holm-adjusted), the seed being the unit, "
+             "and z/seed = each seed's agent against its own BC by the z-test (claims about single agents). "
              "**** p<0.001, *** p<0.01, ** p<0.05, * p<0.1, ns otherwise.")
 
 

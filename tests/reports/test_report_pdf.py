@@ -65,6 +65,7 @@ def test_pairing_and_config_choice(synthetic_store: str) -> None:
                   & (agents[names.P_NUM_DEMOS] == 40)]
     seeds = versus_bc(record, list(coin[names.T_CELL_ID]))
     assert seeds.agent is None and seeds.method.n_seeds == 3 and seeds.method.p_value == pytest.approx(0.25)
+    assert len(seeds.per_seed) == 3 and seeds.label().startswith("sf ns\nz/seed ")
 
 
 def test_report_has_every_section_and_figure(report: Path) -> None:
