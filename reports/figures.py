@@ -509,34 +509,47 @@ def lipschitz_quantile_grid(record: Record) -> Figure:
 
 # --- 8. tuning aids ----------------------------------------------------------------------------------
 
+def _k_of(record: Record, cell_id: str) -> float:
+    return float(record.cell(cell_id)[names.P_LIPSCHITZ])
+
+
+def _dynamics_cell(record: Record, task: str) -> tuple[str, dict] | None:
+    """The model whose local coefficients figure 8 shows: unconstrained if the study has one, else the
+    least constrained (dynamics-only cells first: they cover every transition)."""
+    c = record.cells
+    models = c[(c[names.P_TASK] == task) & c[names.P_LIPSCHITZ].notna()]
+    models = models.assign(agent=(models[names.P_CELL_KIND] == "agent").astype(int),
+                           minus_k=-models[names.P_LIPSCHITZ].astype(float))
+    order = models.sort_values(["minus_k", "agent", names.P_NUM_DEMOS, names.P_SEED, names.T_CELL_ID])
+    for cell_id in order[names.T_CELL_ID][:5]:
+        diag = record.diagnostics(cell_id)
+        if diag is not None and "local_lipschitz" in diag and len(diag["local_lipschitz"]):
+            return cell_id, diag
+    return None
+
+
 def tuning_aids(record: Record) -> Figure:
     rows = []
     for task in _tasks(record.cells):
-        c = record.cells
-        unconstrained = c[(c[names.P_TASK] == task) & np.isinf(c[names.P_LIPSCHITZ].astype(float))]
-        unconstrained = unconstrained.assign(agent=(unconstrained[names.P_CELL_KIND] == "agent").astype(int))
-        hist = None
-        for cell_id in unconstrained.sort_values(["agent", names.P_NUM_DEMOS, names.P_SEED,
-                                                  names.T_CELL_ID])[names.T_CELL_ID][:5]:
-            diag = record.diagnostics(cell_id)
-            if diag is not None and "local_lipschitz" in diag and len(diag["local_lipschitz"]):
-                hist = (cell_id, diag)
-                break
-        cdf = _label_cell(record, task, unconstrained=True)
+        hist = _dynamics_cell(record, task)
+        cdf = _label_cell(record, task, unconstrained=True) or _label_cell(record, task)
         if hist or cdf:
             rows.append((task, hist, cdf))
     if not rows:
-        raise Unsupported("no unconstrained (K = ∞) dynamics model with diagnostics in the record")
+        raise Unsupported("no dynamics model with diagnostics (ccil_diagnostics.npz) in the record")
+    constrained = any(not math.isinf(_k_of(record, x[0])) for _, h, c in rows for x in (h, c) if x)
     caption = ("The paper's tuning procedure, which picks K and q without looking at test success. Left: the "
-               "distribution of local Lipschitz coefficients of an unconstrained (K = ∞) dynamics model over the "
-               "demonstration data: a constraint K well above its bulk leaves the model as it is. Right: the CDF of "
-               "the labels' error bounds for an unconstrained model; the rejection quantile q cuts its tail (dashed: "
-               "the quantiles this study ran). " + "; ".join(
-                   f"{t}: " + ", ".join(x for x in (f"histogram {_describe(record, h[0])}" if h else "",
-                                                    f"CDF {_describe(record, c[0])}" if c else "") if x)
-                   for t, h, c in rows) + ".")
+               "distribution of local Lipschitz coefficients of a dynamics model over the demonstration data; for an "
+               "unconstrained model (K = ∞) a constraint K well above its bulk leaves the model as it is. Right: the "
+               "CDF of the labels' error bounds; the rejection quantile q cuts its tail (dashed: the quantiles this "
+               "study ran). "
+               + ("The study has no unconstrained model for some panel, so the panel shows the least constrained one "
+                  "(its K in the title): the procedure proper needs K = ∞. " if constrained else "")
+               + "; ".join(f"{t}: " + ", ".join(x for x in (f"histogram {_describe(record, h[0])}" if h else "",
+                                                            f"CDF {_describe(record, c[0])}" if c else "") if x)
+                           for t, h, c in rows) + ".")
     fig, axes = _page("8. Tuning aids: local Lipschitz coefficients and label error bounds", len(rows), 2, caption)
-    quantiles = sorted(_quantile_cells(record)[names.P_QUANTILE].unique()) if names.P_QUANTILE in record.agents else []
+    quantiles = sorted(record.agents.loc[record.agents[names.P_METHOD] == "ccil", names.P_QUANTILE].dropna().unique())
     for (task, hist, cdf), (left, right) in zip(rows, axes, strict=True):
         if hist:
             values = np.asarray(hist[1]["local_lipschitz"], dtype=float)
@@ -546,10 +559,11 @@ def tuning_aids(record: Record) -> Figure:
                 _log(left, "x")
             left.axvline(np.mean(values), color="k", ls="--", lw=1, label=f"mean {np.mean(values):.3g}")
             left.legend(fontsize=8)
-            left.set(title=f"{task}: local Lipschitz, K = ∞", xlabel="local Lipschitz coefficient", ylabel="count")
+            left.set(title=f"{task}: local Lipschitz coefficients, K = {_fmt_k(_k_of(record, hist[0]))}",
+                     xlabel="local Lipschitz coefficient", ylabel="count")
         else:
             left.set_axis_off()
-            left.text(0.5, 0.5, "no unconstrained dynamics diagnostics", ha="center", transform=left.transAxes)
+            left.text(0.5, 0.5, "no dynamics diagnostics", ha="center", transform=left.transAxes)
         if cdf:
             bounds = np.sort(np.asarray(cdf[1]["label_bound"], dtype=float))
             right.plot(bounds, np.arange(1, len(bounds) + 1) / len(bounds), color="tab:blue")
@@ -559,11 +573,11 @@ def tuning_aids(record: Record) -> Figure:
                 if 0 < q < 1:
                     right.axvline(np.quantile(bounds, q), color="0.5", ls="--", lw=0.8)
                     right.text(np.quantile(bounds, q), 0.02, f"q={q:g}", rotation=90, fontsize=7, va="bottom")
-            right.set(title=f"{task}: label error bounds, K = ∞", xlabel="label error bound", ylabel="CDF",
-                      ylim=(0, 1.02))
+            right.set(title=f"{task}: label error bounds, K = {_fmt_k(_k_of(record, cdf[0]))}",
+                      xlabel="label error bound", ylabel="CDF", ylim=(0, 1.02))
         else:
             right.set_axis_off()
-            right.text(0.5, 0.5, "no unconstrained CCIL agent with labels", ha="center", transform=right.transAxes)
+            right.text(0.5, 0.5, "no CCIL agent with labels", ha="center", transform=right.transAxes)
         for ax in (left, right):
             ax.grid(alpha=0.3)
     return fig

@@ -151,6 +151,7 @@ def test_unsupported_figures_are_skipped_with_reasons(synthetic_store: str, tmp_
     assert "1. Data ablation: skipped, because every task was run at a single data size" in text
     assert "3. Labels: local Lipschitz against label distance: skipped, because no CCIL agent with label " \
            "diagnostics" in text
+    assert "8. Tuning aids: skipped, because no dynamics model with diagnostics" in text
     assert "Results: GraspCube (per agent)" in text
     assert not (tmp_path / "tiny_figures" / "fig1_data_ablation.png").exists()
 
