@@ -219,6 +219,7 @@ def load_record(study: str, tracking_uri: str) -> Record:
             raise InputError(f"cell {getattr(row, names.T_CELL_ID)} of study {study!r} is finished but "
                              f"has no {names.A_TRIALS_CSV} artifact")
         frame = pd.read_csv(io.BytesIO(data))
+        frame["success"] = _as_success(frame["success"])
         frame.insert(0, names.T_CELL_ID, getattr(row, names.T_CELL_ID))
         trials.append(frame[[names.T_CELL_ID, *TRIAL_COLUMNS]])
     trials_frame = (pd.concat(trials, ignore_index=True) if trials
@@ -232,6 +233,13 @@ def load_record(study: str, tracking_uri: str) -> Record:
     return Record(study=study, tracking_uri=tracking_uri, experiment_id=experiment.experiment_id,
                   cells=cells, trials=trials_frame, hyperparameters=tuple(hyper), provenance=provenance,
                   newest_time_ms=int(cells["end_time"].max()), _client=client)
+
+
+def _as_success(column: pd.Series) -> pd.Series:
+    """0/1 from the CSV's success column, whether written as True/False or as 1/0."""
+    if column.dtype == object:
+        return column.astype(str).str.strip().str.lower().map({"true": 1, "false": 0, "1": 1, "0": 0}).astype(int)
+    return column.astype(int)
 
 
 def _format_versions(value: str) -> str:

@@ -39,7 +39,7 @@ def _success_probability(cell: dict) -> float:
 
 def _trials(cell_id: str, p: float) -> pd.DataFrame:
     rng = _rng(cell_id)
-    rows = [{"ic": ic, "trial": t, "success": int(rng.random() < p), "steps": int(rng.integers(40, 100))}
+    rows = [{"ic": ic, "trial": t, "success": bool(rng.random() < p), "steps": int(rng.integers(40, 100))}
             for ic in range(16) for t in range(3)]
     return pd.DataFrame(rows)
 
