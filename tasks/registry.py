@@ -5,6 +5,7 @@ from __future__ import annotations
 import gymnasium
 
 from tasks.errors import InputError
+from tasks.gear_insertion import GearInsertion
 from tasks.grasp_coin import GraspCoin
 from tasks.grasp_cube import GraspCube
 from tasks.policy import Policy
@@ -13,6 +14,7 @@ from tasks.task import Task
 TASKS: dict[str, type[Task]] = {
     "GraspCube": GraspCube,
     "GraspCoin": GraspCoin,
+    "GearInsertion": GearInsertion,
 }
 
 _INSTANCES: dict[str, Task] = {}

@@ -1,0 +1,167 @@
+"""GearInsertion: the scene's geometry, the success predicate, initial conditions, determinism, expert."""
+
+import gymnasium
+import mujoco
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from benchmark.protocol import evaluate
+from tasks import chopsticks
+from tasks import gear_insertion as gi
+from tasks.datasets import attempt_seed
+from tasks.env import ChopstickEnv
+from tasks.registry import get_task, make_env
+
+NAME = "GearInsertion"
+
+
+def test_env_checker_passes():
+    env = gymnasium.make(f"ccil_bench/{NAME}-v{get_task(NAME).version}")
+    check_env(env.unwrapped, skip_render_check=True)
+    env.close()
+
+
+def test_observation_has_the_hole_position():
+    env = make_env(NAME)
+    obs, _ = env.reset(seed=0, options={"initial_condition": 2})
+    part = get_task(NAME).obs_layout["hole_pos"]
+    assert part.kind == "position"
+    true = gi.hole_mouth(env.model, env.data)
+    assert np.linalg.norm(obs[part.slice] - true) < 5 * gi.NOISE.sensor_pos  # true value plus sensor noise
+    assert abs(true[2] - gi.BOARD_THICKNESS) < 1e-12
+
+
+def test_hole_leaves_the_stated_clearance():
+    """The narrowest gap between the axle and the 16 wedges is 0.2 mm (from the compiled meshes)."""
+    env = make_env(NAME)
+    env.reset(seed=0, options={"initial_condition": 0})
+    m, d = env.model, env.data
+    mouth = gi.hole_mouth(m, d)
+    gaps = []
+    for i in range(gi.WEDGES):
+        g = m.geom(f"board{i}")
+        mesh = m.mesh(g.dataid[0])
+        verts = m.mesh_vert[mesh.vertadr[0]:mesh.vertadr[0] + mesh.vertnum[0]]
+        world = d.geom_xpos[g.id] + verts @ d.geom_xmat[g.id].reshape(3, 3).T
+        inner = world[np.abs(world[:, 2]) < 1e-9]  # bottom face
+        inner = inner[np.argsort(np.hypot(*(inner[:, :2] - mouth[:2]).T))[:2]]
+        a, b = inner[0, :2] - mouth[:2], inner[1, :2] - mouth[:2]  # inner edge; distance of the axis to it
+        gaps.append(abs(a[0] * b[1] - a[1] * b[0]) / np.linalg.norm(a - b) - gi.AXLE_RADIUS)
+    assert np.allclose(gaps, 0.0002, atol=1e-7)
+
+
+def _grasp(depth: float, close: bool = True, push: float = 0.0, steps: int = 150):
+    """Settle a state with the gear's axle `depth` below the board's top, on the hole's axis, the sticks
+    squeezing its rim (close) or open; `push` moves the hand's set point sideways (m, along x)."""
+    env = ChopstickEnv(get_task(NAME))
+    env.reset(seed=0, options={"initial_condition": 0})
+    m, d = env.model, env.data
+    mouth = gi.hole_mouth(m, d)
+    disc = mouth + np.array([0.0, 0.0, gi.AXLE_LENGTH + gi.DISC_HALF - depth])
+    tcp = disc - np.array([0.0, 0.0, gi.DISC_HALF - 0.0005])
+    # The sticks start just touching the rim (they lean, so the gap at the contact is below the tip gap).
+    theta_touch = float(chopsticks.opening_to_angle(2 * gi.DISC_RADIUS + 0.0002))
+    theta = float(chopsticks.opening_to_angle(gi.SQUEEZE if close else gi.WIDE))
+    ee = [m.joint(j).qposadr[0] for j in chopsticks.EE_JOINTS]
+    sticks = [m.joint(j).qposadr[0] for j in chopsticks.STICK_JOINTS]
+    adr = m.joint("gear").qposadr[0]
+    d.qpos[adr:adr + 7] = (*disc, 1.0, 0.0, 0.0, 0.0)
+    d.qpos[ee] = (*tcp, 0.0, 0.0, 0.0)
+    d.qpos[sticks] = theta_touch
+    d.qvel[:] = 0
+    d.ctrl[:] = d.act[:] = (*tcp, 0.0, 0.0, 0.0, theta, theta)
+    d.ctrl[0] += push
+    mujoco.mj_forward(m, d)
+    mujoco.mj_step(m, d, nstep=steps)
+    return env, gi.insertion(m, d)
+
+
+def test_inserted_and_held_passes():
+    env, (depth, lateral) = _grasp(0.005)
+    assert depth > 0.0045 and lateral < gi.HOLE_RADIUS
+    assert env.task.is_success(env.model, env.data)
+
+
+def test_inserted_but_released_fails():
+    env, (depth, _) = _grasp(0.005, close=False)
+    assert depth > gi.INSERT_DEPTH  # it fell in by itself: depth alone must not count
+    assert not env.task.is_success(env.model, env.data)
+
+
+def test_held_above_the_hole_fails():
+    env, (depth, lateral) = _grasp(-0.002)
+    assert depth < 0 and lateral < gi.HOLE_RADIUS
+    assert not env.task.is_success(env.model, env.data)
+
+
+def test_partially_inserted_fails():
+    env, (depth, _) = _grasp(0.002)
+    assert 0.0015 < depth < gi.INSERT_DEPTH
+    assert not env.task.is_success(env.model, env.data)
+
+
+def test_pushed_sideways_the_axle_stays_within_the_clearance():
+    """Stiff board contacts: the axle does not sink into the wall by much more than the 0.2 mm gap."""
+    env, (depth, lateral) = _grasp(0.005, push=0.002, steps=300)
+    assert depth > gi.INSERT_DEPTH
+    assert 0.00015 < lateral < 0.0003
+
+
+def test_sixteen_fixed_distinct_conditions_and_no_demo_starts_there():
+    task = get_task(NAME)
+    ics = task.initial_conditions
+    assert ics.shape == (16, 4)
+    assert np.array_equal(type(task)().initial_conditions, ics)
+    for part in (ics[:, :2], ics[:, 2:]):  # feeders and boards each spread over their part of the workspace
+        dists = np.linalg.norm(part[:, None] - part[None], axis=-1) + np.eye(16)
+        assert dists.min() > 0.015
+    assert np.all(ics[:, :2] >= gi.FEEDER_LOW) and np.all(ics[:, :2] <= gi.FEEDER_HIGH)
+    assert np.all(ics[:, 2:] >= gi.BOARD_LOW) and np.all(ics[:, 2:] <= gi.BOARD_HIGH)
+    env = ChopstickEnv(task)
+    for attempt in range(100):
+        _, info = env.reset(seed=attempt_seed(NAME, 0, attempt))
+        assert info["initial_condition"] == -1 and not task.near_initial_condition(info["placement"])
+    assert task.near_initial_condition(ics[3] + 0.001)
+    assert not task.near_initial_condition(np.concatenate([ics[3][:2], ics[4][2:]]))  # same feeder only
+
+
+def _rollout(seed: int, steps: int = 40):
+    env = make_env(NAME)
+    expert = get_task(NAME).make_expert()
+    expert.reset(1, seed=7)
+    obs, _ = env.reset(seed=seed, options={"initial_condition": 3})
+    out = [obs]
+    for _ in range(steps):
+        obs, *_ = env.step(expert.act(obs[None], np.array([0]))[0])
+        out.append(obs)
+    return np.array(out), env.state()
+
+
+def test_same_seed_same_trajectory_other_seed_differs():
+    a, state_a = _rollout(11)
+    b, state_b = _rollout(11)
+    c, _ = _rollout(12)
+    assert np.array_equal(a, b) and np.array_equal(state_a, state_b)
+    assert not np.allclose(a, c)
+
+
+def test_expert_inserts_the_gear_in_one_trial():
+    env = make_env(NAME)
+    expert = get_task(NAME).make_expert()
+    expert.reset(1, seed=0)
+    obs, _ = env.reset(seed=0, options={"initial_condition": 9})
+    for _ in range(gi.MAX_STEPS):
+        obs, _, terminated, truncated, _ = env.step(expert.act(obs[None], np.array([0]))[0])
+        if terminated or truncated:
+            break
+    assert terminated
+    depth, lateral = gi.insertion(env.model, env.data)
+    assert depth >= gi.INSERT_DEPTH and lateral < gi.HOLE_RADIUS
+
+
+@pytest.mark.slow
+def test_expert_succeeds_in_at_least_80_percent_of_the_protocol():
+    task = get_task(NAME)
+    result = evaluate(task.make_expert(), NAME, eval_seed=0)
+    assert result.n_trials == 48 and result.n_success >= 39
