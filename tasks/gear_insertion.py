@@ -1,8 +1,9 @@
 """GearInsertion: grasp a small gear from its feeder and insert its axle into a board's hole (0.2 mm gap).
 
 The gear (0.7 g) is a disc (radius 7 mm, 3.5 mm thick) with an axle (radius 2.4 mm) protruding 8 mm
-below it. It starts standing upright in a feeder, a loose tube (2.1 mm radial gap) around the axle, so
-that grasp, carry and insertion fit in a short episode (a gear lying flat would need a half turn first).
+below it. It starts standing upright in a feeder, its disc on three pins and its axle loosely between them
+(2.1 mm gap), so that grasp, carry and insertion fit in a short episode (a gear lying flat would need a
+half turn first).
 The board is a plate (radius 20 mm, 10 mm thick) with a hole of radius 2.6 mm: 0.2 mm radial clearance,
 as on the paper's robot, and a 0.8 mm 45-degree chamfer at the mouth.
 
@@ -49,22 +50,27 @@ BOARD_THICKNESS, BOARD_RADIUS = 0.010, 0.020  # m
 HOLE_RADIUS = 0.0026  # m: 0.2 mm radial clearance around the axle
 CHAMFER = 0.0008  # m, 45 degrees, at the hole's mouth
 WEDGES = 16  # convex mesh wedges around the hole
-# Feeder: a loose tube the gear stands in at the start (6 wedges; it needs no precision)
-FEEDER_HEIGHT, FEEDER_INNER, FEEDER_OUTER = 0.010, 0.0045, 0.0065  # m
+# Feeder: three pins the gear's disc stands on at the start, its axle loosely between them (three point
+# contacts; a tube of mesh wedges under the disc made 30 contacts and tripled the cost of every step)
+FEEDER_HEIGHT, PIN_RADIUS, PIN_CIRCLE = 0.010, 0.001, 0.0055  # m
+FEEDER_GAP = PIN_CIRCLE - PIN_RADIUS - AXLE_RADIUS  # m, how far the axle can move towards a pin
 
 INSERT_DEPTH = 0.004  # m: success depth of the axle's bottom below the board's top
 MAX_STEPS = 120  # 6 s
 FEEDER_LOW, FEEDER_HIGH = np.array([-0.08, -0.06]), np.array([-0.02, 0.06])
 BOARD_LOW, BOARD_HIGH = np.array([0.02, -0.06]), np.array([0.08, 0.06])
-# placement_pos jitters the feeder and the board; the gear also rests anywhere in the feeder's gap, at any
-# heading (placement_yaw is unused: the gear is round).
+# Noise (std; m, rad): the hole captures the axle within the chamfer plus the gap (1 mm), so the actuation
+# error on the hand's position is what makes the task hard. Expert success on 96 random placements against
+# actuation_pos (the rest as below): 0.3 mm 96/96, 0.5 mm 93/96, 0.8 mm 74/96. placement_pos jitters the
+# feeder and the board; the gear also rests anywhere in the feeder's gap, at any heading (placement_yaw is
+# unused: the gear is round).
 NOISE = NoiseModel(
     sensor_pos=0.0003, sensor_rot=0.01, sensor_opening=0.0003,
-    actuation_pos=0.0003, actuation_rot=0.005, actuation_opening=0.0005, actuation_corr=0.7,
+    actuation_pos=0.0005, actuation_rot=0.005, actuation_opening=0.0005, actuation_corr=0.7,
     placement_pos=0.002, placement_yaw=0.0, start_pos=0.01)
 
 _BOARD_CONTACT = 'condim="4" friction="0.3 0.005 0.0001" priority="1" solref="0.002 1" solimp="0.99 0.999 0.001"'
-_FEEDER_CONTACT = 'condim="4" friction="0.3 0.005 0.0001" priority="1" solref="0.004 1" solimp="0.95 0.99 0.001"'
+_PIN = 'condim="4" friction="0.3 0.005 0.0001" priority="1" rgba="0.5 0.5 0.5 1"'
 _STICK_RIM_PAIR = 'condim="4" friction="1 1 0.005 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"'
 
 
@@ -97,12 +103,15 @@ def _initial_conditions() -> np.ndarray:
 
 
 _BOARD = ring_wedges("board", HOLE_RADIUS, BOARD_RADIUS, BOARD_THICKNESS, CHAMFER, WEDGES, _BOARD_CONTACT)
-_FEEDER = ring_wedges("feeder", FEEDER_INNER, FEEDER_OUTER, FEEDER_HEIGHT, 0.0005, 6, _FEEDER_CONTACT)
+_FEEDER = "\n      ".join(
+    f'<geom name="pin{i}" type="capsule" size="{PIN_RADIUS}" {_PIN} fromto="{PIN_CIRCLE * np.cos(a):.6f} '
+    f'{PIN_CIRCLE * np.sin(a):.6f} 0 {PIN_CIRCLE * np.cos(a):.6f} {PIN_CIRCLE * np.sin(a):.6f} '
+    f'{FEEDER_HEIGHT - PIN_RADIUS}"/>' for i, a in enumerate(np.pi / 2 + np.arange(3) * 2 * np.pi / 3))
 
 
 class GearInsertion(Task):
     name = "GearInsertion"
-    version = 1
+    version = 2  # v1 (landed 14:17, lived 30 min): feeder tube, lighter squeeze, 0.3 mm actuation noise
     max_steps = MAX_STEPS
     default_num_demos = 100
     noise = NOISE
@@ -111,7 +120,7 @@ class GearInsertion(Task):
     initial_conditions = _initial_conditions()
 
     def assets_xml(self) -> str:
-        return _BOARD[0] + "\n    " + _FEEDER[0]
+        return _BOARD[0]
 
     def worldbody_xml(self) -> str:
         disc_mass = 0.75 * GEAR_MASS
@@ -120,7 +129,7 @@ class GearInsertion(Task):
       {_BOARD[1]}
     </body>
     <body name="feeder" mocap="true" pos="-0.05 0 0">
-      {_FEEDER[1]}
+      {_FEEDER}
     </body>
     <body name="gear" pos="-0.05 0 {FEEDER_HEIGHT + DISC_HALF}">
       <freejoint name="gear"/>
@@ -150,7 +159,7 @@ class GearInsertion(Task):
         data.mocap_pos[model.body("feeder").mocapid[0]] = (*feeder, 0.0)
         data.mocap_pos[model.body("board").mocapid[0]] = (*board, 0.0)
         # The axle rests anywhere within the feeder's gap (up to 90% of it), at any heading.
-        r = 0.9 * (FEEDER_INNER - AXLE_RADIUS) * np.sqrt(rng.uniform())
+        r = 0.9 * FEEDER_GAP * np.sqrt(rng.uniform())
         a, yaw = rng.uniform(-np.pi, np.pi, 2)
         adr = model.jnt_qposadr[model.body("gear").jntadr[0]]
         data.qpos[adr:adr + 3] = (feeder[0] + r * np.cos(a), feeder[1] + r * np.sin(a), FEEDER_HEIGHT + DISC_HALF)
@@ -183,7 +192,9 @@ def insertion(model: mujoco.MjModel, data: mujoco.MjData) -> tuple[float, float]
 # ---- the scripted expert ---------------------------------------------------------------------------
 APPROACH, DESCEND, CLOSE, LIFT, CARRY, INSERT = range(6)
 DT = 1.0 / 20  # s per control step
-WIDE, SQUEEZE = 0.022, 0.012  # m: opening on the approach; commanded at the grasp (2 mm below the disc)
+# m: opening on the approach; commanded at the grasp, 6 mm below the disc's width, so the servos squeeze:
+# with 2 mm the gear slipped up in the grasp when the axle rubbed on the hole's wall (4% jammed)
+WIDE, SQUEEZE = 0.022, 0.008
 CLOSE_RATE = 0.002  # m of opening per control step (a fast close knocks the gear over in its feeder)
 SMOOTHING = 0.2  # weight of a new reading in the held gear's smoothed offset and tilt
 TILT_GAIN = 0.3  # per step: the hand turns by this fraction of the gear's smoothed tilt

@@ -3,7 +3,6 @@
 import gymnasium
 import mujoco
 import numpy as np
-import pytest
 from gymnasium.utils.env_checker import check_env
 
 from benchmark.protocol import evaluate
@@ -160,8 +159,7 @@ def test_expert_inserts_the_gear_in_one_trial():
     assert depth >= gi.INSERT_DEPTH and lateral < gi.HOLE_RADIUS
 
 
-@pytest.mark.slow
 def test_expert_succeeds_in_at_least_80_percent_of_the_protocol():
     task = get_task(NAME)
     result = evaluate(task.make_expert(), NAME, eval_seed=0)
-    assert result.n_trials == 48 and result.n_success >= 39
+    assert result.n_trials == 48 and result.n_success >= 39  # >= 80%
