@@ -23,7 +23,9 @@ P_NUM_DEMOS = "num_demos"
 P_SEED = "seed"
 P_DATA_SEED = "data_seed"
 P_EVAL_SEED = "eval_seed"
-P_CELL_KIND = "cell_kind"  # "agent" or "dynamics"
+P_CELL_KIND = "cell_kind"  # one of the CELL_KIND_* values
+CELL_KIND_AGENT = "agent"  # a trained and evaluated policy
+CELL_KIND_DYNAMICS = "dynamics"  # a dynamics model only (the local-coefficient figure's sweep over K)
 # Hyperparameters are logged under their own names (as in the method's config dataclass), e.g.
 # "lipschitz", "quantile", "label_selection", "generator", "noise_std", "train_steps", "hidden_sizes".
 P_LIPSCHITZ = "lipschitz"
@@ -63,6 +65,10 @@ T_GIT_COMMIT = "git_commit"
 T_PACKAGE_VERSIONS = "package_versions"  # JSON {package: version}
 T_DATASET_SHA256 = "dataset_sha256"
 T_MACHINE = "machine"
+T_EXPERIMENTS = "ccil_bench.experiments"  # comma-separated names of the study's experiments the cell belongs to
+T_VIDEO_ERROR = "ccil_bench.video_error"  # why no rollout video was recorded (rendering unavailable)
+T_STUDY_FILE = "ccil_bench.study_file"  # on the parent run: the study file's path
+STATUS_KILLED = "killed"  # a cell run left unfinished by an interrupted invocation, closed by the next one
 STATUS_FINISHED = "finished"
 STATUS_FAILED = "failed"
 
@@ -72,5 +78,6 @@ A_POLICY = "policy.pt"  # the policy file (baselines' format)
 A_DIAGNOSTICS = "ccil_diagnostics.npz"  # CCIL diagnostics (documented array names in baselines.ccil)
 A_CELL_CONFIG = "cell_config.json"  # the resolved cell configuration
 A_VIDEO = "rollout.mp4"  # a rollout video of a few trials
+A_STUDY_FILE = "study.toml"  # on the parent run: the study file as run
 A_REPORT_PDF = "report.pdf"  # on the report run
 A_FIGURES_DIR = "figures"  # on the report run: <figure>.png and <figure>.pdf

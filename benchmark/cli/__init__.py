@@ -18,6 +18,9 @@ COMMANDS: dict[str, str] = {
     "demos": "demos",
     "evaluate": "evaluate",
     "report": "report",
+    "run": "run",
+    "list": "list",
+    "ui": "ui",
 }
 
 

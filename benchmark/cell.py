@@ -1,0 +1,224 @@
+"""The runner's jobs, as they run inside a worker process: a dataset, a dynamics model, a cell.
+
+Workers never touch MLflow (SQLite handles concurrent writers poorly): a cell job writes its artifact
+files into a directory of its own and returns a `CellResult` that the parent process logs. Every job
+catches its own failure and returns it as a value, so one bad cell never stops the study.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import os
+import shutil
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmark import names
+from benchmark.study import CCIL, Cell
+
+
+@dataclass(frozen=True)
+class DatasetJob:
+    task: str
+    data_seed: int
+    results_dir: Path
+
+
+@dataclass(frozen=True)
+class DynamicsJob:
+    dynamics_id: str
+    cell: Cell  # any cell that uses the model: its task, demos, seeds and CCIL config
+    dataset_path: Path
+    model_path: Path
+
+
+@dataclass(frozen=True)
+class CellJob:
+    cell: Cell
+    dataset_path: Path
+    dynamics_path: Path | None
+    artifact_dir: Path
+    video_trials: int
+
+
+@dataclass
+class JobResult:
+    """What a shared-work job returns: its output path, or its error."""
+
+    path: Path | None
+    error: str = ""
+    seconds: float = 0.0
+
+
+@dataclass
+class CellResult:
+    cell_id: str
+    status: str  # names.STATUS_FINISHED or names.STATUS_FAILED
+    error: str = ""
+    metrics: dict[str, float] = field(default_factory=dict)
+    tags: dict[str, str] = field(default_factory=dict)
+    artifact_dir: Path | None = None
+    seconds: float = 0.0
+
+
+def failed(cell: Cell, error: str) -> CellResult:
+    return CellResult(cell_id=cell.cell_id, status=names.STATUS_FAILED, error=error)
+
+
+def describe(exc: BaseException) -> str:
+    """An error message for the record: the exception and where it was raised."""
+    where = traceback.extract_tb(exc.__traceback__)[-1] if exc.__traceback__ else None
+    at = f" (at {Path(where.filename).name}:{where.lineno})" if where else ""
+    return f"{type(exc).__name__}: {exc}{at}"
+
+
+# --- shared work -------------------------------------------------------------------------------------
+def collect_dataset(job: DatasetJob) -> JobResult:
+    from tasks.datasets import ensure_dataset
+
+    start = time.perf_counter()
+    try:
+        return JobResult(ensure_dataset(job.task, job.data_seed, job.results_dir), seconds=time.perf_counter() - start)
+    except Exception as exc:
+        return JobResult(None, describe(exc), time.perf_counter() - start)
+
+
+def train_dynamics(job: DynamicsJob) -> JobResult:
+    """Train and cache the dynamics model many CCIL cells share (written atomically: no half files)."""
+    from baselines.ccil import train_dynamics as fit_dynamics
+    from baselines.registry import get_method
+    from tasks.datasets import load_demos
+
+    start = time.perf_counter()
+    try:
+        demos = load_demos(job.dataset_path, job.cell.num_demos)
+        config = get_method(CCIL).config_cls.from_dict(job.cell.config)
+        model = fit_dynamics(demos, config, job.cell.seed)
+        job.model_path.parent.mkdir(parents=True, exist_ok=True)
+        partial = job.model_path.with_name(f"{job.model_path.name}.{os.getpid()}.partial")
+        model.save(partial)
+        os.replace(partial, job.model_path)
+        return JobResult(job.model_path, seconds=time.perf_counter() - start)
+    except Exception as exc:
+        return JobResult(None, describe(exc), time.perf_counter() - start)
+
+
+def run_job(job: DatasetJob | DynamicsJob | CellJob) -> JobResult | CellResult:
+    """The one function the executor runs: a job of any kind."""
+    if isinstance(job, DatasetJob):
+        return collect_dataset(job)
+    if isinstance(job, DynamicsJob):
+        return train_dynamics(job)
+    return run_cell(job)
+
+
+# --- one cell ----------------------------------------------------------------------------------------
+def run_cell(job: CellJob) -> CellResult:
+    """Train and evaluate one agent (or analyse one dynamics model); never raises."""
+    start = time.perf_counter()
+    cell = job.cell
+    try:
+        if job.artifact_dir.exists():  # left by an interrupted run
+            shutil.rmtree(job.artifact_dir)
+        job.artifact_dir.mkdir(parents=True)
+        result = _dynamics_cell(job) if cell.kind == names.CELL_KIND_DYNAMICS else _agent_cell(job)
+    except Exception as exc:
+        result = failed(cell, describe(exc))
+        result.artifact_dir = job.artifact_dir if job.artifact_dir.exists() else None
+    result.seconds = time.perf_counter() - start
+    return result
+
+
+def _agent_cell(job: CellJob) -> CellResult:
+    from baselines.ccil import DynamicsModel
+    from baselines.registry import get_method
+    from tasks.datasets import load_demos
+
+    from benchmark.protocol import evaluate
+    from benchmark.statistics import wilson_interval
+
+    cell, out = job.cell, job.artifact_dir
+    _write_config(cell, out)
+    demos = load_demos(job.dataset_path, cell.num_demos)
+    method = get_method(cell.method)
+    config = method.config_cls.from_dict(cell.config)
+    dynamics = DynamicsModel.load(job.dynamics_path) if job.dynamics_path is not None else None
+    fit = method.fit(demos, config, cell.seed, dynamics=dynamics)
+    fit.policy.save(out / names.A_POLICY)
+    if fit.diagnostics:
+        np.savez_compressed(out / names.A_DIAGNOSTICS, **fit.diagnostics)
+
+    eval_start = time.perf_counter()
+    evaluation = evaluate(fit.policy, cell.task, cell.eval_seed)
+    eval_seconds = time.perf_counter() - eval_start
+    _write_trials(evaluation.trials, out / names.A_TRIALS_CSV)
+    low, high = wilson_interval(evaluation.n_success, evaluation.n_trials)
+    metrics = {
+        names.M_SUCCESS_RATE: evaluation.success_rate, names.M_N_SUCCESS: evaluation.n_success,
+        names.M_N_TRIALS: evaluation.n_trials, names.M_CI_LOW: low, names.M_CI_HIGH: high,
+        names.M_TRAIN_SECONDS: fit.train_seconds, names.M_EVAL_SECONDS: eval_seconds,
+        **{k: float(v) for k, v in fit.metrics.items()},
+    }
+    tags = {names.T_DATASET_SHA256: demos.sha256}
+    video_error = _record_video(fit.policy, cell, job.video_trials, out / names.A_VIDEO)
+    if video_error:
+        tags[names.T_VIDEO_ERROR] = video_error
+    return CellResult(cell.cell_id, names.STATUS_FINISHED, metrics=metrics, tags=tags, artifact_dir=out)
+
+
+def _dynamics_cell(job: CellJob) -> CellResult:
+    """The local-coefficient figure's data: local Lipschitz coefficients of one dynamics model."""
+    from baselines.ccil import DynamicsModel, dynamics_diagnostics
+    from tasks.datasets import load_demos
+
+    cell, out = job.cell, job.artifact_dir
+    _write_config(cell, out)
+    demos = load_demos(job.dataset_path, cell.num_demos)
+    model = DynamicsModel.load(job.dynamics_path)
+    diagnostics = dynamics_diagnostics(model, demos)
+    np.savez_compressed(out / names.A_DIAGNOSTICS, **diagnostics)
+    local = np.asarray(diagnostics["local_lipschitz"], dtype=np.float64)
+    metrics = {
+        names.M_DYNAMICS_TRAIN_MSE: float(np.asarray(diagnostics["dynamics_train_mse"])),
+        names.M_LOCAL_L_MEAN: float(local.mean()),
+        names.M_LOCAL_L_P2_5: float(np.percentile(local, 2.5)),
+        names.M_LOCAL_L_P97_5: float(np.percentile(local, 97.5)),
+    }
+    return CellResult(cell.cell_id, names.STATUS_FINISHED, metrics=metrics,
+                      tags={names.T_DATASET_SHA256: demos.sha256}, artifact_dir=out)
+
+
+def _write_config(cell: Cell, out: Path) -> None:
+    (out / names.A_CELL_CONFIG).write_text(json.dumps(cell.resolved(), indent=2, sort_keys=True) + "\n")
+
+
+def _write_trials(trials: Any, path: Path) -> None:
+    """The protocol's trial rows (ic, trial, success, steps) as CSV."""
+    rows = [dataclasses.asdict(t) for t in trials]
+    with path.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def _record_video(policy: Any, cell: Cell, num_trials: int, path: Path) -> str:
+    """A rollout video of a few trials (the first trial of ICs spread over the 16); returns why not if
+    rendering is unavailable."""
+    if num_trials <= 0:
+        return ""
+    try:
+        from benchmark.protocol import NUM_ICS, record_rollout
+
+        trials = sorted({(i * NUM_ICS // num_trials, 0) for i in range(num_trials)})
+        record_rollout(policy, cell.task, cell.eval_seed, trials, path)
+        return ""
+    except Exception as exc:  # no OpenGL, no ffmpeg: the cell's numbers stand without a video
+        path.unlink(missing_ok=True)
+        return describe(exc)

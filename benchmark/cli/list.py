@@ -1,0 +1,34 @@
+"""`python -m benchmark list`: the tasks, methods and shipped studies."""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "list the tasks, the methods and the shipped studies"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    pass
+
+
+def run(args: argparse.Namespace) -> int:
+    from baselines.registry import METHODS, get_method
+    from tasks.registry import get_task, task_names
+
+    from benchmark.study import load_study, shipped_studies
+
+    print("tasks:")
+    for name in task_names():
+        task = get_task(name)
+        print(f"  {name:16s} v{task.version}  {task.default_num_demos} demos, {task.max_steps} steps at "
+              f"{task.control_hz} Hz")
+    print("methods:")
+    for name in METHODS:
+        method = get_method(name)
+        doc = (method.config_cls.__doc__ or "").strip().splitlines()[0]
+        print(f"  {name:16s} v{method.version}  {doc}")
+    print("studies (benchmark/studies/):")
+    for name in shipped_studies():
+        study = load_study(name)
+        print(f"  {name:16s} {len(study.cells):4d} cells  {study.description.strip().splitlines()[0]}")
+    return 0

@@ -1,0 +1,50 @@
+"""`python -m benchmark run STUDY`: run a study (or show its plan) and record it in MLflow."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from benchmark.executor import available_cores
+from tasks.errors import InputError
+
+HELP = "run a study (a shipped name or a .toml path): train and evaluate its unfinished cells, log them to MLflow"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("study", help="a shipped study (see `benchmark list`) or the path of a study file")
+    parser.add_argument("--workers", type=int, default=None,
+                        help=f"worker processes (default: the cores, here {available_cores()})")
+    parser.add_argument("--tracking-uri", default=None,
+                        help="MLflow tracking URI (default: $MLFLOW_TRACKING_URI, else sqlite under --results-dir)")
+    parser.add_argument("--results-dir", type=Path, default=Path("results"),
+                        help="datasets, caches and the embedded MLflow store (default: results)")
+    parser.add_argument("--dry-run", action="store_true",
+                        help="list the cells, the shared work, what is finished and the time left; run nothing")
+    parser.add_argument("--report", action="store_true", help="write the study's PDF report after the run")
+
+
+def run(args: argparse.Namespace) -> int:
+    from benchmark.study import load_study
+
+    if args.workers is not None and args.workers < 1:
+        raise InputError(f"--workers: got {args.workers}; allowed: an integer >= 1")
+    study = load_study(args.study)  # validates everything before any work or write
+    workers = args.workers or available_cores()
+    if args.dry_run:
+        from benchmark.runner import dry_run
+
+        print(dry_run(study, workers=workers, tracking_uri=args.tracking_uri,
+                      results_dir=args.results_dir).describe(workers))
+        return 0
+
+    from benchmark.runner import run_study
+    from benchmark.tracking import resolve_tracking_uri
+
+    summary = run_study(study, workers=workers, tracking_uri=args.tracking_uri, results_dir=args.results_dir)
+    if args.report:
+        from reports import build_report  # the reports part sits above the runner: imported only when asked
+
+        path = build_report(study.name, resolve_tracking_uri(args.tracking_uri, args.results_dir))
+        print(f"report: {path}")
+    return 0 if summary.ok else 1

@@ -1,0 +1,72 @@
+"""How long the rest of a study will take: a cost model, calibrated on the study's finished cells.
+
+Without finished cells the model uses rates measured on this project's 2-core machine (one thread per
+worker, policy 256x256, dynamics 2x512); with finished cells, each (task, method)'s measured seconds per
+training step and evaluation seconds replace them. Parallel work is assumed to split evenly over the
+workers. An estimate, not a promise: the machine's speed varies several-fold from run to run.
+"""
+
+from __future__ import annotations
+
+import statistics
+from collections.abc import Sequence
+from typing import Any
+
+from benchmark import names
+from benchmark.study import Cell, Protocol
+
+POLICY_STEPS_PER_SECOND = 200.0  # BC/NoiseBC/CCIL policy, 256x256 at batch 512
+DYNAMICS_STEPS_PER_SECOND = 100.0  # CCIL dynamics model, 2x512 at batch 512
+CCIL_LABEL_SECONDS_PER_DEMO = 0.05  # labels, Jacobian bounds, selection
+EVAL_SECONDS = 20.0  # 48 trials stepped together
+VIDEO_SECONDS_PER_TRIAL = 8.0  # offscreen rendering (OSMesa, ~17 frames/s)
+DATASET_SECONDS_PER_DEMO = 0.2  # scripted expert, including discarded failures
+DEFAULT_TRAIN_STEPS = 3000
+
+
+def estimate_seconds(todo: Sequence[Cell], datasets: Sequence[tuple[str, int]], dynamics: Sequence[Cell],
+                     protocol: Protocol, history: Sequence[Any], workers: int) -> float:
+    """Seconds of wall time for `todo` cells, `datasets` to collect and `dynamics` models to train."""
+    from tasks.registry import get_task
+
+    rates, evals = _calibration(history)
+    total = sum(get_task(task).default_num_demos * DATASET_SECONDS_PER_DEMO for task, _ in datasets)
+    total += sum(c.config.get("dynamics_steps", DEFAULT_TRAIN_STEPS) / DYNAMICS_STEPS_PER_SECOND for c in dynamics)
+    for cell in todo:
+        if cell.kind == names.CELL_KIND_DYNAMICS:
+            total += 5.0  # load the model, one batched Jacobian pass
+            continue
+        steps = cell.config.get("train_steps", DEFAULT_TRAIN_STEPS)
+        per_step = rates.get((cell.task, cell.method), 1.0 / POLICY_STEPS_PER_SECOND)
+        total += steps * per_step + evals.get(cell.task, EVAL_SECONDS)
+        total += protocol.video_trials * VIDEO_SECONDS_PER_TRIAL
+        if cell.method == "ccil" and (cell.task, cell.method) not in rates:
+            total += cell.num_demos * CCIL_LABEL_SECONDS_PER_DEMO
+    return total / max(1, workers)
+
+
+def _calibration(history: Sequence[Any]) -> tuple[dict[tuple[str, str], float], dict[str, float]]:
+    """Medians over finished MLflow runs: seconds per training step by (task, method), eval seconds by task."""
+    per_step: dict[tuple[str, str], list[float]] = {}
+    evals: dict[str, list[float]] = {}
+    for run in history:
+        params, metrics = run.data.params, run.data.metrics
+        if params.get(names.P_CELL_KIND) != names.CELL_KIND_AGENT:
+            continue
+        key = (params.get(names.P_TASK, ""), params.get(names.P_METHOD, ""))
+        steps = float(params.get("train_steps", DEFAULT_TRAIN_STEPS))
+        if names.M_TRAIN_SECONDS in metrics and steps > 0:
+            per_step.setdefault(key, []).append(metrics[names.M_TRAIN_SECONDS] / steps)
+        if names.M_EVAL_SECONDS in metrics:
+            evals.setdefault(key[0], []).append(metrics[names.M_EVAL_SECONDS])
+    return ({k: statistics.median(v) for k, v in per_step.items()},
+            {k: statistics.median(v) for k, v in evals.items()})
+
+
+def format_seconds(seconds: float) -> str:
+    seconds = max(0.0, seconds)
+    if seconds < 60:
+        return f"{seconds:.0f}s"
+    if seconds < 3600:
+        return f"{seconds // 60:.0f}m{seconds % 60:02.0f}s"
+    return f"{seconds // 3600:.0f}h{seconds % 3600 // 60:02.0f}m"

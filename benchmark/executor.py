@@ -1,0 +1,115 @@
+"""Where the runner's jobs execute: one small interface, and a local process pool behind it.
+
+The runner hands an executor a function and a list of jobs and consumes the results as they finish; a
+distributed engine (Ray, Dask, a batch queue) can take the pool's place by implementing `map_unordered`.
+Job functions return their own failures as values (see benchmark.cell), so an executor only has to
+report what the function could not: a crashed worker process.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing
+import os
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any, TypeVar
+
+Job = TypeVar("Job")
+Result = TypeVar("Result")
+
+
+def available_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+class Executor(ABC):
+    """Runs independent jobs; yields `(index of the job, result or the exception that lost it)`."""
+
+    workers: int
+
+    @abstractmethod
+    def map_unordered(self, fn: Callable[[Job], Result], jobs: Sequence[Job]
+                      ) -> Iterator[tuple[int, Result | BaseException]]: ...
+
+    def close(self) -> None:  # noqa: B027 (optional for executors without resources)
+        """Release workers (idempotent)."""
+
+    def __enter__(self) -> Executor:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+class LocalPool(Executor):
+    """`workers` spawned processes on this machine, each pinned to its share of the cores.
+
+    Each worker sets torch (and OpenMP/MKL) to `cores // workers` threads: the workers do not fight over
+    the cores, and a cell's numbers do not depend on how many workers run beside it (the tests check
+    1 vs 2 workers). Workers are spawned, not forked (torch and MuJoCo hold threads and GL state), and die
+    with the parent, so a killed runner leaves no orphans computing for nobody.
+    """
+
+    def __init__(self, workers: int | None = None, cores: int | None = None):
+        self.cores = cores or available_cores()
+        self.workers = max(1, workers or self.cores)
+        self.threads = max(1, self.cores // self.workers)
+        self._pool: cf.ProcessPoolExecutor | None = None
+
+    def _get_pool(self) -> cf.ProcessPoolExecutor:
+        if self._pool is None:
+            self._pool = cf.ProcessPoolExecutor(
+                max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+                initializer=_init_worker, initargs=(self.threads,))
+        return self._pool
+
+    def map_unordered(self, fn: Callable[[Job], Result], jobs: Sequence[Job]
+                      ) -> Iterator[tuple[int, Result | BaseException]]:
+        if not jobs:
+            return
+        pool = self._get_pool()
+        futures = {pool.submit(fn, job): i for i, job in enumerate(jobs)}
+        try:
+            for future in cf.as_completed(futures):
+                exc = future.exception()
+                if isinstance(exc, cf.process.BrokenProcessPool):
+                    self._pool = None  # a worker died (a crash, the OOM killer): start afresh next time
+                yield futures[future], (exc if exc is not None else future.result())
+        finally:
+            for future in futures:
+                future.cancel()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+
+def _init_worker(threads: int) -> None:
+    """Runs first in every worker: pin the thread pools before torch is imported, die with the parent."""
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[var] = str(threads)
+    os.environ.setdefault("MUJOCO_GL", "osmesa")  # no display in workers; rendering is offscreen
+    os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+    _die_with_parent()
+    import torch
+
+    torch.set_num_threads(threads)
+    torch.set_num_interop_threads(1)
+
+
+def _die_with_parent() -> None:
+    """Linux: ask the kernel to SIGKILL this worker when the runner dies (even by SIGKILL)."""
+    try:
+        import ctypes
+        import signal
+
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        pr_set_pdeathsig = 1
+        libc.prctl(pr_set_pdeathsig, signal.SIGKILL)
+    except (OSError, AttributeError):
+        pass

@@ -1,0 +1,388 @@
+"""Study files: parse a TOML study, validate it, and expand it into cells.
+
+A study is one TOML file (see `benchmark/studies/quick.toml` for a commented example):
+
+    name = "quick"                 # the MLflow experiment
+    data_seed = 0                  # which dataset (tasks.datasets) every cell cuts its demos from
+    eval_seed = 0                  # the protocol's trial noise: the same for every cell (paired comparisons)
+    [protocol]
+    video_trials = 2               # trials in each cell's rollout video (0: no video)
+    [hyperparameters.ccil]         # fixed hyperparameters of a method, for every experiment
+    train_steps = 3000
+    [grid.ccil]                    # swept hyperparameters: every value is a non-empty list
+    quantile = [0.2, 0.8]
+    [[experiment]]                 # one or more blocks; each expands to a product of cells
+    name = "data_ablation"
+    kind = "agent"                 # "agent" (train + evaluate) or "dynamics" (CCIL's dynamics model only)
+    tasks = ["GraspCube"]
+    methods = ["bc", "noise_bc", "ccil"]
+    num_demos = [20, 50, 100]
+    seeds = [0, 1]                 # training seeds
+    [experiment.hyperparameters.ccil]   # and [experiment.grid.ccil]: override the study-level tables
+
+A cell is one trained and evaluated agent (or one dynamics model). Its id is a hash of its full resolved
+configuration (every hyperparameter after the method's defaults are filled in) and the versions of its
+task and method, so a rerun recognises finished cells, and a changed default or version makes new cells.
+Experiments that ask for the same cell share it. Every non-BC agent cell is paired with the BC cell of
+the same task, num_demos, seed, data_seed and eval_seed (the same trial noise: a paired comparison).
+
+Everything is validated before any work starts; a bad file raises `InputError` naming the file, the
+field, the bad value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import itertools
+import json
+import re
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from benchmark import names
+from tasks.errors import InputError
+
+STUDIES_DIR = Path(__file__).resolve().parent / "studies"
+CELL_ID_SCHEMA = 1  # bump when the meaning of a cell's identity changes
+BC = "bc"
+CCIL = "ccil"
+
+_STUDY_KEYS = {
+    "name": "the study's name (the MLflow experiment), letters, digits, '_', '-'",
+    "description": "free text",
+    "data_seed": "int >= 0: the dataset every cell cuts its demos from",
+    "eval_seed": "int >= 0: the protocol's trial noise, shared by all cells",
+    "protocol": "table: video_trials",
+    "hyperparameters": "table of method -> table of fixed hyperparameters",
+    "grid": "table of method -> table of hyperparameter -> non-empty list",
+    "experiment": "array of tables [[experiment]]",
+}
+_EXPERIMENT_KEYS = {
+    "name": "the experiment's name (unique in the study)",
+    "kind": "'agent' or 'dynamics'",
+    "tasks": "non-empty list of task names",
+    "methods": "non-empty list of method names (agent experiments only)",
+    "num_demos": "non-empty list of ints >= 1",
+    "seeds": "non-empty list of training seeds (ints >= 0)",
+    "hyperparameters": "table of method -> table of fixed hyperparameters",
+    "grid": "table of method -> table of hyperparameter -> non-empty list",
+}
+_PROTOCOL_KEYS = {"video_trials": "int in 0..48: trials in each cell's rollout video"}
+_KINDS = (names.CELL_KIND_AGENT, names.CELL_KIND_DYNAMICS)
+_NAME_RE = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """Protocol settings that do not change results (the 16 x 3 trials are fixed by benchmark.protocol)."""
+
+    video_trials: int = 2
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One trained and evaluated agent, or one dynamics model (kind "dynamics")."""
+
+    kind: str
+    task: str
+    task_version: int
+    method: str
+    method_version: int
+    num_demos: int
+    seed: int
+    data_seed: int
+    eval_seed: int
+    config: Mapping[str, Any]  # the full resolved hyperparameters (JSON-able)
+    cell_id: str
+    dynamics_id: str  # the shared dynamics model this cell uses ("" if none)
+    experiments: tuple[str, ...] = ()
+    paired_bc_cell_id: str = ""
+
+    def resolved(self) -> dict[str, Any]:
+        """The cell's resolved configuration, as written to its `cell_config.json` artifact."""
+        out = dataclasses.asdict(self)
+        out["config"] = dict(self.config)
+        out["experiments"] = list(self.experiments)
+        return out
+
+    def label(self) -> str:
+        base = f"{self.task} {self.method} demos={self.num_demos} seed={self.seed}"
+        return base if self.kind == names.CELL_KIND_AGENT else f"{base} (dynamics)"
+
+
+@dataclass(frozen=True)
+class Study:
+    name: str
+    path: Path
+    description: str
+    data_seed: int
+    eval_seed: int
+    protocol: Protocol
+    cells: tuple[Cell, ...]
+    text: str  # the file's contents, logged with every invocation
+
+    def datasets(self, cells: Sequence[Cell] | None = None) -> list[tuple[str, int]]:
+        """The (task, data_seed) datasets the cells need, each once."""
+        return sorted({(c.task, c.data_seed) for c in (self.cells if cells is None else cells)})
+
+
+def shipped_studies() -> list[str]:
+    return sorted(p.stem for p in STUDIES_DIR.glob("*.toml"))
+
+
+def resolve_study_path(name_or_path: str | Path) -> Path:
+    """A shipped study by name (`quick`) or a TOML file by path."""
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists():
+        if not path.is_file():
+            raise InputError(f"study file {path}: not found")
+        return path.resolve()
+    shipped = STUDIES_DIR / f"{name_or_path}.toml"
+    if not shipped.is_file():
+        raise InputError(f"study {str(name_or_path)!r}: not a shipped study ({', '.join(shipped_studies())}) "
+                         f"nor a .toml file")
+    return shipped
+
+
+def load_study(name_or_path: str | Path) -> Study:
+    """Parse, validate and expand a study file (raises InputError before any work)."""
+    path = resolve_study_path(name_or_path)
+    text = path.read_text()
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: not valid TOML: {exc}") from None
+    return _Parser(path).study(raw, text)
+
+
+def stable_hash(value: Any, length: int = 16) -> str:
+    """A short hex digest of a JSON-able value (key order does not matter)."""
+    blob = json.dumps(value, sort_keys=True, default=str, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()[:length]
+
+
+def to_jsonable(value: Any) -> Any:
+    """Tuples -> lists, recursively, so a config hashes and round-trips the same from TOML or a dataclass."""
+    if isinstance(value, Mapping):
+        return {str(k): to_jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [to_jsonable(v) for v in value]
+    return value
+
+
+class _Parser:
+    """Validation with messages that name the file and the field."""
+
+    def __init__(self, path: Path):
+        self.path = path
+
+    def error(self, where: str, message: str) -> InputError:
+        return InputError(f"{self.path}: {where}: {message}")
+
+    # --- small typed readers ---------------------------------------------------------------------
+    def check_keys(self, table: Mapping[str, Any], allowed: Sequence[str], where: str) -> None:
+        for key in table:
+            if key not in allowed:
+                prefix = f"{where}." if where else ""
+                raise self.error(f"{prefix}{key}", f"unknown field; allowed: {', '.join(allowed)}")
+
+    def table(self, value: Any, where: str) -> dict[str, Any]:
+        if not isinstance(value, dict):
+            raise self.error(where, f"must be a table, got {value!r}")
+        return value
+
+    def integer(self, value: Any, where: str, low: int = 0, high: int | None = None) -> int:
+        if isinstance(value, bool) or not isinstance(value, int) or value < low or (high is not None and value > high):
+            allowed = f"an int in {low}..{high}" if high is not None else f"an int >= {low}"
+            raise self.error(where, f"got {value!r}; allowed: {allowed}")
+        return value
+
+    def nonempty_list(self, value: Any, where: str) -> list[Any]:
+        if not isinstance(value, list):
+            raise self.error(where, f"must be a list, got {value!r}")
+        if not value:
+            raise self.error(where, "empty list; give at least one value")
+        if len({json.dumps(v, sort_keys=True, default=str) for v in value}) != len(value):
+            raise self.error(where, f"repeated values in {value!r}")
+        return value
+
+    def choice_list(self, value: Any, where: str, allowed: Sequence[str]) -> list[str]:
+        values = self.nonempty_list(value, where)
+        for v in values:
+            if v not in allowed:
+                raise self.error(where, f"unknown value {v!r}; allowed: {', '.join(allowed)}")
+        return values
+
+    # --- the study -------------------------------------------------------------------------------
+    def study(self, raw: dict[str, Any], text: str) -> Study:
+        # Imported here: the registries import torch and mujoco, which `benchmark list --help` need not pay for.
+        from baselines.registry import METHODS, get_method
+        from tasks.registry import get_task, task_names
+
+        self.check_keys(raw, _STUDY_KEYS, "")
+        if "name" not in raw:
+            raise self.error("name", "missing; every study needs a name (its MLflow experiment)")
+        name = raw["name"]
+        if not isinstance(name, str) or not _NAME_RE.match(name):
+            raise self.error("name", f"got {name!r}; allowed: letters, digits, '_' and '-'")
+        description = raw.get("description", "")
+        if not isinstance(description, str):
+            raise self.error("description", f"must be a string, got {description!r}")
+        data_seed = self.integer(raw.get("data_seed", 0), "data_seed")
+        eval_seed = self.integer(raw.get("eval_seed", 0), "eval_seed")
+        protocol_raw = self.table(raw.get("protocol", {}), "protocol")
+        self.check_keys(protocol_raw, _PROTOCOL_KEYS, "protocol")
+        protocol = Protocol(**{k: self.integer(v, f"protocol.{k}", 0, 48) for k, v in protocol_raw.items()})
+
+        methods = {m: get_method(m) for m in METHODS}
+        tasks = {t: get_task(t) for t in task_names()}
+        study_fixed = self.method_tables(raw.get("hyperparameters", {}), "hyperparameters", methods, grid=False)
+        study_grid = self.method_tables(raw.get("grid", {}), "grid", methods, grid=True)
+
+        experiments = raw.get("experiment")
+        if not isinstance(experiments, list) or not experiments:
+            raise self.error("experiment", "missing; give at least one [[experiment]] block")
+        cells: dict[str, Cell] = {}
+        seen_names: set[str] = set()
+        for i, exp in enumerate(experiments):
+            where = f"experiment[{i}]"
+            exp = self.table(exp, where)
+            self.check_keys(exp, _EXPERIMENT_KEYS, where)
+            exp_name = exp.get("name")
+            if not isinstance(exp_name, str) or not _NAME_RE.match(exp_name):
+                raise self.error(f"{where}.name", f"got {exp_name!r}; allowed: letters, digits, '_' and '-'")
+            if exp_name in seen_names:
+                raise self.error(f"{where}.name", f"experiment {exp_name!r} appears twice")
+            seen_names.add(exp_name)
+            where = f"experiment {exp_name!r}"
+            for cell in self.experiment(exp, where, methods, tasks, study_fixed, study_grid, data_seed, eval_seed):
+                known = cells.get(cell.cell_id)
+                if known is None:
+                    cells[cell.cell_id] = dataclasses.replace(cell, experiments=(exp_name,))
+                elif exp_name not in known.experiments:
+                    cells[cell.cell_id] = dataclasses.replace(known, experiments=(*known.experiments, exp_name))
+        return Study(name=name, path=self.path, description=description, data_seed=data_seed,
+                     eval_seed=eval_seed, protocol=protocol, cells=tuple(pair_with_bc(list(cells.values()))),
+                     text=text)
+
+    def method_tables(self, value: Any, where: str, methods: Mapping[str, Any], grid: bool) -> dict[str, dict]:
+        """`hyperparameters` or `grid`: method -> {field: value | list of values}, fields checked by name."""
+        out: dict[str, dict] = {}
+        for method, table in self.table(value, where).items():
+            if method not in methods:
+                raise self.error(f"{where}.{method}", f"unknown method; allowed: {', '.join(methods)}")
+            table = self.table(table, f"{where}.{method}")
+            allowed = [f.name for f in dataclasses.fields(methods[method].config_cls)]
+            self.check_keys(table, allowed, f"{where}.{method}")
+            if grid:
+                table = {k: self.nonempty_list(v, f"{where}.{method}.{k}") for k, v in table.items()}
+            out[method] = table
+        return out
+
+    def experiment(self, exp: dict[str, Any], where: str, methods: Mapping[str, Any], tasks: Mapping[str, Any],
+                   study_fixed: dict, study_grid: dict, data_seed: int, eval_seed: int) -> list[Cell]:
+        kind = exp.get("kind", names.CELL_KIND_AGENT)
+        if kind not in _KINDS:
+            raise self.error(f"{where}.kind", f"got {kind!r}; allowed: {', '.join(_KINDS)}")
+        for key in ("tasks", "num_demos", "seeds"):
+            if key not in exp:
+                raise self.error(f"{where}.{key}", f"missing; {_EXPERIMENT_KEYS[key]}")
+        task_list = self.choice_list(exp["tasks"], f"{where}.tasks", list(tasks))
+        if kind == names.CELL_KIND_DYNAMICS:
+            if "methods" in exp:
+                raise self.error(f"{where}.methods", "a dynamics experiment trains CCIL's dynamics model only; "
+                                 "remove `methods` (its hyperparameters go under [experiment.*.ccil])")
+            method_list = [CCIL]
+        else:
+            if "methods" not in exp:
+                raise self.error(f"{where}.methods", f"missing; {_EXPERIMENT_KEYS['methods']}")
+            method_list = self.choice_list(exp["methods"], f"{where}.methods", list(methods))
+        demos_list = [self.integer(n, f"{where}.num_demos", 1) for n in self.nonempty_list(exp["num_demos"], f"{where}.num_demos")]
+        seed_list = [self.integer(s, f"{where}.seeds") for s in self.nonempty_list(exp["seeds"], f"{where}.seeds")]
+        for task in task_list:
+            available = tasks[task].default_num_demos
+            for n in demos_list:
+                if n > available:
+                    raise self.error(f"{where}.num_demos", f"{n} demos of {task}: its dataset holds "
+                                     f"{available}; allowed: 1..{available}")
+        fixed = self.method_tables(exp.get("hyperparameters", {}), f"{where}.hyperparameters", methods, grid=False)
+        grid = self.method_tables(exp.get("grid", {}), f"{where}.grid", methods, grid=True)
+
+        cells = []
+        for method in method_list:
+            spec = methods[method]
+            for config in self.configs(method, spec, (study_fixed, study_grid), (fixed, grid), where):
+                for task, n, seed in itertools.product(task_list, demos_list, seed_list):
+                    cells.append(make_cell(kind, tasks[task], spec, n, seed, data_seed, eval_seed, config))
+        return cells
+
+    def configs(self, method: str, spec: Any, study_level: tuple[dict, dict], exp_level: tuple[dict, dict],
+                where: str) -> list[Any]:
+        """Every resolved config of a method's grid; the experiment's tables override the study's by key."""
+        axes: dict[str, list[Any]] = {}
+        for fixed, grid in (study_level, exp_level):
+            for key, value in fixed.get(method, {}).items():
+                axes[key] = [value]
+            for key, values in grid.get(method, {}).items():
+                if key in fixed.get(method, {}):
+                    raise self.error(f"{where}: {method}.{key}", "given both as a fixed hyperparameter and a grid")
+                axes[key] = values
+        configs = []
+        for combo in itertools.product(*axes.values()):
+            values = dict(zip(axes, combo, strict=True))
+            try:
+                configs.append(spec.config_cls.from_dict(values))
+            except InputError as exc:
+                raise self.error(f"{where}: hyperparameters of {method} {values}", str(exc)) from None
+        return configs
+
+
+def make_cell(kind: str, task: Any, method: Any, num_demos: int, seed: int, data_seed: int, eval_seed: int,
+              config: Any) -> Cell:
+    """One cell, with its id derived from everything that determines its results."""
+    resolved = config.to_dict()
+    identity: dict[str, Any] = {
+        "schema": CELL_ID_SCHEMA, "task": task.name, "task_version": task.version, "method": method.name,
+        "method_version": method.version, "num_demos": num_demos, "seed": seed, "data_seed": data_seed,
+    }
+    dynamics_id = ""
+    if method.name == CCIL:
+        dynamics_id = stable_hash({**identity, "dynamics": to_jsonable(config.dynamics_key())})
+    if kind == names.CELL_KIND_DYNAMICS:
+        # Only what the dynamics model depends on: a quantile in the file must not make a new cell.
+        cell_id = stable_hash({**identity, "kind": kind, "dynamics": to_jsonable(config.dynamics_key())})
+    else:
+        cell_id = stable_hash({**identity, "kind": kind, "eval_seed": eval_seed, "config": resolved})
+    return Cell(kind=kind, task=task.name, task_version=task.version, method=method.name,
+                method_version=method.version, num_demos=num_demos, seed=seed, data_seed=data_seed,
+                eval_seed=eval_seed, config=resolved, cell_id=cell_id, dynamics_id=dynamics_id)
+
+
+def pair_with_bc(cells: list[Cell]) -> list[Cell]:
+    """Give each non-BC agent cell the id of its BC cell (same task, demos, seeds; same shared
+    hyperparameters such as training steps where BC has a grid). No BC cell in the study: no pair."""
+
+    def key(c: Cell) -> tuple:
+        return (c.task, c.num_demos, c.seed, c.data_seed, c.eval_seed)
+
+    bc_cells: dict[tuple, list[Cell]] = {}
+    for c in cells:
+        if c.kind == names.CELL_KIND_AGENT and c.method == BC:
+            bc_cells.setdefault(key(c), []).append(c)
+
+    def agreement(c: Cell, bc: Cell) -> int:
+        return sum(1 for k, v in c.config.items() if k in bc.config and bc.config[k] == v)
+
+    out = []
+    for c in cells:
+        candidates = bc_cells.get(key(c), [])
+        if c.kind == names.CELL_KIND_AGENT and c.method != BC and candidates:
+            best = max(candidates, key=lambda bc: agreement(c, bc))  # first of the best: expansion order
+            c = dataclasses.replace(c, paired_bc_cell_id=best.cell_id)
+        out.append(c)
+    return out
+

@@ -1,0 +1,182 @@
+"""The runner end to end on the micro study and a real SQLite MLflow store in a temp folder."""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from benchmark import names
+from benchmark.cli import main
+from benchmark.study import load_study
+from benchmark.tracking import StudyRecord
+from tests.runner.conftest import INVALID, MICRO, results_with_dataset, store_uri, write_study
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def run_cli(*args: str) -> int:
+    return main(["run", *map(str, args)])
+
+
+def cell_runs(results: Path, study: str = "micro") -> list:
+    return StudyRecord(store_uri(results), study, create=False).cell_runs()
+
+
+def finished_runs(results: Path) -> list:
+    return [r for r in cell_runs(results) if r.data.tags.get(names.T_STATUS) == names.STATUS_FINISHED]
+
+
+@pytest.fixture(scope="module")
+def study_file(tmp_path_factory) -> Path:
+    return write_study(tmp_path_factory.mktemp("study"), MICRO, "micro.toml")
+
+
+@pytest.fixture(scope="module")
+def two_workers(tmp_path_factory, small_dataset, study_file) -> Path:
+    """The micro study run once with 2 workers; returns its results dir."""
+    results = results_with_dataset(tmp_path_factory.mktemp("two_workers"), small_dataset)
+    assert run_cli(study_file, "--workers", "2", "--results-dir", results) == 0
+    return results
+
+
+@pytest.fixture(scope="module")
+def killed_then_resumed(tmp_path_factory, small_dataset, study_file) -> Path:
+    """The micro study on 1 worker, SIGKILLed after its first finished cell, then a cell run left
+    half-logged on purpose, then run again to completion; returns its results dir."""
+    results = results_with_dataset(tmp_path_factory.mktemp("killed"), small_dataset)
+    cmd = [sys.executable, "-m", "benchmark", "run", str(study_file), "--workers", "1", "--results-dir", str(results)]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                            start_new_session=True)
+    deadline = time.monotonic() + 240
+    for line in proc.stdout:
+        if line.startswith("done") or time.monotonic() > deadline:
+            break
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    killed_with = len(finished_runs(results))
+    assert killed_with >= 1
+    # A SIGKILL can also land in the middle of logging a cell: leave one cell run without its status tag.
+    study = load_study(study_file)
+    record = StudyRecord(store_uri(results), "micro")
+    record.start_invocation(study, 1, 1)
+    half = record.client.create_run(record.experiment_id, tags={names.RUN_KIND: names.RUN_KIND_CELL,
+                                                                names.T_CELL_ID: study.cells[-1].cell_id})
+    record.client.log_param(half.info.run_id, names.P_TASK, "GraspCube")
+    assert run_cli(study_file, "--workers", "1", "--results-dir", results) == 0
+    return results
+
+
+def test_one_finished_child_run_per_cell_with_the_full_record(two_workers, study_file):
+    study = load_study(study_file)
+    runs = finished_runs(two_workers)
+    assert sorted(r.data.tags[names.T_CELL_ID] for r in runs) == sorted(c.cell_id for c in study.cells)
+    record = StudyRecord(store_uri(two_workers), "micro", create=False)
+    by_cell = {c.cell_id: c for c in study.cells}
+    bc_id = next(c.cell_id for c in study.cells if c.method == "bc")
+    dataset_sha = hashlib.sha256(next((two_workers / "datasets").glob("*.hdf5")).read_bytes()).hexdigest()
+    for run in runs:
+        cell = by_cell[run.data.tags[names.T_CELL_ID]]
+        params, metrics, tags = run.data.params, run.data.metrics, run.data.tags
+        assert run.info.status == "FINISHED"
+        assert tags[names.RUN_KIND] == names.RUN_KIND_CELL and tags[names.PARENT_RUN_ID]
+        assert record.client.get_run(tags[names.PARENT_RUN_ID]).data.tags[names.RUN_KIND] == names.RUN_KIND_PARENT
+        for p in names.CELL_PARAMS:
+            assert p in params
+        assert params[names.P_TASK] == "GraspCube" and params[names.P_NUM_DEMOS] == "3"
+        assert params[names.P_METHOD] == cell.method and params[names.P_EVAL_SEED] == "3"
+        assert tags[names.T_DATASET_SHA256] == dataset_sha
+        assert json.loads(tags[names.T_PACKAGE_VERSIONS])["torch"].startswith("2.")
+        assert len(tags[names.T_GIT_COMMIT].split("+")[0]) == 40
+        artifacts = {a.path for a in record.client.list_artifacts(run.info.run_id)}
+        config = json.loads(Path(record.client.download_artifacts(run.info.run_id, names.A_CELL_CONFIG)).read_text())
+        assert config["cell_id"] == cell.cell_id and config["config"] == dict(cell.config)
+        if cell.kind == names.CELL_KIND_DYNAMICS:
+            assert params[names.P_LIPSCHITZ] == "5.0" and names.P_QUANTILE not in params
+            assert {names.M_LOCAL_L_MEAN, names.M_DYNAMICS_TRAIN_MSE} <= set(metrics)
+            diag = np.load(record.client.download_artifacts(run.info.run_id, names.A_DIAGNOSTICS))
+            assert len(diag["local_lipschitz"]) > 0
+            continue
+        assert params["train_steps"] == "30" and params["hidden_sizes"] == "[16]"
+        assert set(names.EVAL_METRICS) <= set(metrics) and metrics[names.M_N_TRIALS] == 48
+        assert metrics[names.M_CI_LOW] <= metrics[names.M_SUCCESS_RATE] <= metrics[names.M_CI_HIGH]
+        assert metrics[names.M_TRAIN_SECONDS] > 0 and metrics[names.M_EVAL_SECONDS] > 0
+        assert {names.A_TRIALS_CSV, names.A_POLICY, names.A_CELL_CONFIG} <= artifacts
+        assert names.A_VIDEO in artifacts or tags.get(names.T_VIDEO_ERROR)
+        with open(record.client.download_artifacts(run.info.run_id, names.A_TRIALS_CSV)) as f:
+            trials = list(csv.DictReader(f))
+        assert len(trials) == 48
+        assert sum(row["success"] == "True" for row in trials) == metrics[names.M_N_SUCCESS]
+        if cell.method == "bc":
+            assert tags[names.T_PAIRED_BC_CELL_ID] == ""
+        else:
+            assert tags[names.T_PAIRED_BC_CELL_ID] == bc_id
+        if cell.method == "ccil":
+            assert set(names.CCIL_METRICS) <= set(metrics)
+            assert names.A_DIAGNOSTICS in artifacts and params[names.P_QUANTILE] == "0.5"
+
+
+def test_second_invocation_adds_no_finished_runs(two_workers, study_file, capsys):
+    before = finished_runs(two_workers)
+    assert run_cli(study_file, "--workers", "2", "--results-dir", two_workers) == 0
+    after = finished_runs(two_workers)
+    assert sorted(r.info.run_id for r in after) == sorted(r.info.run_id for r in before)
+    assert run_cli(study_file, "--dry-run", "--results-dir", two_workers) == 0
+    out = capsys.readouterr().out
+    assert f"{len(before)} finished, 0 to run" in out
+
+
+def test_killed_run_resumes_without_duplicates(killed_then_resumed, study_file):
+    study = load_study(study_file)
+    runs = cell_runs(killed_then_resumed)
+    finished = [r.data.tags[names.T_CELL_ID] for r in runs if r.data.tags.get(names.T_STATUS) == names.STATUS_FINISHED]
+    assert sorted(finished) == sorted(c.cell_id for c in study.cells)  # complete, each exactly once
+    for run in runs:
+        if run.data.tags.get(names.T_STATUS) != names.STATUS_FINISHED:
+            # whatever the kill interrupted was closed by the next invocation, never left "running"
+            assert run.info.status == "KILLED" and run.data.tags[names.T_STATUS] == names.STATUS_KILLED
+    assert any(run.info.status == "KILLED" for run in runs)  # at least the half-logged one
+
+
+def test_one_and_two_workers_give_identical_results(two_workers, killed_then_resumed):
+    def outcomes(results: Path) -> dict[str, tuple]:
+        return {r.data.tags[names.T_CELL_ID]: (r.data.metrics.get(names.M_N_SUCCESS),
+                                               r.data.metrics.get(names.M_LOCAL_L_MEAN),
+                                               r.data.metrics.get(names.M_NUM_LABELS_SELECTED))
+                for r in finished_runs(results)}
+
+    assert outcomes(two_workers) == outcomes(killed_then_resumed)
+
+
+@pytest.mark.parametrize("case", sorted(INVALID))
+def test_invalid_study_exits_2_and_leaves_the_store_untouched(two_workers, tmp_path, case, capsys):
+    db = two_workers / "mlflow.db"
+    before = hashlib.sha256(db.read_bytes()).hexdigest()
+    path = write_study(tmp_path, INVALID[case][0], f"{case}.toml")
+    assert run_cli(path, "--results-dir", two_workers) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and str(path) in err and len(err.splitlines()) == 1
+    assert hashlib.sha256(db.read_bytes()).hexdigest() == before
+    # and a fresh results dir gets no store at all
+    assert run_cli(path, "--results-dir", tmp_path / "fresh") == 2
+    assert not (tmp_path / "fresh" / "mlflow.db").exists()
+
+
+def test_paper_dry_run_lists_cells_shared_work_and_time_without_writing(tmp_path, capsys):
+    assert run_cli("paper", "--dry-run", "--workers", "2", "--results-dir", tmp_path) == 0
+    out = capsys.readouterr().out
+    study = load_study("paper")
+    assert f"{len(study.cells)} cells, 0 finished, {len(study.cells)} to run" in out
+    assert "dataset GearInsertion data_seed=0: to collect" in out and "to train" in out
+    assert "estimated time left on 2 worker(s):" in out
+    assert sum(line.startswith("  ") and " todo " in line for line in out.splitlines()) == len(study.cells)
+    assert list(tmp_path.iterdir()) == []
