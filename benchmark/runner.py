@@ -243,7 +243,7 @@ def _cell_line(cell: Cell, result: CellResult) -> str:
     if cell.kind == names.CELL_KIND_DYNAMICS:
         return (f"done   {cell.label()}: local L mean {m.get(names.M_LOCAL_L_MEAN, float('nan')):.3g}, "
                 f"train mse {m.get(names.M_DYNAMICS_TRAIN_MSE, float('nan')):.3g} ({result.seconds:.0f}s)")
-    return (f"done   {cell.label()} {_hyper_summary(cell)}: success "
+    return (f"done   {' '.join(filter(None, (cell.label(), _hyper_summary(cell))))}: success "
             f"{int(m[names.M_N_SUCCESS])}/{int(m[names.M_N_TRIALS])} = {m[names.M_SUCCESS_RATE]:.2f} "
             f"[{m[names.M_CI_LOW]:.2f}, {m[names.M_CI_HIGH]:.2f}] (train {m[names.M_TRAIN_SECONDS]:.0f}s, "
             f"eval {m[names.M_EVAL_SECONDS]:.0f}s)")

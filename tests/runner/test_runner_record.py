@@ -18,7 +18,7 @@ import pytest
 from benchmark import names
 from benchmark.cli import main
 from benchmark.study import load_study
-from benchmark.tracking import StudyRecord
+from benchmark.tracking import StudyRecord, git_commit
 from tests.runner.conftest import INVALID, MICRO, results_with_dataset, store_uri, write_study
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -96,7 +96,7 @@ def test_one_finished_child_run_per_cell_with_the_full_record(two_workers, study
         assert params[names.P_METHOD] == cell.method and params[names.P_EVAL_SEED] == "3"
         assert tags[names.T_DATASET_SHA256] == dataset_sha
         assert json.loads(tags[names.T_PACKAGE_VERSIONS])["torch"].startswith("2.")
-        assert len(tags[names.T_GIT_COMMIT].split("+")[0]) == 40
+        assert tags[names.T_GIT_COMMIT] == git_commit()
         artifacts = {a.path for a in record.client.list_artifacts(run.info.run_id)}
         config = json.loads(Path(record.client.download_artifacts(run.info.run_id, names.A_CELL_CONFIG)).read_text())
         assert config["cell_id"] == cell.cell_id and config["config"] == dict(cell.config)

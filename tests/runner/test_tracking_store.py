@@ -1,0 +1,55 @@
+"""Where the record goes, and one writer per embedded store."""
+
+from __future__ import annotations
+
+from argparse import Namespace
+from pathlib import Path
+
+import pytest
+
+from benchmark.cli import ui
+from benchmark.tracking import PROJECT_ROOT, StoreLock, git_commit, default_tracking_uri, param_value, resolve_tracking_uri, sqlite_path
+from tasks.errors import InputError
+
+
+def test_tracking_uri_precedence(tmp_path, monkeypatch):
+    assert default_tracking_uri(tmp_path) == f"sqlite:///{tmp_path.resolve()}/mlflow.db"
+    assert sqlite_path(default_tracking_uri(tmp_path)) == tmp_path.resolve() / "mlflow.db"
+    assert sqlite_path("http://127.0.0.1:5000") is None
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", "http://example:5000")
+    assert resolve_tracking_uri(None, tmp_path) == "http://example:5000"
+    assert resolve_tracking_uri("sqlite:///x.db", tmp_path) == "sqlite:///x.db"
+    monkeypatch.delenv("MLFLOW_TRACKING_URI")
+    assert resolve_tracking_uri(None, tmp_path) == default_tracking_uri(tmp_path)
+
+
+def test_params_are_strings_lists_as_json():
+    assert param_value([256, 256]) == "[256, 256]"
+    assert param_value(float("inf")) == "inf" and param_value("inf") == "inf"
+    assert param_value(0.8) == "0.8" and param_value(100) == "100"
+
+
+def test_one_writer_per_embedded_store(tmp_path):
+    uri = default_tracking_uri(tmp_path)
+    with StoreLock(uri):
+        with pytest.raises(InputError, match="in use"):
+            with StoreLock(uri):
+                pass
+    with StoreLock(uri):  # released on exit
+        pass
+
+
+def test_ui_listens_on_loopback_with_the_embedded_store(tmp_path):
+    args = Namespace(host="127.0.0.1", port=5000, tracking_uri=None, results_dir=tmp_path)
+    with pytest.raises(InputError, match="no store"):
+        ui.command(args)
+    Path(tmp_path / "mlflow.db").touch()
+    cmd = ui.command(args)
+    assert cmd[cmd.index("--host") + 1] == "127.0.0.1"
+    assert cmd[cmd.index("--backend-store-uri") + 1] == default_tracking_uri(tmp_path)
+    assert cmd[cmd.index("--default-artifact-root") + 1] == (tmp_path.resolve() / "mlartifacts").as_uri()
+
+
+@pytest.mark.skipif(not (PROJECT_ROOT / ".git").exists(), reason="not a git checkout")
+def test_git_commit_is_head():
+    assert len(git_commit().split("+")[0]) == 40
