@@ -94,6 +94,7 @@ def train_dynamics(job: DynamicsJob) -> JobResult:
     """Train and cache the dynamics model many CCIL cells share (written atomically: no half files)."""
     from baselines.ccil import train_dynamics as fit_dynamics
     from baselines.registry import get_method
+
     from tasks.datasets import load_demos
 
     start = time.perf_counter()
@@ -139,10 +140,10 @@ def run_cell(job: CellJob) -> CellResult:
 def _agent_cell(job: CellJob) -> CellResult:
     from baselines.ccil import DynamicsModel
     from baselines.registry import get_method
-    from tasks.datasets import load_demos
 
     from benchmark.protocol import evaluate
     from benchmark.statistics import wilson_interval
+    from tasks.datasets import load_demos
 
     cell, out = job.cell, job.artifact_dir
     _write_config(cell, out)
@@ -176,6 +177,7 @@ def _agent_cell(job: CellJob) -> CellResult:
 def _dynamics_cell(job: CellJob) -> CellResult:
     """The local-coefficient figure's data: local Lipschitz coefficients of one dynamics model."""
     from baselines.ccil import DynamicsModel, dynamics_diagnostics
+
     from tasks.datasets import load_demos
 
     cell, out = job.cell, job.artifact_dir

@@ -103,6 +103,8 @@ class Summary:
     failed: dict[str, str] = field(default_factory=dict)  # cell label -> error
     seconds: float = 0.0
     parent_run_id: str = ""
+    cell_seconds: list[float] = field(default_factory=list)  # compute, in the worker
+    log_seconds: list[float] = field(default_factory=list)  # logging, in the parent
 
     @property
     def ok(self) -> bool:
@@ -138,6 +140,7 @@ def run_study(study: Study, *, workers: int | None = None, tracking_uri: str | N
         record = StudyRecord(uri, study.name)
         stale = record.close_stale_runs()
         plan = plan_study(study, results_dir, record.finished_cells(), executor.workers)
+        record.update_experiments(list(study.cells), plan.finished)
         summary = Summary(study.name, finished_before=len(plan.finished))
         print(plan.describe(executor.workers).splitlines()[0] + f" on {executor.workers} worker(s)"
               + (f"; closed {stale} stale run(s) of an interrupted invocation" if stale else ""), file=out)
@@ -146,7 +149,10 @@ def run_study(study: Study, *, workers: int | None = None, tracking_uri: str | N
                    disable=not plan.todo)
 
         def finish(cell: Cell, result: CellResult) -> None:
+            log_start = time.perf_counter()
             record.log_cell(cell, result)
+            summary.log_seconds.append(time.perf_counter() - log_start)
+            summary.cell_seconds.append(result.seconds)
             if result.artifact_dir is not None:
                 shutil.rmtree(result.artifact_dir, ignore_errors=True)
             if result.status == names.STATUS_FINISHED:
@@ -155,6 +161,7 @@ def run_study(study: Study, *, workers: int | None = None, tracking_uri: str | N
                 summary.failed[cell.label()] = result.error
             bar.update(1)
             bar.write(_cell_line(cell, result), file=out)
+            out.flush()  # one line per finished cell, visible at once in a log file too
 
         try:
             _execute(plan, study, results_dir, executor, finish, out)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import fcntl
 import functools
 import json
+import logging
 import os
 import platform
 import subprocess
@@ -146,6 +147,9 @@ class StudyRecord:
     def __init__(self, uri: str, study_name: str, create: bool = True):
         from mlflow.tracking import MlflowClient
 
+        # "Creating initial MLflow database tables..." is MLflow's business, not a line of the study's log.
+        logging.getLogger("mlflow.store.db.utils").setLevel(logging.WARNING)
+
         self.uri = uri
         self.study_name = study_name
         self.client = MlflowClient(tracking_uri=uri)
@@ -196,6 +200,15 @@ class StudyRecord:
             if run.data.tags.get(names.RUN_KIND) == names.RUN_KIND_CELL:
                 self.client.set_tag(run.info.run_id, names.T_STATUS, names.STATUS_KILLED)
         return len(stale)
+
+    def update_experiments(self, cells: list[Cell], finished: Mapping[str, Any]) -> None:
+        """Keep the experiments tag of finished cells in step with the study file (an experiment added
+        later may reuse a finished cell)."""
+        for cell in cells:
+            run = finished.get(cell.cell_id)
+            value = ",".join(cell.experiments)
+            if run is not None and run.data.tags.get(names.T_EXPERIMENTS) != value:
+                self.client.set_tag(run.info.run_id, names.T_EXPERIMENTS, value)
 
     def start_invocation(self, study: Study, workers: int, num_todo: int) -> str:
         tags = {names.RUN_KIND: names.RUN_KIND_PARENT, names.T_STUDY: study.name,

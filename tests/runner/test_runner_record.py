@@ -56,7 +56,7 @@ def killed_then_resumed(tmp_path_factory, small_dataset, study_file) -> Path:
     results = results_with_dataset(tmp_path_factory.mktemp("killed"), small_dataset)
     cmd = [sys.executable, "-m", "benchmark", "run", str(study_file), "--workers", "1", "--results-dir", str(results)]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-                            start_new_session=True)
+                            start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
     deadline = time.monotonic() + 240
     for line in proc.stdout:
         if line.startswith("done") or time.monotonic() > deadline:
@@ -64,9 +64,9 @@ def killed_then_resumed(tmp_path_factory, small_dataset, study_file) -> Path:
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     killed_with = len(finished_runs(results))
-    assert killed_with >= 1
-    # A SIGKILL can also land in the middle of logging a cell: leave one cell run without its status tag.
     study = load_study(study_file)
+    assert 1 <= killed_with < len(study.cells)  # killed mid-study, not after it
+    # A SIGKILL can also land in the middle of logging a cell: leave one cell run without its status tag.
     record = StudyRecord(store_uri(results), "micro")
     record.start_invocation(study, 1, 1)
     half = record.client.create_run(record.experiment_id, tags={names.RUN_KIND: names.RUN_KIND_CELL,

@@ -8,7 +8,15 @@ from pathlib import Path
 import pytest
 
 from benchmark.cli import ui
-from benchmark.tracking import PROJECT_ROOT, StoreLock, git_commit, default_tracking_uri, param_value, resolve_tracking_uri, sqlite_path
+from benchmark.tracking import (
+    PROJECT_ROOT,
+    StoreLock,
+    default_tracking_uri,
+    git_commit,
+    param_value,
+    resolve_tracking_uri,
+    sqlite_path,
+)
 from tasks.errors import InputError
 
 

@@ -1,0 +1,28 @@
+"""The shipped `smoke` study end to end, exactly as a user runs it (the CI-sized end-to-end check)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from benchmark import names
+from benchmark.study import load_study
+from benchmark.tracking import StudyRecord, default_tracking_uri
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.slow
+def test_smoke_study_runs_end_to_end(tmp_path):
+    cmd = [sys.executable, "-m", "benchmark", "run", "smoke", "--workers", "2", "--results-dir", str(tmp_path)]
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout + done.stderr
+    study = load_study("smoke")
+    runs = StudyRecord(default_tracking_uri(tmp_path), "smoke", create=False).finished_cells()
+    assert sorted(runs) == sorted(c.cell_id for c in study.cells)
+    assert {r.data.params[names.P_METHOD] for r in runs.values()} == {"bc", "noise_bc", "ccil"}
+    assert all(r.data.metrics[names.M_N_TRIALS] == 48 for r in runs.values())
+    assert done.stdout.count("\ndone ") + done.stdout.startswith("done ") == len(study.cells)
