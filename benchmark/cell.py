@@ -94,7 +94,6 @@ def train_dynamics(job: DynamicsJob) -> JobResult:
     """Train and cache the dynamics model many CCIL cells share (written atomically: no half files)."""
     from baselines.ccil import train_dynamics as fit_dynamics
     from baselines.registry import get_method
-
     from tasks.datasets import load_demos
 
     start = time.perf_counter()
@@ -140,7 +139,6 @@ def run_cell(job: CellJob) -> CellResult:
 def _agent_cell(job: CellJob) -> CellResult:
     from baselines.ccil import DynamicsModel
     from baselines.registry import get_method
-
     from benchmark.protocol import evaluate
     from benchmark.statistics import wilson_interval
     from tasks.datasets import load_demos
@@ -177,7 +175,6 @@ def _agent_cell(job: CellJob) -> CellResult:
 def _dynamics_cell(job: CellJob) -> CellResult:
     """The local-coefficient figure's data: local Lipschitz coefficients of one dynamics model."""
     from baselines.ccil import DynamicsModel, dynamics_diagnostics
-
     from tasks.datasets import load_demos
 
     cell, out = job.cell, job.artifact_dir

@@ -221,7 +221,6 @@ class _Parser:
     def study(self, raw: dict[str, Any], text: str) -> Study:
         # Imported here: the registries import torch and mujoco, which `benchmark list --help` need not pay for.
         from baselines.registry import METHODS, get_method
-
         from tasks.registry import get_task, task_names
 
         self.check_keys(raw, _STUDY_KEYS, "")

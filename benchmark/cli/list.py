@@ -13,7 +13,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from baselines.registry import METHODS, get_method
-
     from benchmark.study import load_study, shipped_studies
     from tasks.registry import get_task, task_names
 

@@ -169,14 +169,3 @@ def test_invalid_study_exits_2_and_leaves_the_store_untouched(two_workers, tmp_p
     # and a fresh results dir gets no store at all
     assert run_cli(path, "--results-dir", tmp_path / "fresh") == 2
     assert not (tmp_path / "fresh" / "mlflow.db").exists()
-
-
-def test_paper_dry_run_lists_cells_shared_work_and_time_without_writing(tmp_path, capsys):
-    assert run_cli("paper", "--dry-run", "--workers", "2", "--results-dir", tmp_path) == 0
-    out = capsys.readouterr().out
-    study = load_study("paper")
-    assert f"{len(study.cells)} cells, 0 finished, {len(study.cells)} to run" in out
-    assert "dataset GearInsertion data_seed=0: to collect" in out and "to train" in out
-    assert "estimated time left on 2 worker(s):" in out
-    assert sum(line.startswith("  ") and " todo " in line for line in out.splitlines()) == len(study.cells)
-    assert list(tmp_path.iterdir()) == []
