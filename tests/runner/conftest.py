@@ -13,7 +13,8 @@ from benchmark.tracking import default_tracking_uri
 TASK = "GraspCube"
 DATASET_DEMOS = 6  # a small real dataset; the micro study cuts at most this many demos from it
 
-# A study that runs in seconds per invocation: every method, one dynamics-only cell, tiny networks.
+# A study that runs in seconds per invocation: BC, CCIL (its shared dynamics model) and a dynamics-only
+# cell, tiny networks. (NoiseBC takes BC's code path in the runner; the smoke study runs all three.)
 MICRO = """
 name = "micro"
 description = "runner tests"
@@ -24,9 +25,6 @@ eval_seed = 3
 video_trials = 1
 
 [hyperparameters.bc]
-train_steps = 30
-hidden_sizes = [16]
-[hyperparameters.noise_bc]
 train_steps = 30
 hidden_sizes = [16]
 [hyperparameters.ccil]
@@ -40,7 +38,7 @@ quantile = 0.5
 [[experiment]]
 name = "agents"
 tasks = ["GraspCube"]
-methods = ["bc", "noise_bc", "ccil"]
+methods = ["bc", "ccil"]
 num_demos = [3]
 seeds = [0]
 
@@ -60,7 +58,7 @@ INVALID = {
     "typo_hyperparameter": (MICRO.replace("lipschitz = 5.0", "lipshitz = 5.0"), ["lipshitz", "lipschitz"]),
     "unknown_task": (MICRO.replace('tasks = ["GraspCube"]', 'tasks = ["GraspCubes"]', 1),
                      ["tasks", "GraspCubes", "GraspCube"]),
-    "unknown_method": (MICRO.replace('"noise_bc"', '"noisebc"'), ["methods", "noisebc", "noise_bc"]),
+    "unknown_method": (MICRO.replace('"ccil"]', '"cil"]'), ["methods", "cil", "noise_bc"]),
     "empty_grid": (MICRO + '\n[grid.ccil]\nquantile = []\n', ["grid.ccil.quantile", "empty"]),
     "out_of_range": (MICRO.replace("quantile = 0.5", "quantile = 1.5"), ["quantile", "1.5"]),
     "too_many_demos": (MICRO.replace("num_demos = [3]", "num_demos = [501]", 1), ["num_demos", "501", "1..500"]),

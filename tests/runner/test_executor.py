@@ -19,19 +19,13 @@ def _crash_on_two(x: int) -> int:
     return x
 
 
-def test_pool_returns_every_result_and_pins_threads_to_its_share():
+def test_pool_results_thread_pinning_and_a_crashed_worker():
+    assert LocalPool(workers=1, cores=2).threads == 2 and LocalPool(workers=3, cores=2).threads == 1
     with LocalPool(workers=2, cores=2) as pool:
         results = dict(pool.map_unordered(_threads_and_square, [1, 2, 3, 4]))
-    assert {i: r[1] for i, r in results.items()} == {0: 1, 1: 4, 2: 9, 3: 16}
-    assert all(r[0] == 1 and r[2] == "1" for r in results.values())  # 2 cores / 2 workers
-    with LocalPool(workers=1, cores=2) as pool:
-        ((_, (threads, _, _)),) = list(pool.map_unordered(_threads_and_square, [5]))
-    assert threads == 2
-
-
-def test_a_crashed_worker_loses_its_jobs_not_the_pool():
-    with LocalPool(workers=1, cores=1) as pool:
-        results = dict(pool.map_unordered(_crash_on_two, [1, 2]))
-        assert isinstance(results[1], BaseException)
-        again = dict(pool.map_unordered(_crash_on_two, [7]))
-    assert again == {0: 7}
+        assert {i: r[1] for i, r in results.items()} == {0: 1, 1: 4, 2: 9, 3: 16}
+        assert all(r[0] == 1 and r[2] == "1" for r in results.values())  # 2 cores / 2 workers: 1 thread each
+        # A worker dying loses its job (reported as an exception), not the pool.
+        crashed = dict(pool.map_unordered(_crash_on_two, [1, 2]))
+        assert isinstance(crashed[1], BaseException)
+        assert dict(pool.map_unordered(_crash_on_two, [7])) == {0: 7}

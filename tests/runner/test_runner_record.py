@@ -52,8 +52,10 @@ def two_workers(tmp_path_factory, small_dataset, study_file) -> Path:
 @pytest.fixture(scope="module")
 def killed_then_resumed(tmp_path_factory, small_dataset, study_file) -> Path:
     """The micro study on 1 worker, SIGKILLed after its first finished cell, then a cell run left
-    half-logged on purpose, then run again to completion; returns its results dir."""
+    half-logged on purpose, then run again to completion; returns its results dir. No videos here: they
+    change no cell id or number, only time."""
     results = results_with_dataset(tmp_path_factory.mktemp("killed"), small_dataset)
+    study_file = write_study(study_file.parent, MICRO.replace("video_trials = 1", "video_trials = 0"), "novideo.toml")
     cmd = [sys.executable, "-m", "benchmark", "run", str(study_file), "--workers", "1", "--results-dir", str(results)]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
                             start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
@@ -102,6 +104,7 @@ def test_one_finished_child_run_per_cell_with_the_full_record(two_workers, study
         assert config["cell_id"] == cell.cell_id and config["config"] == dict(cell.config)
         if cell.kind == names.CELL_KIND_DYNAMICS:
             assert params[names.P_LIPSCHITZ] == "5.0" and names.P_QUANTILE not in params
+            assert tags[names.T_PAIRED_BC_CELL_ID] == ""
             assert {names.M_LOCAL_L_MEAN, names.M_DYNAMICS_TRAIN_MSE} <= set(metrics)
             diag = np.load(record.client.download_artifacts(run.info.run_id, names.A_DIAGNOSTICS))
             assert len(diag["local_lipschitz"]) > 0
@@ -169,3 +172,14 @@ def test_invalid_study_exits_2_and_leaves_the_store_untouched(two_workers, tmp_p
     # and a fresh results dir gets no store at all
     assert run_cli(path, "--results-dir", tmp_path / "fresh") == 2
     assert not (tmp_path / "fresh" / "mlflow.db").exists()
+
+
+def test_paper_dry_run_lists_cells_shared_work_and_time_without_writing(tmp_path, capsys):
+    assert run_cli("paper", "--dry-run", "--workers", "2", "--results-dir", tmp_path) == 0
+    out = capsys.readouterr().out
+    study = load_study("paper")
+    assert f"{len(study.cells)} cells, 0 finished, {len(study.cells)} to run" in out
+    assert "dataset GearInsertion data_seed=0: to collect" in out and "to train" in out
+    assert "estimated time left on 2 worker(s):" in out
+    assert sum(line.startswith("  ") and " todo " in line for line in out.splitlines()) == len(study.cells)
+    assert list(tmp_path.iterdir()) == []

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from benchmark import names
-from benchmark.study import load_study
+from benchmark.study import load_study, shipped_studies
 from tasks.errors import InputError
 from tests.runner.conftest import INVALID, MICRO, write_study
 
@@ -81,6 +81,21 @@ def test_dynamics_cells_ignore_what_the_model_does_not_depend_on(tmp_path):
     assert len(dyn_a) == 1 and dyn_a[0].cell_id == dyn_b[0].cell_id
     ccil = next(c for c in a.cells if c.method == "ccil" and c.kind == names.CELL_KIND_AGENT)
     assert dyn_a[0].dynamics_id == ccil.dynamics_id  # the dynamics cell reuses the CCIL cell's model
+
+
+def test_shipped_studies_load_and_quick_is_a_data_ablation():
+    assert {"smoke", "quick", "paper"} <= set(shipped_studies())
+    quick = load_study("quick")
+    agents = [c for c in quick.cells if c.kind == names.CELL_KIND_AGENT]
+    assert {c.method for c in agents} == {"bc", "noise_bc", "ccil"}
+    assert len({c.task for c in agents}) == 1
+    assert len({c.num_demos for c in agents}) == 3 and len({c.seed for c in agents}) >= 2
+    assert all(c.paired_bc_cell_id for c in agents if c.method != "bc")
+    paper = load_study("paper")
+    sizes = {t: sorted({c.num_demos for c in paper.cells if c.task == t and "data_ablation" in ",".join(c.experiments)})
+             for t in ("GraspCube", "GearInsertion", "GraspCoin")}
+    assert sizes == {"GraspCube": [100, 200, 300, 400, 500], "GearInsertion": [20, 40, 60, 80, 100],
+                     "GraspCoin": [40, 80, 120, 160, 200]}
 
 
 @pytest.mark.parametrize("case", sorted(INVALID))
