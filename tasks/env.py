@@ -23,6 +23,11 @@ import numpy as np
 from tasks import chopsticks, quat
 from tasks.task import Task
 
+# MuJoCo's full physics state plus the poses of mocap bodies: fixtures a task places per trial (GearInsertion's
+# board and feeder) live in data.mocap_pos, not in qpos. Restore with mujoco.mj_setState(m, d, state, STATE_SPEC).
+STATE_SPEC = (mujoco.mjtState.mjSTATE_FULLPHYSICS | mujoco.mjtState.mjSTATE_MOCAP_POS
+              | mujoco.mjtState.mjSTATE_MOCAP_QUAT)
+
 
 class ChopstickEnv(gymnasium.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": chopsticks.CONTROL_HZ}
@@ -112,10 +117,9 @@ class ChopstickEnv(gymnasium.Env):
 
     # ---- internals -----------------------------------------------------------------------------------
     def state(self) -> np.ndarray:
-        """The full physics state (MuJoCo's mjSTATE_FULLPHYSICS), e.g. for the dataset's `states`."""
-        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-        out = np.empty(mujoco.mj_stateSize(self.model, spec))
-        mujoco.mj_getState(self.model, self.data, out, spec)
+        """The full physics state (`STATE_SPEC`), e.g. for the dataset's `states`."""
+        out = np.empty(mujoco.mj_stateSize(self.model, STATE_SPEC))
+        mujoco.mj_getState(self.model, self.data, out, STATE_SPEC)
         return out
 
     def _servo_setpoints(self, a: np.ndarray) -> np.ndarray:

@@ -9,7 +9,7 @@ from benchmark.protocol import evaluate
 from tasks import chopsticks
 from tasks import gear_insertion as gi
 from tasks.datasets import attempt_seed
-from tasks.env import ChopstickEnv
+from tasks.env import STATE_SPEC, ChopstickEnv
 from tasks.registry import get_task, make_env
 
 NAME = "GearInsertion"
@@ -163,3 +163,16 @@ def test_expert_succeeds_in_at_least_80_percent_of_the_protocol():
     task = get_task(NAME)
     result = evaluate(task.make_expert(), NAME, eval_seed=0)
     assert result.n_trials == 48 and result.n_success >= 39  # >= 80%
+
+
+def test_state_restores_the_placed_fixtures():
+    """The board and the feeder are mocap bodies: the recorded state must carry their placement."""
+    env = ChopstickEnv(get_task(NAME))
+    env.reset(seed=0, options={"initial_condition": 5})
+    state, mouth = env.state(), gi.hole_mouth(env.model, env.data).copy()
+    env.reset(seed=1, options={"initial_condition": 0})
+    assert not np.allclose(gi.hole_mouth(env.model, env.data), mouth)
+    mujoco.mj_setState(env.model, env.data, state, STATE_SPEC)
+    mujoco.mj_forward(env.model, env.data)
+    assert np.array_equal(gi.hole_mouth(env.model, env.data), mouth)
+    assert np.array_equal(env.state(), state)
