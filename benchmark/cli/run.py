@@ -45,6 +45,7 @@ def run(args: argparse.Namespace) -> int:
     if args.report:
         from reports import build_report  # the reports part sits above the runner: imported only when asked
 
-        path = build_report(study.name, resolve_tracking_uri(args.tracking_uri, args.results_dir))
+        path = build_report(study.name, resolve_tracking_uri(args.tracking_uri, args.results_dir),
+                            args.results_dir / "reports" / f"{study.name}.pdf")
         print(f"report: {path}")
     return 0 if summary.ok else 1
