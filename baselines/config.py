@@ -122,7 +122,7 @@ def _coerce(method: str, name: str, kind: Any, value: Any) -> Any:
             return value
         raise bad("a string")
     if typing.get_origin(kind) is tuple:  # tuple[int, ...]
-        items = value.split(",") if isinstance(value, str) else value
+        items = value.strip().strip("[]()").split(",") if isinstance(value, str) else value
         if not isinstance(items, list | tuple):
             raise bad("a list of positive integers, e.g. [256, 256] or '256,256'")
         try:

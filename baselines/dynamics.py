@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from baselines.files import read_model_file, write_model_file
-from baselines.networks import MLP, jacobian_spectral_norm
+from baselines.networks import MLP, forward_and_jacobian_norm, jacobian_spectral_norm
 from baselines.normalization import Normalizer
 from baselines.training import STREAM_DYNAMICS_BATCHES, STREAM_DYNAMICS_INIT, generator, train
 from tasks.layout import Layout
@@ -59,6 +59,13 @@ class DynamicsModel:
     def local_lipschitz(self, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """||J_f(s, a)||_2 per row, in the standardised coordinates."""
         return jacobian_spectral_norm(self.net, self.inputs(states, actions), self.delta_norm.mask)
+
+    @torch.no_grad()
+    def predict_delta_and_local_lipschitz(self, states: torch.Tensor,
+                                          actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Both at once (one forward pass gives the delta and the ReLU pattern of the Jacobian)."""
+        out, local = forward_and_jacobian_norm(self.net, self.inputs(states, actions), self.delta_norm.mask)
+        return self.delta_norm.denormalize(out), local
 
     @torch.no_grad()
     def mse(self, states: torch.Tensor, actions: torch.Tensor, next_states: torch.Tensor) -> float:

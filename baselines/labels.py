@@ -45,9 +45,9 @@ class Labels:
 def backtrack(model: DynamicsModel, demos: Demos) -> Labels:
     s = torch.as_tensor(demos.obs, dtype=torch.float32)
     a = torch.as_tensor(demos.actions, dtype=torch.float32)
-    s_gen = unit_quaternions(s - model.predict_delta(s, a), model.obs_layout)
+    delta, local = model.predict_delta_and_local_lipschitz(s, a)
+    s_gen = unit_quaternions(s - delta, model.obs_layout)
     distance = torch.linalg.vector_norm(model.state_norm.normalize(s_gen) - model.state_norm.normalize(s), dim=-1)
-    local = model.local_lipschitz(s, a)
     return Labels(s_gen.numpy(), a.numpy().copy(), s.numpy().copy(), local.numpy(), distance.numpy(),
                   (local * distance).numpy(), np.asarray(demos.demo_index), np.asarray(demos.time_index))
 

@@ -90,39 +90,47 @@ class MLP(nn.Module):
 
 
 @torch.no_grad()
-def jacobian_spectral_norm(mlp: MLP, x: torch.Tensor, out_mask: torch.Tensor | None = None,
-                           chunk: int = 2048) -> torch.Tensor:
-    """||J(x)||_2 per row of x [B, d_in]; J the Jacobian of `out_mask * mlp(x)` (frozen MLP).
+def forward_and_jacobian_norm(mlp: MLP, x: torch.Tensor, out_mask: torch.Tensor | None = None,
+                              chunk: int = 2048) -> tuple[torch.Tensor, torch.Tensor]:
+    """(y, ||J(x)||_2) per row of x [B, d_in], y = out_mask * mlp(x) and J its Jacobian (frozen MLP).
 
     Closed form: J = W_n D_{n-1} W_{n-1} ... D_1 W_1 with D_k = diag(relu'(pre-activation k)). The
     chain is multiplied from the narrower end (output rows or input columns), one batched matmul per
-    hidden layer, in chunks to bound memory. The spectral norm is the sqrt of the largest eigenvalue of
-    the small Gram matrix J J^T (or J^T J).
+    hidden layer, in chunks to bound memory; the forward pass that gives the D_k also gives y. The
+    spectral norm is the sqrt of the largest eigenvalue of the small Gram matrix J J^T (or J^T J).
     """
-    weights = list(mlp.weights)
+    weights, biases = list(mlp.weights), list(mlp.biases)
     if out_mask is not None:
         weights[-1] = weights[-1] * out_mask[:, None]
-    out = []
+        biases[-1] = biases[-1] * out_mask
+    outputs, norms = [], []
     for rows in torch.split(x, chunk):
         masks = []
         h = rows
-        for i, (weight, bias) in enumerate(zip(mlp.weights, mlp.biases, strict=True)):
-            if i == len(weights) - 1:
-                break
+        for weight, bias in zip(weights[:-1], biases[:-1], strict=True):
             h = F.linear(h, weight, bias)
             masks.append((h > 0).to(h.dtype))
             h = torch.relu(h)
-        if weights[-1].shape[0] <= weights[0].shape[1]:  # from the output side: J is built row-block first
+        outputs.append(F.linear(h, weights[-1], biases[-1]))
+        if weights[-1].shape[0] <= weights[0].shape[1]:  # from the output side
             jac = weights[-1].expand(rows.shape[0], -1, -1)
             for weight, mask in zip(reversed(weights[:-1]), reversed(masks), strict=True):
                 jac = torch.matmul(jac * mask[:, None, :], weight)
-        else:
+        else:  # from the input side
             jac = weights[0].expand(rows.shape[0], -1, -1)
             for weight, mask in zip(weights[1:], masks, strict=True):
                 jac = torch.matmul(weight, jac * mask[:, :, None])
         gram = jac @ jac.transpose(1, 2) if jac.shape[1] <= jac.shape[2] else jac.transpose(1, 2) @ jac
-        out.append(torch.linalg.eigvalsh(gram.double())[:, -1].clamp(min=0).sqrt().float())
-    return torch.cat(out) if out else torch.zeros(0)
+        norms.append(torch.linalg.eigvalsh(gram.double())[:, -1].clamp(min=0).sqrt().float())
+    if not outputs:
+        return torch.zeros(0, weights[-1].shape[0]), torch.zeros(0)
+    return torch.cat(outputs), torch.cat(norms)
+
+
+def jacobian_spectral_norm(mlp: MLP, x: torch.Tensor, out_mask: torch.Tensor | None = None,
+                           chunk: int = 2048) -> torch.Tensor:
+    """||J(x)||_2 per row (see forward_and_jacobian_norm)."""
+    return forward_and_jacobian_norm(mlp, x, out_mask, chunk)[1]
 
 
 @torch.no_grad()

@@ -21,6 +21,8 @@ COMMANDS: dict[str, str] = {
     "run": "run",
     "list": "list",
     "ui": "ui",
+    "train": "train",
+    "diagnose": "diagnose",
 }
 
 

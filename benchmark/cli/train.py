@@ -1,0 +1,50 @@
+"""`python -m benchmark train TASK --method M --num-demos N [--seed S] [--set KEY=VALUE ...] --out PATH`."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from baselines.registry import get_method, method_names
+from benchmark.cli._checks import check_output, check_seed
+from benchmark.cli._training_inputs import add_data_arguments, check_num_demos, parse_sets, task_demos
+from tasks.registry import get_task
+
+HELP = "train one agent (bc, noise_bc or ccil) on the first N demos of a task's dataset and write its policy file"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_data_arguments(parser)
+    parser.add_argument("--method", required=True, help=f"one of {method_names()}")
+    parser.add_argument("--out", type=Path, required=True, help="the policy file to write (e.g. results/bc.pt)")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+
+
+def diagnostics_path(out: Path) -> Path:
+    """Where CCIL's diagnostics go beside the policy file: <out stem>.ccil_diagnostics.npz."""
+    return out.with_name(out.stem + ".ccil_diagnostics.npz")
+
+
+def run(args: argparse.Namespace) -> int:
+    # every check before any work (dataset collection, training)
+    task = get_task(args.task)
+    method = get_method(args.method)
+    config = method.config_cls.from_dict(parse_sets(args.set))
+    seed, data_seed = check_seed(args.seed), check_seed(args.data_seed, "--data-seed")
+    check_num_demos(task.name, args.num_demos)
+    out = check_output(args.out, "--out", args.overwrite, create_parent=True)
+
+    demos = task_demos(task.name, args.num_demos, data_seed, args.results_dir)
+    result = method.fit(demos, config, seed)
+    result.policy.save(out)
+    print(f"{method.name} v{method.version} on {task.name} v{task.version}, {demos.num_demos} demos "
+          f"({len(demos.obs)} transitions), seed {seed}: trained in {result.train_seconds:.1f} s -> {out}")
+    for name, value in result.metrics.items():
+        print(f"  {name} = {value:.6g}")
+    if result.diagnostics:
+        path = diagnostics_path(out)
+        np.savez(path, **result.diagnostics)
+        print(f"  diagnostics -> {path}")
+    return 0
