@@ -111,7 +111,7 @@ _FEEDER = "\n      ".join(
 
 class GearInsertion(Task):
     name = "GearInsertion"
-    version = 2  # v1 (landed 14:17, lived 30 min): feeder tube, lighter squeeze, 0.3 mm actuation noise
+    version = 2  # v1: feeder tube, lighter squeeze, actuation noise 0.3 mm
     max_steps = MAX_STEPS
     default_num_demos = 100
     noise = NOISE
