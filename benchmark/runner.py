@@ -128,9 +128,11 @@ def dry_run(study: Study, *, workers: int, tracking_uri: str | None = None,
 
 def run_study(study: Study, *, workers: int | None = None, tracking_uri: str | None = None,
               results_dir: Path = Path("results"), executor: Executor | None = None,
-              out: TextIO = sys.stdout) -> Summary:
+              out: TextIO | None = None) -> Summary:
     """Run every unfinished cell of the study and log it; returns what happened."""
     from tqdm import tqdm
+
+    out = out or sys.stdout
 
     start = time.perf_counter()
     results_dir = Path(results_dir).resolve()

@@ -311,6 +311,11 @@ class _Parser:
                                      f"{available}; allowed: 1..{available}")
         fixed = self.method_tables(exp.get("hyperparameters", {}), f"{where}.hyperparameters", methods, grid=False)
         grid = self.method_tables(exp.get("grid", {}), f"{where}.grid", methods, grid=True)
+        for table, label in ((fixed, "hyperparameters"), (grid, "grid")):
+            for method in table:
+                if method not in method_list:
+                    raise self.error(f"{where}.{label}.{method}", f"{method} is not one of this experiment's "
+                                     f"methods ({', '.join(method_list)})")
 
         cells = []
         for method in method_list:

@@ -64,6 +64,8 @@ INVALID = {
     "too_many_demos": (MICRO.replace("num_demos = [3]", "num_demos = [501]", 1), ["num_demos", "501", "1..500"]),
     "negative_seed": (MICRO.replace("seeds = [0]", "seeds = [-1]", 1), ["seeds", "-1", ">= 0"]),
     "bad_kind": (MICRO.replace('kind = "dynamics"', 'kind = "dynamic"'), ["kind", "dynamic", "agent"]),
+    "grid_for_absent_method": (MICRO + '\n[experiment.grid.noise_bc]\nnoise_std = [0.1, 0.2]\n',
+                               ["grid.noise_bc", "not one of this experiment's methods"]),
     "no_experiment": ('name = "x"\n', ["experiment", "missing"]),
     "not_toml": (MICRO.replace("[protocol]", "[protocol"), ["not valid TOML"]),
 }
