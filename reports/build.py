@@ -47,11 +47,12 @@ def build_report(study_name: str, tracking_uri: str | None = None, out: Path | N
         if f.figure is not None:
             files += save_figure(f.figure, f.name, figures_dir, date)
 
-    body = [P.protocol_page(record), *tables]
+    study_file = P.study_file_pages(record)
+    body = [P.protocol_page(record), *study_file, *tables]
     body += [f.figure for f in figures if f.figure is not None]
     skipped = P.skipped_page(figures)
     body += ([skipped] if skipped else []) + [g.figure for g in grids] + [P.closing_page(record)]
-    contents = _contents(record, figures, grids, tables, skipped is not None)
+    contents = _contents(figures, grids, len(study_file), len(tables), skipped is not None)
     pages = [P.title_page(record, date, contents), *body]
     for number, page in enumerate(pages, start=1):
         add_footer(page, f"ccil-bench report: {record.study} - page {number} of {len(pages)}")
@@ -64,17 +65,24 @@ def _span(first: int, count: int) -> str:
     return f"Page {first}" if count == 1 else f"Pages {first}-{first + count - 1}"
 
 
-def _contents(record: Record, figures: list[FigureOut], grids: list[FigureOut], tables: list, skipped: bool) -> list[str]:
-    page = 3 + len(tables)  # title, protocol, then the tables
-    lines = ["Page 2: protocol.", f"{_span(3, len(tables))}: results tables per task (per agent; per method where "
-             "several training seeds)."]
+def _contents(figures: list[FigureOut], grids: list[FigureOut], study_file: int, tables: int,
+              skipped: bool) -> list[str]:
+    lines = ["Page 2: protocol."]
+    if study_file:
+        lines.append(f"{_span(3, study_file)}: the study file as run.")
+    page = 3 + study_file
+    lines.append(f"{_span(page, tables)}: results tables per task (per agent; per method where several training "
+                 "seeds).")
+    page += tables
     for f in figures:
         if f.figure is not None:
             lines.append(f"Page {page}: figure {f.title}.")
             page += 1
     if skipped:
-        lines.append(f"Page {page}: figures skipped, and why: "
-                     + "; ".join(f.title.split(".")[0] for f in figures if f.figure is None) + ".")
+        numbers = [f.title.split(".")[0] for f in figures if f.figure is None]
+        listed = numbers[0] if len(numbers) == 1 else ", ".join(numbers[:-1]) + " and " + numbers[-1]
+        lines.append(f"Page {page}: why figure{'s' if len(numbers) > 1 else ''} {listed} "
+                     f"{'are' if len(numbers) > 1 else 'is'} not drawn (the study's data cannot support them).")
         page += 1
     lines.append(f"{_span(page, len(grids))}: success per initial condition, per task.")
     lines.append(f"Page {page + len(grids)}: what these statistics can and cannot claim.")

@@ -285,7 +285,7 @@ def label_scatter(record: Record) -> Figure:
             sel = idx[d["label_cluster"][idx] == cluster]
             ax.scatter(d["label_distance"][sel], d["local_lipschitz"][sel], s=5, alpha=0.5, rasterized=True,
                        color=CLUSTER_COLORS[cluster], label=f"{CLUSTER_NAMES[cluster]} ({int(np.sum(d['label_cluster'] == cluster))})")
-        _log_if_positive(ax, d["label_distance"], d["local_lipschitz"])
+        _log_if_wide(ax, d["label_distance"], d["local_lipschitz"])
         ax.set(title=task, xlabel="label distance ||s_G - s*||", ylabel="local Lipschitz coefficient")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, markerscale=3)
@@ -298,10 +298,16 @@ def _log(ax, which: str) -> None:
     getattr(ax, f"{which}axis").set_minor_formatter(NullFormatter())
 
 
-def _log_if_positive(ax, x, y) -> None:
-    if np.all(np.asarray(x) > 0):
+def _wide(values) -> bool:
+    """Positive values spanning two decades or more: worth a log scale (and it gets decade labels)."""
+    v = np.asarray(values, dtype=float)
+    return v.size > 0 and bool(np.all(v > 0)) and float(v.max() / v.min()) >= 100.0
+
+
+def _log_if_wide(ax, x=None, y=None) -> None:
+    if x is not None and _wide(x):
         _log(ax, "x")
-    if np.all(np.asarray(y) > 0):
+    if y is not None and _wide(y):
         _log(ax, "y")
 
 
@@ -312,8 +318,9 @@ def trajectory_labels(record: Record) -> Figure:
     caption = ("The labels generated along one expert demonstration (the first in the agent's data), coloured by "
                "cluster. Left: the end-effector path, x against z, taken as the first three dimensions of the "
                "expert state (ee_pos is first in every task's observation layout; positions are as observed). "
-               "Right: the local Lipschitz coefficient at each step; where it is large (typically near contact) "
-               "the trust region around the data is small, where it is small (free motion) it is large. Agents: "
+               "Right: the local Lipschitz coefficient at each step. A large coefficient means a small trust region "
+               "around the data (the paper finds these near contact), a small one a large trust region (free "
+               "motion). Agents: "
                + "; ".join(f"{t}: {_describe(record, c)}" for t, (c, _) in panels) + ".")
     fig, axes = _page("4. Labels along one expert trajectory", len(panels), 2, caption)
     for row, (task, (_, d)) in zip(axes, panels, strict=True):
@@ -325,6 +332,8 @@ def trajectory_labels(record: Record) -> Figure:
         cluster = d["label_cluster"][mask][order]
         path, local = row
         path.plot(pos[:, 0], pos[:, 2], color="0.7", lw=1, zorder=1)
+        path.scatter(pos[:1, 0], pos[:1, 2], marker="s", s=60, facecolors="none", edgecolors="k", zorder=3,
+                     label="start")
         for c in (0, 1):
             sel = cluster == c
             path.scatter(pos[sel, 0], pos[sel, 2], s=14, color=CLUSTER_COLORS[c], label=CLUSTER_NAMES[c], zorder=2)
@@ -333,8 +342,7 @@ def trajectory_labels(record: Record) -> Figure:
         path.set(title=f"{task}: demo {demo}, end-effector path", xlabel="ee x", ylabel="ee z")
         local.set(title=f"{task}: demo {demo}, along time", xlabel="time step",
                   ylabel="local Lipschitz coefficient")
-        if np.all(d["local_lipschitz"][mask] > 0):
-            _log(local, "y")
+        _log_if_wide(local, y=d["local_lipschitz"][mask])
         for ax in row:
             ax.grid(alpha=0.3)
             ax.legend(fontsize=8)
@@ -553,11 +561,13 @@ def tuning_aids(record: Record) -> Figure:
     for (task, hist, cdf), (left, right) in zip(rows, axes, strict=True):
         if hist:
             values = np.asarray(hist[1]["local_lipschitz"], dtype=float)
-            bins = np.geomspace(values.min(), values.max(), 50) if values.min() > 0 else 50
+            bins = np.geomspace(values.min(), values.max(), 50) if _wide(values) else 50
             left.hist(values, bins=bins, color="tab:blue", alpha=0.8)
-            if values.min() > 0:
-                _log(left, "x")
+            _log_if_wide(left, x=values)
             left.axvline(np.mean(values), color="k", ls="--", lw=1, label=f"mean {np.mean(values):.3g}")
+            k = _k_of(record, hist[0])
+            if not math.isinf(k):
+                left.axvline(k, color="tab:red", ls=":", lw=1.5, label=f"constraint K = {k:g}")
             left.legend(fontsize=8)
             left.set(title=f"{task}: local Lipschitz coefficients, K = {_fmt_k(_k_of(record, hist[0]))}",
                      xlabel="local Lipschitz coefficient", ylabel="count")
@@ -567,8 +577,7 @@ def tuning_aids(record: Record) -> Figure:
         if cdf:
             bounds = np.sort(np.asarray(cdf[1]["label_bound"], dtype=float))
             right.plot(bounds, np.arange(1, len(bounds) + 1) / len(bounds), color="tab:blue")
-            if bounds[0] > 0:
-                _log(right, "x")
+            _log_if_wide(right, x=bounds)
             for q in quantiles:
                 if 0 < q < 1:
                     right.axvline(np.quantile(bounds, q), color="0.5", ls="--", lw=0.8)
@@ -605,7 +614,8 @@ def ic_grids(record: Record) -> list[FigureOut]:
             fig, axes = _page(f"Success per initial condition: {task}{suffix}", 1, 1, caption, left=0.3)
             ax = axes[0, 0]
             cmap = ListedColormap(colormaps["Greens"](np.linspace(0.05, 0.9, trials + 1)))
-            ax.imshow(grid, cmap=cmap, norm=BoundaryNorm(np.arange(-0.5, trials + 1), trials + 1), aspect="auto")
+            # Square cells: a few agents give a short grid, not a few very tall rows.
+            ax.imshow(grid, cmap=cmap, norm=BoundaryNorm(np.arange(-0.5, trials + 1), trials + 1), aspect="equal")
             for i in range(grid.shape[0]):
                 for j in range(grid.shape[1]):
                     ax.text(j, i, str(int(grid[i, j])), ha="center", va="center", fontsize=7,
@@ -616,6 +626,7 @@ def ic_grids(record: Record) -> list[FigureOut]:
             ax.set_xticks(range(grid.shape[1]), [str(i) for i in range(grid.shape[1])], fontsize=7)
             ax.set_xlabel("initial condition")
             ax.set_xlim(-0.5, grid.shape[1] + 1.2)
+            ax.set_anchor("N")  # a short grid sits under the title, not in the middle of the page
             out.append(FigureOut(f"ic_grid_{task}_{page}", f"Success per initial condition: {task}{suffix}", fig))
     return out
 

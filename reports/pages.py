@@ -112,7 +112,8 @@ def _task_notes(task: str, version: int) -> list[str]:
     paragraphs = [" ".join(p.split()) for p in (inspect.getmodule(type(spec)).__doc__ or "").split("\n\n")]
     success = [p for p in paragraphs if p.startswith("Success")]
     if paragraphs and paragraphs[0]:
-        notes.append(f"{task}: {paragraphs[0]}")
+        first = paragraphs[0]
+        notes.append(first if first.startswith(task) else f"{task}: {first}")
     if success:
         notes.append(f"{task} - {success[0]}")
     noise = getattr(spec, "noise", None)
@@ -152,6 +153,26 @@ def protocol_page(record: Record) -> Figure:
                      "training seed, data seed and evaluation seed (the runner's paired_bc_cell_id tag)."]),
     ]
     return text_page("Protocol", blocks)
+
+
+STUDY_FILE_LINES = 62  # lines per page of the study file, in a 7.5 pt monospace font
+
+
+def study_file_pages(record: Record) -> list[Figure]:
+    """The study file as run, verbatim (it says how the headline K and q were chosen)."""
+    if not record.study_file.strip():
+        return []
+    lines = [w for line in record.study_file.rstrip().splitlines()
+             for w in (textwrap.wrap(line, 150, subsequent_indent="    ") or [""])]
+    chunks = [lines[i:i + STUDY_FILE_LINES] for i in range(0, len(lines), STUDY_FILE_LINES)]
+    pages = []
+    for index, chunk in enumerate(chunks, start=1):
+        fig = Figure(figsize=PAGE, dpi=100)
+        suffix = f" ({index}/{len(chunks)})" if len(chunks) > 1 else ""
+        fig.text(0.05, 0.95, f"Study file: {record.study}{suffix}", fontsize=14, fontweight="bold", va="top")
+        fig.text(0.05, 0.9, "\n".join(chunk), family="monospace", fontsize=7.5, va="top", linespacing=1.25)
+        pages.append(fig)
+    return pages
 
 
 # --- results tables ----------------------------------------------------------------------------------

@@ -61,6 +61,7 @@ class Record:
     hyperparameters: tuple[str, ...]  # the hyperparameter params present in the record
     provenance: dict[str, list[str]]  # git commits, package versions, machines (distinct, sorted)
     newest_time_ms: int  # end time of the newest finished cell run
+    study_file: str = ""  # the study file as last run (the newest parent run's artifact), if recorded
     _client: object = field(repr=False, default=None)
     _diagnostics: dict[str, dict[str, np.ndarray] | None] = field(repr=False, default_factory=dict)
 
@@ -232,7 +233,18 @@ def load_record(study: str, tracking_uri: str) -> Record:
     }
     return Record(study=study, tracking_uri=tracking_uri, experiment_id=experiment.experiment_id,
                   cells=cells, trials=trials_frame, hyperparameters=tuple(hyper), provenance=provenance,
-                  newest_time_ms=int(cells["end_time"].max()), _client=client)
+                  newest_time_ms=int(cells["end_time"].max()),
+                  study_file=_study_file(client, experiment.experiment_id), _client=client)
+
+
+def _study_file(client, experiment_id: str) -> str:
+    """The study file of the newest invocation that logged one ("" if none did)."""
+    parents = _search(client, experiment_id, f"tags.`{names.RUN_KIND}` = '{names.RUN_KIND_PARENT}'")
+    for run in sorted(parents, key=lambda r: (r.info.start_time or 0, r.info.run_id), reverse=True):
+        data = _download(client, run.info.run_id, names.A_STUDY_FILE)
+        if data is not None:
+            return data.decode("utf-8", errors="replace")
+    return ""
 
 
 def _as_success(column: pd.Series) -> pd.Series:

@@ -155,5 +155,7 @@ def write_study(tracking_uri: str, artifact_root: Path, study: str = STUDY, cell
                          metrics=[Metric(k, float(v), start, 0) for k, v in sorted(metrics.items())],
                          params=[Param(k, str(v)) for k, v in sorted(params.items())])
         client.set_terminated(run.info.run_id, end_time=start + 30_000)
+    (scratch / names.A_STUDY_FILE).write_text(f'# how K and q were chosen: by the distributions\nname = "{study}"\n')
+    client.log_artifact(parent.info.run_id, str(scratch / names.A_STUDY_FILE))
     client.set_terminated(parent.info.run_id, end_time=START_MS + 3_600_000)
     client.log_batch(parent.info.run_id, tags=[RunTag("note", "synthetic")])

@@ -81,7 +81,8 @@ def test_report_has_every_section_and_figure(report: Path) -> None:
                   "7. Lipschitz constraint x label rejection quantile", "8. Tuning aids"):
         assert title in text, title
     assert "cannot support" not in text  # the synthetic study supports every figure
-    assert "Pages 3-5: results tables" in text
+    assert "Page 3: the study file as run." in text and "how K and q were chosen: by the distributions" in text
+    assert "Pages 4-6: results tables" in text
 
 
 def test_report_numbers_come_from_the_record(report: Path, synthetic_store: str) -> None:
