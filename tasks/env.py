@@ -14,6 +14,7 @@ seed, so a trial is exactly repeatable.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import gymnasium
@@ -50,13 +51,12 @@ class ChopstickEnv(gymnasium.Env):
         self._object = self.model.body(task.object_body).id
         self._width, self._height, self._camera = width, height, camera
         self._renderer: mujoco.Renderer | None = None
+        self._noise_layout()
+        self._pos_low, self._pos_high = chopsticks.POS_LOW.tolist(), chopsticks.POS_HIGH.tolist()
+        self._euler_low, self._euler_high = chopsticks.EULER_LOW.tolist(), chopsticks.EULER_HIGH.tolist()
 
-        act_low = np.concatenate([chopsticks.POS_LOW, -np.ones(4), [chopsticks.OPENING_LOW]])
-        act_high = np.concatenate([chopsticks.POS_HIGH, np.ones(4), [chopsticks.OPENING_HIGH]])
-        self.action_space = gymnasium.spaces.Box(act_low.astype(np.float32), act_high.astype(np.float32),
-                                                 dtype=np.float32)
-        dim = task.obs_layout.dim
-        self.observation_space = gymnasium.spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32)
+        self.action_space, self.observation_space = _spaces(task)
+        self._act_dim = task.act_layout.dim
         self._steps = 0
         self._actuation_error = np.zeros(7)
         self._placement = np.zeros(0)
@@ -91,9 +91,9 @@ class ChopstickEnv(gymnasium.Env):
         return self._observe(), self._info(False)
 
     def step(self, action):
-        a = np.asarray(action, dtype=np.float64).reshape(-1)
-        if a.shape != self.action_space.shape or not np.all(np.isfinite(a)):
-            raise ValueError(f"action must be {self.action_space.shape[0]} finite floats, got {a!r}")
+        a = np.asarray(action, dtype=np.float64).reshape(-1).tolist()
+        if len(a) != self._act_dim or not all(map(math.isfinite, a)):
+            raise ValueError(f"action must be {self._act_dim} finite floats, got {action!r}")
         self.data.ctrl[:] = self._servo_setpoints(a)
         mujoco.mj_step(self.model, self.data, nstep=chopsticks.PHYSICS_STEPS_PER_ACTION)
         self._steps += 1
@@ -122,43 +122,74 @@ class ChopstickEnv(gymnasium.Env):
         mujoco.mj_getState(self.model, self.data, out, STATE_SPEC)
         return out
 
-    def _servo_setpoints(self, a: np.ndarray) -> np.ndarray:
-        """Joint set points for action `a` after actuation noise (the AR(1) error advances one step)."""
-        noise, rng = self.task.noise, self.np_random
-        self._actuation_error = noise.next_actuation(self._actuation_error, rng)
-        err = self._actuation_error
-        pos = np.clip(a[0:3], chopsticks.POS_LOW, chopsticks.POS_HIGH) + err[0:3]
-        q = quat.mul(quat.normalize(a[3:7]), quat.from_rotvec(err[3:6]))
-        euler = np.clip(quat.to_euler_xyz(q), chopsticks.EULER_LOW, chopsticks.EULER_HIGH)
-        opening = np.clip(a[7], chopsticks.OPENING_LOW, chopsticks.OPENING_HIGH) + err[6]
-        theta = float(chopsticks.opening_to_angle(opening))
-        return np.concatenate([pos, euler, [theta, theta]])
+    def _servo_setpoints(self, a: list[float]) -> list[float]:
+        """Joint set points for action `a` after actuation noise (the AR(1) error advances one step).
+        Scalar math on purpose: numpy's per-call overhead on 3- and 4-vectors would rival the physics."""
+        err = self._actuation_error = self.task.noise.next_actuation(self._actuation_error, self.np_random)
+        e = err.tolist()
+        lo, hi = self._pos_low, self._pos_high
+        pos = [min(max(a[i], lo[i]), hi[i]) + e[i] for i in range(3)]
+        q = quat.mul_floats(quat.normalize_floats(a[3:7]), quat.rotvec_floats(e[3:6]))  # target * error
+        euler = quat.to_euler_xyz(q)
+        lo, hi = self._euler_low, self._euler_high
+        euler = [min(max(euler[i], lo[i]), hi[i]) for i in range(3)]
+        opening = min(max(a[7], chopsticks.OPENING_LOW), chopsticks.OPENING_HIGH) + e[6]
+        theta = math.asin(min(max(opening / (2 * chopsticks.TIP_ARM), -1.0), 1.0))
+        return [*pos, *euler, theta, theta]
 
     def _observe(self) -> np.ndarray:
-        noise, rng, d = self.task.noise, self.np_random, self.data
-        stick = d.qpos[self._stick_qpos]
-        parts = [
-            d.site_xpos[self._tcp] + noise.sensor_pos * rng.standard_normal(3),
-            quat.normalize(noise.rotate(d.xquat[self._ee_body], noise.sensor_rot, rng)),
-            [chopsticks.angles_to_opening(stick[0], stick[1]) + noise.sensor_opening * rng.standard_normal()],
-            d.xpos[self._object] + noise.sensor_pos * rng.standard_normal(3),
-            quat.normalize(noise.rotate(d.xquat[self._object], noise.sensor_rot, rng)),
-        ]
+        """The observation: true values plus sensor noise, one normal draw per noisy degree of freedom
+        (positions and the opening additive, orientations a random rotation)."""
+        d = self.data
+        left, right = d.qpos[self._stick_qpos].tolist()
+        parts = [d.site_xpos[self._tcp], d.xquat[self._ee_body],
+                 [chopsticks.TIP_ARM * (math.sin(left) + math.sin(right))],
+                 d.xpos[self._object], d.xquat[self._object]]
         if self.task.extra_obs:
-            extra = np.array(self.task.extra_observation(self.model, d), dtype=np.float64)
-            for part in self.task.obs_layout.parts[len(parts):]:
-                value = extra[part.start - self._base_dim: part.stop - self._base_dim]
-                if part.kind == "position":
-                    value = value + noise.sensor_pos * rng.standard_normal(part.size)
-                elif part.kind == "quaternion":
-                    value = quat.normalize(noise.rotate(value, noise.sensor_rot, rng))
-                parts.append(value)
-        return np.concatenate(parts).astype(np.float32)
+            parts.append(self.task.extra_observation(self.model, d))
+        obs = np.concatenate(parts)
+        z = self.np_random.standard_normal(self._noise_dims)
+        n = len(self._additive)
+        obs[self._additive] += self._additive_scale * z[:n]
+        rot = self.task.noise.sensor_rot * z[n:]
+        for k, start in enumerate(self._quat_starts):
+            q = obs[start:start + 4]  # a view: updated in place
+            mujoco.mju_quatIntegrate(q, rot[3 * k:3 * k + 3], 1.0)  # q <- q * exp(rotation noise)
+            mujoco.mju_normalize4(q)
+            if q[0] < 0:
+                q *= -1
+        return obs.astype(np.float32)
 
-    @property
-    def _base_dim(self) -> int:
-        return self.task.obs_layout["object_quat"].stop
+    def _noise_layout(self) -> None:
+        """Which observation dims get which sensor noise (from the layout's kinds)."""
+        noise, additive, scale, quats = self.task.noise, [], [], []
+        for part in self.task.obs_layout.parts:
+            if part.kind == "quaternion":
+                quats.append(part.start)
+            elif part.kind in ("position", "opening"):
+                additive.extend(range(part.start, part.stop))
+                sigma = noise.sensor_pos if part.kind == "position" else noise.sensor_opening
+                scale.extend([sigma] * part.size)
+        self._additive = np.array(additive, dtype=np.int64)
+        self._additive_scale = np.array(scale)
+        self._quat_starts = tuple(quats)
+        self._noise_dims = len(additive) + 3 * len(quats)
+        self._base_dim = self.task.obs_layout["object_quat"].stop
 
     def _info(self, success: bool) -> dict[str, Any]:
         return {"success": success, "steps": self._steps, "initial_condition": self._initial_condition,
                 "placement": self._placement.copy()}
+
+
+_SPACES: dict[str, tuple[gymnasium.spaces.Box, gymnasium.spaces.Box]] = {}
+
+
+def _spaces(task: Task) -> tuple[gymnasium.spaces.Box, gymnasium.spaces.Box]:
+    """(action space, observation space) of a task, built once (a Box costs a millisecond)."""
+    if task.gym_id not in _SPACES:
+        low = np.concatenate([chopsticks.POS_LOW, -np.ones(4), [chopsticks.OPENING_LOW]]).astype(np.float32)
+        high = np.concatenate([chopsticks.POS_HIGH, np.ones(4), [chopsticks.OPENING_HIGH]]).astype(np.float32)
+        _SPACES[task.gym_id] = (
+            gymnasium.spaces.Box(low, high, dtype=np.float32),
+            gymnasium.spaces.Box(-np.inf, np.inf, shape=(task.obs_layout.dim,), dtype=np.float32))
+    return _SPACES[task.gym_id]

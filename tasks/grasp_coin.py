@@ -5,6 +5,9 @@ resting height and both sticks touch it. Time limit: MAX_STEPS control steps (5 
 
 The coin is thin and round: the rounded stick tips ride over its edge unless they are pressed about
 1 mm below the table surface and closed at a limited rate (measured, DESIGN.md); the expert does both.
+Versions: 1 first; 2 actuation noise doubled (the expert fails sometimes); 3 faster harness arithmetic
+(same physics, other float rounding); the expert compensates the persisting actuation error.
+
 Placements: (x, y, heading) uniform in the box below (the heading only matters for the coin's texture:
 it is round). Noise magnitudes: NOISE below.
 """
@@ -38,7 +41,7 @@ COIN_GRASP = GraspParams(
 
 class GraspCoin(Task):
     name = "GraspCoin"
-    version = 2  # v2: actuation noise doubled (the expert now fails sometimes)
+    version = 3
     max_steps = MAX_STEPS
     default_num_demos = 200
     noise = NOISE
@@ -62,8 +65,9 @@ class GraspCoin(Task):
         place_free_body(model, data, "object", x, y, COIN_HALF_THICKNESS, yaw)
 
     def is_success(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
-        lifted = data.xpos[model.body("object").id][2] - COIN_HALF_THICKNESS >= LIFT_HEIGHT
-        return bool(lifted and held(model, data, "object"))
+        body = self.body_id("object")
+        lifted = data.xpos[body][2] - COIN_HALF_THICKNESS >= LIFT_HEIGHT
+        return bool(lifted and held(model, data, body, (self.body_id("stick_l"), self.body_id("stick_r"))))
 
     def make_expert(self) -> GraspExpert:
         return GraspExpert(self.obs_layout, self.act_layout, COIN_GRASP)

@@ -4,6 +4,10 @@ Success (checked after every control step on the true state): the cube's centre 
 LIFT_HEIGHT above its resting height, and both sticks touch it (held, not flung). Time limit:
 MAX_STEPS control steps (5 s at 20 Hz).
 
+Versions: 1 first; 2 actuation noise doubled (the expert fails sometimes); 3 faster harness arithmetic
+(same physics, other float rounding); the expert compensates the persisting actuation error near the
+object and keeps its heading near the cube's nearest face.
+
 Placements: (x, y, heading) uniform in the workspace box below; the 16 initial conditions are a 4 x 4
 grid over it with spread headings. Noise: the NoiseModel below (magnitudes in tasks.noise); raise them in
 a new task version.
@@ -19,7 +23,7 @@ import numpy as np
 from tasks import quat
 from tasks.noise import NoiseModel
 from tasks.scripted import ScriptedExpert, action, fold_yaw, step_towards
-from tasks.task import Task, geom_ids, grid_initial_conditions, place_free_body, touching
+from tasks.task import Task, contact_bodies, grid_initial_conditions, place_free_body
 
 CUBE_HALF = 0.005  # m (a 1 cm cube)
 CUBE_MASS = 0.002  # kg
@@ -35,7 +39,7 @@ NOISE = NoiseModel(
 
 class GraspCube(Task):
     name = "GraspCube"
-    version = 2  # v2: actuation noise doubled (the expert now fails sometimes)
+    version = 3
     max_steps = MAX_STEPS
     default_num_demos = 500
     noise = NOISE
@@ -59,17 +63,17 @@ class GraspCube(Task):
         place_free_body(model, data, "object", x, y, CUBE_HALF, yaw)
 
     def is_success(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
-        lifted = data.xpos[model.body("object").id][2] - CUBE_HALF >= LIFT_HEIGHT
-        return bool(lifted and held(model, data, "object"))
+        body = self.body_id("object")
+        lifted = data.xpos[body][2] - CUBE_HALF >= LIFT_HEIGHT
+        return bool(lifted and held(model, data, body, (self.body_id("stick_l"), self.body_id("stick_r"))))
 
     def make_expert(self) -> GraspExpert:
         return GraspExpert(self.obs_layout, self.act_layout, CUBE_GRASP)
 
 
-def held(model: mujoco.MjModel, data: mujoco.MjData, body: str) -> bool:
+def held(model: mujoco.MjModel, data: mujoco.MjData, body_id: int, stick_ids: tuple[int, int]) -> bool:
     """Both sticks touch the body."""
-    obj = geom_ids(model, body)
-    return all(touching(data, obj, {model.geom(s).id}) for s in ("stick_l", "stick_r"))
+    return set(stick_ids) <= contact_bodies(model, data, body_id)
 
 
 # ---- the scripted expert (shared with GraspCoin, which passes its own GraspParams) ---------------------
@@ -88,6 +92,7 @@ class GraspParams:
     offset: float  # m, max approach offset from the object centre (per axis)
     lift_z: tuple[float, float]  # m, TCP height to lift to
     lift_speed: tuple[float, float]  # m/s
+    gain: tuple[float, float] = (0.5, 0.9)  # of the actuation-error compensation near the object
 
 
 CUBE_GRASP = GraspParams(
@@ -110,6 +115,8 @@ class _Trial:
     lift_z: float
     lift_speed: float
     target: np.ndarray
+    gain: float
+    command: np.ndarray
     yaw: float = 0.0
     opening: float = 0.0
     phase: int = APPROACH
@@ -132,14 +139,16 @@ class GraspExpert(ScriptedExpert):
         return _Trial(speed=u(p.speed), hover=u(p.hover), grasp_z=u(p.grasp_z), wide=u(p.wide),
                       squeeze=u(p.squeeze), close_rate=u(p.close_rate),
                       offset=rng.uniform(-p.offset, p.offset, 2), lift_z=u(p.lift_z),
-                      lift_speed=u(p.lift_speed), target=obs["ee_pos"].copy(), opening=p.wide[1])
+                      lift_speed=u(p.lift_speed), target=obs["ee_pos"].copy(), opening=p.wide[1],
+                      gain=u(p.gain), command=obs["ee_pos"].copy())
 
     def act_one(self, s: _Trial, obs: dict[str, np.ndarray]) -> np.ndarray:
         p, dt = self.params, 1.0 / 20
         ee, obj = obs["ee_pos"], obs["object_pos"]
         if s.phase in (APPROACH, DESCEND):
             if p.symmetry > 0:
-                s.yaw = fold_yaw(quat.yaw_of(obs["object_quat"]), p.symmetry)
+                # the symmetric equivalent nearest the current heading: no flip at +-45 degrees
+                s.yaw += fold_yaw(quat.yaw_of(obs["object_quat"]) - s.yaw, p.symmetry)
             xy = obj[:2] + s.offset
         if s.phase == APPROACH:
             s.opening = s.wide
@@ -163,4 +172,10 @@ class GraspExpert(ScriptedExpert):
             s.target = step_towards(s.target, np.array([*s.target[:2], s.lift_z]), s.lift_speed * dt)
             if ee[2] - obj[2] > 0.012 or obs["opening"][0] < 0.3 * p.width:  # dropped
                 s.phase = APPROACH
-        return action(s.target, s.yaw, s.opening)
+        command = s.target.copy()
+        if s.phase != APPROACH:
+            # The actuation error persists between steps: estimate it from where the TCP went against
+            # where it was sent, and send the next target against it (in the table plane).
+            command[:2] -= s.gain * (ee[:2] - s.command[:2])
+        s.command = command
+        return action(command, s.yaw, s.opening)

@@ -15,10 +15,9 @@ one in a new task version:
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from functools import cached_property
 
 import numpy as np
-
-from tasks import quat
 
 
 @dataclass(frozen=True)
@@ -39,15 +38,16 @@ class NoiseModel:
 
     def initial_actuation(self, rng: np.random.Generator) -> np.ndarray:
         """A draw from the stationary distribution of the actuation error: [pos(3), rotvec(3), opening]."""
-        return self._scale() * rng.standard_normal(7)
+        return self._scale * rng.standard_normal(7)
 
     def next_actuation(self, error: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        rho = self.actuation_corr
-        return rho * error + np.sqrt(1.0 - rho * rho) * self._scale() * rng.standard_normal(7)
+        return self.actuation_corr * error + self._innovation * rng.standard_normal(7)
 
+    @cached_property
+    def _innovation(self) -> np.ndarray:
+        """Std of the AR(1) innovation that keeps the stationary std at the stated magnitudes."""
+        return np.sqrt(1.0 - self.actuation_corr ** 2) * self._scale
+
+    @cached_property
     def _scale(self) -> np.ndarray:
         return np.array([self.actuation_pos] * 3 + [self.actuation_rot] * 3 + [self.actuation_opening])
-
-    def rotate(self, q: np.ndarray, sigma: float, rng: np.random.Generator) -> np.ndarray:
-        """q rotated by a random rotation vector of std `sigma` per axis."""
-        return quat.mul(q, quat.from_rotvec(sigma * rng.standard_normal(3)))

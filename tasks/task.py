@@ -111,6 +111,13 @@ class Task:
             _MODELS[key] = mujoco.MjModel.from_xml_string(self.mjcf())
         return _MODELS[key]
 
+    def body_id(self, name: str) -> int:
+        """Id of a body of the task's model (cached: MuJoCo's named lookup costs as much as a step)."""
+        ids = self.__dict__.setdefault("_body_ids", {})
+        if name not in ids:
+            ids[name] = self.model().body(name).id
+        return ids[name]
+
     def near_initial_condition(self, placement: np.ndarray) -> bool:
         d = np.linalg.norm(self.initial_conditions[:, :2] - np.asarray(placement)[:2], axis=1)
         return bool(d.min() < self.ic_exclusion_radius)
@@ -124,19 +131,13 @@ class Task:
 
 
 # ---- helpers task files share ---------------------------------------------------------------------
-def geom_ids(model: mujoco.MjModel, body: str) -> set[int]:
-    """Ids of the geoms of one body."""
-    body_id = model.body(body).id
-    return {i for i in range(model.ngeom) if model.geom_bodyid[i] == body_id}
-
-
-def touching(data: mujoco.MjData, geoms_a: set[int], geoms_b: set[int]) -> bool:
-    """True if any active contact joins a geom of `geoms_a` with one of `geoms_b`."""
-    for i in range(data.ncon):
-        g1, g2 = int(data.contact.geom1[i]), int(data.contact.geom2[i])
-        if (g1 in geoms_a and g2 in geoms_b) or (g2 in geoms_a and g1 in geoms_b):
-            return True
-    return False
+def contact_bodies(model: mujoco.MjModel, data: mujoco.MjData, body_id: int) -> set[int]:
+    """Ids of the bodies with an active contact with body `body_id` (one vectorised pass)."""
+    if data.ncon == 0:
+        return set()
+    pairs = model.geom_bodyid[data.contact.geom[:data.ncon]]
+    mine = pairs == body_id
+    return set(pairs[mine[:, ::-1]].tolist())
 
 
 def grid_initial_conditions(xs: tuple[float, ...], ys: tuple[float, ...], yaw_span: float) -> np.ndarray:

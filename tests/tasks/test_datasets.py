@@ -31,7 +31,7 @@ def test_layout_and_attributes(cube_file):
         assert Layout.from_json(attrs["act_layout"]) == task.act_layout
         assert attrs["expert"] == task.make_expert().name
         assert attrs["seed"] == 3 and attrs["kept"] == 4 and attrs["attempts"] >= 4
-        assert json.loads(attrs["env_args"])["gym_id"] == "ccil_bench/GraspCube-v2"
+        assert json.loads(attrs["env_args"])["gym_id"] == "ccil_bench/GraspCube-v3"
         total = 0
         for i in range(4):
             demo = data[f"demo_{i}"]
@@ -69,7 +69,7 @@ def test_ensure_dataset_caches(tmp_path, monkeypatch):
     monkeypatch.setattr(type(get_task("GraspCube")), "default_num_demos", 2)
     path = ensure_dataset("GraspCube", 9, tmp_path)
     assert path == dataset_path("GraspCube", 9, tmp_path)
-    assert path.name == "GraspCube-v2-seed9.hdf5" and path.parent.name == "datasets"
+    assert path.name == "GraspCube-v3-seed9.hdf5" and path.parent.name == "datasets"
     stamp = path.stat().st_mtime_ns
     assert ensure_dataset("GraspCube", 9, tmp_path).stat().st_mtime_ns == stamp  # collected once
     assert load_demos(path).num_demos == 2
