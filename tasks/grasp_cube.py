@@ -71,8 +71,13 @@ class GraspCube(Task):
         return GraspExpert(self.obs_layout, self.act_layout, CUBE_GRASP)
 
 
-def held(model: mujoco.MjModel, data: mujoco.MjData, body_id: int, stick_ids: tuple[int, int]) -> bool:
-    """Both sticks touch the body."""
+def held(model: mujoco.MjModel, data: mujoco.MjData, body: str | int,
+         stick_ids: tuple[int, int] | None = None) -> bool:
+    """Both sticks touch the body (a name or an id). Pass the sticks' body ids when calling every step:
+    MuJoCo's named lookups cost about as much as the check."""
+    body_id = model.body(body).id if isinstance(body, str) else body
+    if stick_ids is None:
+        stick_ids = (model.body("stick_l").id, model.body("stick_r").id)
     return set(stick_ids) <= contact_bodies(model, data, body_id)
 
 
