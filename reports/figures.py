@@ -462,12 +462,18 @@ def lipschitz_quantile_grid(record: Record) -> Figure:
     panels = []
     for task in _tasks(cells):
         t = cells[cells[names.P_TASK] == task]
+        # Candidates: each data size, and each of the study's experiments at one data size; a study that
+        # names a K x q experiment gets that rectangle, not its union with other sweeps at the same size.
+        candidates = [(0, n, g) for n, g in t.groupby(names.P_NUM_DEMOS, sort=True)]
+        for experiment in sorted({e for es in t["experiments"] for e in es}):
+            in_experiment = t[t["experiments"].map(lambda es, e=experiment: e in es)]
+            candidates += [(1, n, g) for n, g in in_experiment.groupby(names.P_NUM_DEMOS, sort=True)]
         best = None
-        for n, g in t.groupby(names.P_NUM_DEMOS, sort=True):
+        for named, n, g in candidates:
             if g[names.P_LIPSCHITZ].nunique() >= 2 and g[names.P_QUANTILE].nunique() >= 2:
-                size = len(g.groupby([names.P_LIPSCHITZ, names.P_QUANTILE]))
-                if best is None or size > best[0]:
-                    best = (size, n, g)
+                rank = (named, len(g.groupby([names.P_LIPSCHITZ, names.P_QUANTILE])))
+                if best is None or rank > best[0]:
+                    best = (rank, n, g)
         if best:
             panels.append((task, int(best[1]), best[2]))
     if not panels:
@@ -491,7 +497,7 @@ def lipschitz_quantile_grid(record: Record) -> Figure:
                "q (columns). Colour: success minus BC's with the same data (green above BC, red below). A cell is "
                f"crossed out unless it differs from BC at p < 0.05 by the exact test (Boschloo; sign-flip over seeds "
                f"when several), Holm-adjusted over the figure's {m} cells; each cell also shows the paper's "
-               "unadjusted z-test stars. " + "; ".join(f"{t}: {n} demos, BC {bc.rate:.0%}" if bc else f"{t}: no BC"
+               "unadjusted z-test stars (per seed when several). " + "; ".join(f"{t}: {n} demos, BC {bc.rate:.0%}" if bc else f"{t}: no BC"
                                                          for t, n, _, _, _, bc in grids) + ".")
     fig, axes = _page("7. Lipschitz constraint x label rejection quantile", 1, len(grids), caption)
     for ax, (task, n, ks, qs, entries, bc) in zip(axes[0], grids, strict=True):
@@ -503,7 +509,12 @@ def lipschitz_quantile_grid(record: Record) -> Figure:
         for (k, q), (est, v) in entries.items():
             i, j = ks.index(k), qs.index(q)
             p = next(adjusted) if v is not None else None
-            z = f"z {v.agent.stars_z}" if v is not None and v.agent is not None else ""
+            if v is None:
+                z = ""
+            elif v.agent is not None:
+                z = f"z {v.agent.stars_z}"
+            else:
+                z = "z/seed " + " ".join(c.stars_z for c in v.per_seed)
             exact = f"{'B' if v is not None and v.agent is not None else 'sf'} {st.stars(p)}" if p is not None else "no BC"
             ax.text(j, i, f"{est.rate:.0%}\n{z}\n{exact}", ha="center", va="center", fontsize=8)
             if p is None or p >= 0.05:

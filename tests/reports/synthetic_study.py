@@ -90,6 +90,9 @@ def study_cells() -> list[dict]:
     for k in ("1", "inf"):
         for q in ("0.2", "0.5", "0.8"):
             add("GraspCube", "ccil", 20, lipschitz=k, quantile=q, label_selection="quantile", **ccil)
+    for cell in cells:  # the K x q experiment: K in {1, 2, inf} x q in {0.2, 0.5, 0.8} (K = 2 is shared)
+        if cell["num_demos"] == 20 and cell.get("label_selection") == "quantile" and cell["quantile"] in ("0.2", "0.5", "0.8"):
+            cell["experiments"] = "lipschitz_quantile_grid"
     for sel in ("low", "high", "all"):
         add("GraspCube", "ccil", 20, lipschitz="2", quantile="0.8", label_selection=sel, **ccil)
     for k in ("0.5", "1", "2", "4", "inf"):
@@ -123,6 +126,8 @@ def write_study(tracking_uri: str, artifact_root: Path, study: str = STUDY, cell
     scratch.mkdir(exist_ok=True)
     for i, cell in enumerate([*cells, {**cells[0], "seed": 9}]):
         failed = i == len(cells)  # the extra cell failed: it must not appear in the report
+        cell = dict(cell)
+        experiments = cell.pop("experiments", "")
         cell_id = _cell_id(cell)
         params = {**cell, "task_version": "2", "method_version": "1", "data_seed": "0", "eval_seed": "7"}
         paired = "" if cell["method"] == "bc" or cell["cell_kind"] == "dynamics" else \
@@ -130,7 +135,7 @@ def write_study(tracking_uri: str, artifact_root: Path, study: str = STUDY, cell
         tags = {names.RUN_KIND: names.RUN_KIND_CELL, names.T_STUDY: study, names.T_CELL_ID: cell_id,
                 names.T_PAIRED_BC_CELL_ID: paired, names.PARENT_RUN_ID: parent.info.run_id,
                 names.T_STATUS: names.STATUS_FAILED if failed else names.STATUS_FINISHED,
-                names.T_GIT_COMMIT: "0123abc", names.T_PACKAGE_VERSIONS: versions, names.T_MACHINE: "testbox"}
+                names.T_EXPERIMENTS: experiments, names.T_GIT_COMMIT: "0123abc", names.T_PACKAGE_VERSIONS: versions, names.T_MACHINE: "testbox"}
         start = START_MS + 60_000 * i
         run = client.create_run(experiment_id, start_time=start, tags=tags, run_name=cell_id)
         metrics = {}

@@ -68,6 +68,16 @@ def test_pairing_and_config_choice(synthetic_store: str) -> None:
     assert len(seeds.per_seed) == 3 and seeds.label().startswith("sf ns\nz/seed ")
 
 
+def test_grid_prefers_the_named_experiment(synthetic_store: str) -> None:
+    """K = 2 also has a quantile sweep at q = 0 and 1; the K x q experiment's rectangle is what the grid shows."""
+    from reports.figures import lipschitz_quantile_grid
+
+    figure = lipschitz_quantile_grid(load_record(STUDY, synthetic_store))
+    ax = figure.axes[0]
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["0.2", "0.5", "0.8"]
+    assert [t.get_text() for t in ax.get_yticklabels()] == ["1", "2", "∞"]
+
+
 def test_report_has_every_section_and_figure(report: Path) -> None:
     text = _flat(_text(report))
     for expected in ("ccil-bench report: synthetic", "Protocol", "Results: GraspCube (per agent)",
