@@ -159,6 +159,12 @@ def test_second_invocation_adds_no_finished_runs(two_workers, study_file, capsys
     assert run_cli(study_file, "--dry-run", "--results-dir", two_workers) == 0
     out = capsys.readouterr().out
     assert f"{len(before)} finished, 0 to run" in out
+    # Renaming an experiment changes no cell id: nothing reruns, the experiments tag follows the file.
+    renamed = write_study(study_file.parent, MICRO.replace('name = "agents"', 'name = "renamed"'), "renamed.toml")
+    assert run_cli(renamed, "--results-dir", two_workers) == 0
+    after = finished_runs(two_workers)
+    assert sorted(r.info.run_id for r in after) == sorted(r.info.run_id for r in before)
+    assert {r.data.tags[names.T_EXPERIMENTS] for r in after} == {"renamed", "local_lipschitz"}
 
 
 def test_killed_run_resumes_without_duplicates(killed_then_resumed, study_file):
