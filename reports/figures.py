@@ -89,12 +89,6 @@ def _adjusted(versus: list[Versus | None]) -> list[float | None]:
     return [None if v is None else next(adjusted) for v in versus]
 
 
-def _groups(agents: pd.DataFrame, keys: list[str]) -> dict[tuple, list[str]]:
-    """Cell ids of agents grouped by keys (seeds of one config fall into one group)."""
-    return {key if isinstance(key, tuple) else (key,): sorted(g[names.T_CELL_ID])
-            for key, g in agents.groupby(keys, sort=True, dropna=False)}
-
-
 def ablation_configs(record: Record, task: str) -> dict[str, str]:
     """Per method, the config of its data ablation: the one run at the most data sizes."""
     agents = record.agents[record.agents[names.P_TASK] == task]
@@ -124,9 +118,10 @@ def _annotate(ax, x: float, y: float, text: str, **kw) -> None:
                 fontsize=7.5, **kw)
 
 
-def _errorbar(ax, x, est: Estimate, color, label=None, **kw) -> None:
+def _errorbar(ax, x, est: Estimate, color) -> None:
+    """The estimate with its interval, and each seed's rate as a faint dot when there are several."""
     ax.errorbar([x], [est.rate], yerr=[[est.rate - est.low], [est.high - est.rate]], fmt="o", color=color,
-                capsize=3, label=label, **kw)
+                capsize=3)
     if est.n_seeds > 1:
         ax.scatter([x] * est.n_seeds, est.seed_rates, color=color, s=10, alpha=0.45, zorder=3)
 
@@ -266,10 +261,16 @@ def _subsample(n: int, cell_id: str) -> np.ndarray:
     return np.sort(rng.choice(n, MAX_SCATTER, replace=False))
 
 
-def label_scatter(record: Record) -> Figure:
+def _label_panels(record: Record) -> list[tuple[str, tuple[str, dict]]]:
+    """(task, (cell id, diagnostics)) for each task with a CCIL agent whose labels figures 3 and 4 show."""
     panels = [(t, found) for t in _tasks(record.agents) if (found := _label_cell(record, t))]
     if not panels:
         raise Unsupported("no CCIL agent with label diagnostics (ccil_diagnostics.npz) in the record")
+    return panels
+
+
+def label_scatter(record: Record) -> Figure:
+    panels = _label_panels(record)
     caption = ("Every corrective label of one CCIL agent per task: the local Lipschitz coefficient of the dynamics "
                "model at the expert state-action it came from, against the label's distance from that state "
                "(normalised coordinates), coloured by the k-means cluster the method assigned (the low-error "
@@ -312,9 +313,7 @@ def _log_if_wide(ax, x=None, y=None) -> None:
 
 
 def trajectory_labels(record: Record) -> Figure:
-    panels = [(t, found) for t in _tasks(record.agents) if (found := _label_cell(record, t))]
-    if not panels:
-        raise Unsupported("no CCIL agent with label diagnostics (ccil_diagnostics.npz) in the record")
+    panels = _label_panels(record)
     caption = ("The labels generated along one expert demonstration (the first in the agent's data), coloured by "
                "cluster. Left: the end-effector path, x against z, taken as the first three dimensions of the "
                "expert state (ee_pos is first in every task's observation layout; positions are as observed). "
