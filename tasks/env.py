@@ -91,7 +91,10 @@ class ChopstickEnv(gymnasium.Env):
         return self._observe(), self._info(False)
 
     def step(self, action):
-        a = np.asarray(action, dtype=np.float64).reshape(-1).tolist()
+        if isinstance(action, np.ndarray) and action.ndim == 1:
+            a = action.tolist()
+        else:
+            a = np.asarray(action, dtype=np.float64).reshape(-1).tolist()
         if len(a) != self._act_dim or not all(map(math.isfinite, a)):
             raise ValueError(f"action must be {self._act_dim} finite floats, got {action!r}")
         self.data.ctrl[:] = self._servo_setpoints(a)

@@ -53,7 +53,7 @@ def run_episodes(task: Task, policy: Policy, reset_seeds: Sequence[int],
     while len(running):
         actions = np.asarray(policy.act(obs[running], ids[running]), dtype=np.float32)
         still = []
-        for row, i in enumerate(running):
+        for row, i in enumerate(running.tolist()):
             env = envs[i]
             state = env.state() if record else None
             next_obs, reward, terminated, truncated, info = env.step(actions[row])
