@@ -114,6 +114,9 @@ def write_dataset(path: Path, task: Task, episodes: list[Episode], expert: str, 
                      "env_args": json.dumps(env_args(task), sort_keys=True)}
             for key, value in attrs.items():
                 data.attrs[key] = value
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; the dataset is an ordinary file
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

@@ -1,6 +1,7 @@
 """Dataset files: layout, attributes, identical bytes, nested subsets, the cache."""
 
 import json
+import os
 
 import h5py
 import numpy as np
@@ -78,3 +79,9 @@ def test_ensure_dataset_caches(tmp_path, monkeypatch):
 def test_load_rejects_missing_file(tmp_path):
     with pytest.raises(InputError, match="no such file"):
         load_demos(tmp_path / "nope.hdf5")
+
+
+def test_file_mode_follows_umask(cube_file):
+    umask = os.umask(0)
+    os.umask(umask)
+    assert cube_file.stat().st_mode & 0o777 == 0o666 & ~umask
