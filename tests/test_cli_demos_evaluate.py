@@ -83,3 +83,20 @@ def test_evaluate_json_identical_twice(capsys):
     assert result["n_trials"] == 48 and len(result["per_ic"]) == 16 and len(result["trials"]) == 48
     assert set(result["trials"][0]) == {"ic", "trial", "success", "steps"}
     assert result["policy"] == "expert" and result["success_rate"] >= 0.8
+
+
+def test_evaluate_trained_policy_file_and_task_mismatch(tmp_path, capsys):
+    from tasks.datasets import dataset_path, make_dataset
+
+    cache = dataset_path("GraspCube", 0, tmp_path)
+    cache.parent.mkdir(parents=True)
+    make_dataset("GraspCube", 2, 0, cache)  # a small stand-in for the cached default-size dataset
+    policy = tmp_path / "bc.pt"
+    assert main(["train", "GraspCube", "--method", "bc", "--num-demos", "2", "--set", "train_steps=5",
+                 "--results-dir", str(tmp_path), "--out", str(policy)]) == 0
+    capsys.readouterr()
+    assert main(["evaluate", "GraspCube", "--policy", str(policy), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["policy"] == str(policy) and result["n_trials"] == 48
+    assert main(["evaluate", "GraspCoin", "--policy", str(policy)]) == 2
+    assert "trained on GraspCube" in capsys.readouterr().err

@@ -36,6 +36,11 @@ def load(task: Task, policy: str) -> Policy:
     from baselines.policy_file import load_policy  # lazily: the baselines sit above the tasks
 
     loaded = load_policy(path)
+    meta = getattr(loaded, "meta", None) or {}
+    trained = (meta.get("task"), meta.get("task_version"))
+    if trained[0] is not None and trained != (task.name, task.version):
+        raise InputError(f"--policy {policy}: trained on {trained[0]} v{trained[1]}, "
+                         f"not on {task.name} v{task.version}")
     layout = getattr(loaded, "obs_layout", None)
     if layout is not None and layout.to_json() != task.obs_layout.to_json():
         raise InputError(f"--policy {policy}: its observation layout does not match task {task.name}'s")
