@@ -73,12 +73,27 @@ def policy_seed(task: str, eval_seed: int) -> int:
     return derive_seed("policy", task, eval_seed)
 
 
+_ENVS: dict[str, list] = {}
+
+
+def _environments(spec) -> list:
+    """The 48 environments of a task, reused across evaluations in this process (allocating a MuJoCo
+    data costs about a millisecond each). Safe: a reset with a seed restores everything a trial depends
+    on (tests/tasks/test_env.py::test_reset_does_not_depend_on_history, and repeated evaluations)."""
+    from tasks.env import ChopstickEnv
+
+    if spec.gym_id not in _ENVS:
+        _ENVS[spec.gym_id] = [ChopstickEnv(spec) for _ in range(NUM_ICS * TRIALS_PER_IC)]
+    return _ENVS[spec.gym_id]
+
+
 def evaluate(policy: Policy, task: str, eval_seed: int, policy_name: str = "") -> Evaluation:
     """Run the 48 trials of `task` under `policy`."""
     spec = get_task(task)
     keys = trial_keys()
     episodes = run_episodes(spec, policy, [trial_seed(spec.name, ic, t, eval_seed) for ic, t in keys],
-                            [{"initial_condition": ic} for ic, _ in keys], policy_seed(spec.name, eval_seed))
+                            [{"initial_condition": ic} for ic, _ in keys], policy_seed(spec.name, eval_seed),
+                            envs=_environments(spec))
     trials = tuple(Trial(ic, t, e.success, e.steps) for (ic, t), e in zip(keys, episodes, strict=True))
     return Evaluation(spec.name, spec.version, int(eval_seed), trials, policy_name)
 

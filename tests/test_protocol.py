@@ -23,6 +23,7 @@ class _Open:
 
 def test_expert_cube_succeeds_and_is_repeatable():
     a = evaluate(make_expert("GraspCube"), "GraspCube", 0, "expert")
+    evaluate(_Open(), "GraspCube", 1)  # another evaluation in between (the envs are reused)
     b = evaluate(make_expert("GraspCube"), "GraspCube", 0, "expert")
     assert a.n_trials == 48 and len(a.per_ic) == 16
     assert a.success_rate >= 0.8
