@@ -211,9 +211,9 @@ def agent_table(record: Record, task: str) -> list[Figure]:
     return table_pages(f"Results: {task} (per agent)", AGENT_COLUMNS, rows, notes, AGENT_WIDTHS)
 
 
-METHOD_COLUMNS = ["config", "demos", "seeds", "per-seed rates", "mean (bootstrap 95%)", "vs BC: mean diff",
-                  "paired bootstrap 95%", "p sign-flip"]
-METHOD_WIDTHS = [0.26, 0.06, 0.05, 0.17, 0.14, 0.1, 0.12, 0.1]
+METHOD_COLUMNS = ["config", "demos", "seeds", "per-seed rates", "mean (95% bootstrap)", "diff vs BC",
+                  "diff 95% (paired)", "p sign-flip"]
+METHOD_WIDTHS = [0.25, 0.05, 0.05, 0.16, 0.14, 0.09, 0.14, 0.12]
 
 
 def method_table(record: Record, task: str) -> list[Figure]:
@@ -256,11 +256,37 @@ def skipped_page(figures: list[FigureOut]) -> Figure | None:
                      [("", [f"{f.title}: skipped, because {f.skipped}." for f in skipped])])
 
 
+def findings(record: Record) -> list[str]:
+    """Per task: how many agents, and how many multi-seed configs, differ from BC at p < 0.05 (and which way)."""
+    lines = []
+    for task in sorted(record.agents[names.P_TASK].unique()):
+        a = record.agents[(record.agents[names.P_TASK] == task) & (record.agents[names.P_METHOD] != "bc")]
+        agent_v = [(c, versus_bc(record, [c])) for c in a[names.T_CELL_ID]]
+        agent_v = [(c, v) for c, v in agent_v if v is not None]
+        adjusted = st.holm([v.agent.p_exact for _, v in agent_v])
+        up = sum(p < 0.05 and v.agent.z > 0 for (_, v), p in zip(agent_v, adjusted, strict=True))
+        down = sum(p < 0.05 and v.agent.z < 0 for (_, v), p in zip(agent_v, adjusted, strict=True))
+        z_up = sum(v.agent.p_z < 0.05 and v.agent.z > 0 for _, v in agent_v)
+        z_down = sum(v.agent.p_z < 0.05 and v.agent.z < 0 for _, v in agent_v)
+        line = (f"{task}: of {len(agent_v)} agents compared with their paired BC agent, {up} succeed more often and "
+                f"{down} less often at p < 0.05 by the exact test (Holm over the task's table); by the paper's "
+                f"unadjusted z-test {z_up} more often and {z_down} less often.")
+        groups = [sorted(g[names.T_CELL_ID]) for _, g in a.groupby(["config", names.P_NUM_DEMOS], sort=True)]
+        method_v = [v for ids in groups if len(ids) > 1 and (v := versus_bc(record, ids)) is not None]
+        if method_v:
+            better = sum(v.method.p_value < 0.05 and v.method.mean_difference > 0 for v in method_v)
+            line += (f" Over training seeds, {better} of {len(method_v)} method configs beat BC at p < 0.05 "
+                     "(sign-flip).")
+        lines.append(line)
+    return lines
+
+
 def closing_page(record: Record) -> Figure:
     seeds = record.agents.groupby(["task", "config", names.P_NUM_DEMOS])[names.P_SEED].nunique()
     most = int(seeds.max()) if len(seeds) else 0
     min_p = 2.0 / 2 ** most if most else 1.0
     blocks = [
+        ("In this record", findings(record)),
         ("What these statistics can claim", [
             "Per agent (the results tables, figures with one seed): whether this trained agent succeeds more or less "
             "often than its paired BC agent on this task's initial conditions and trial noise. The 48 trials are "
