@@ -6,7 +6,8 @@ resting height and both sticks touch it. Time limit: MAX_STEPS control steps (5 
 The coin is thin and round: the rounded stick tips ride over its edge unless they are pressed about
 1 mm below the table surface and closed at a limited rate (measured, DESIGN.md); the expert does both.
 Versions: 1 first; 2 actuation noise doubled (the expert fails sometimes); 3 faster harness arithmetic
-(same physics, other float rounding); the expert compensates the persisting actuation error.
+(same physics, other float rounding); the expert compensates the persisting actuation error;
+4 headings within +-90 degrees (no quaternion sign flip in the observation).
 
 Placements: (x, y, heading) uniform in the box below (the heading only matters for the coin's texture:
 it is round). Noise magnitudes: NOISE below.
@@ -26,8 +27,10 @@ COIN_HALF_THICKNESS = 0.0015  # m
 COIN_MASS = 0.007  # kg
 LIFT_HEIGHT = 0.03  # m above the resting height
 MAX_STEPS = 100  # 5 s
-PLACE_LOW = np.array([-0.07, -0.07, -np.pi])
-PLACE_HIGH = np.array([0.07, 0.07, np.pi])
+# Headings within +-90 degrees: the coin is round, and a heading near 180 degrees would put the observed
+# quaternion (w >= 0) at its sign flip, a discontinuity in a policy's input for nothing.
+PLACE_LOW = np.array([-0.07, -0.07, -np.pi / 2])
+PLACE_HIGH = np.array([0.07, 0.07, np.pi / 2])
 NOISE = NoiseModel(
     sensor_pos=0.0005, sensor_rot=0.01, sensor_opening=0.0003,
     actuation_pos=0.003, actuation_rot=0.03, actuation_opening=0.002, actuation_corr=0.7,
@@ -41,12 +44,12 @@ COIN_GRASP = GraspParams(
 
 class GraspCoin(Task):
     name = "GraspCoin"
-    version = 3
+    version = 4
     max_steps = MAX_STEPS
     default_num_demos = 200
     noise = NOISE
     initial_conditions = grid_initial_conditions((-0.05, -0.017, 0.017, 0.05), (-0.05, -0.017, 0.017, 0.05),
-                                                 yaw_span=np.pi * 0.9)
+                                                 yaw_span=np.pi / 2 * 0.9)
 
     def worldbody_xml(self) -> str:
         return f'''<body name="object">
