@@ -2,6 +2,7 @@
 
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -64,7 +65,13 @@ def test_interrupted_demos_leave_no_file(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "benchmark", "demos", "GraspCube", "--num", "400",
                              "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             cwd=os.getcwd())
-    time.sleep(4.0)
+    # Interrupt only once collection is under way (the progress bar is drawn): a fixed sleep raced the
+    # child's imports on a loaded machine, and the signal then killed it before its handler existed.
+    seen, deadline = b"", time.monotonic() + 120
+    while b"demos" not in seen and time.monotonic() < deadline and proc.poll() is None:
+        if select.select([proc.stderr], [], [], 1.0)[0]:
+            seen += os.read(proc.stderr.fileno(), 4096)
+    assert b"demos" in seen, seen
     proc.send_signal(signal.SIGINT)
     proc.communicate(timeout=60)
     assert proc.returncode == 130
