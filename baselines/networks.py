@@ -91,12 +91,12 @@ class MLP(nn.Module):
 
 @torch.no_grad()
 def forward_and_jacobian_norm(mlp: MLP, x: torch.Tensor, out_mask: torch.Tensor | None = None,
-                              chunk: int = 2048) -> tuple[torch.Tensor, torch.Tensor]:
+                              chunk: int = 512) -> tuple[torch.Tensor, torch.Tensor]:
     """(y, ||J(x)||_2) per row of x [B, d_in], y = out_mask * mlp(x) and J its Jacobian (frozen MLP).
 
     Closed form: J = W_n D_{n-1} W_{n-1} ... D_1 W_1 with D_k = diag(relu'(pre-activation k)). The
     chain is multiplied from the narrower end (output rows or input columns), one batched matmul per
-    hidden layer, in chunks to bound memory; the forward pass that gives the D_k also gives y. The
+    hidden layer, in chunks of 512 rows (cache-sized: measured faster than 2048 here); the forward pass that gives the D_k also gives y. The
     spectral norm is the sqrt of the largest eigenvalue of the small Gram matrix J J^T (or J^T J).
     """
     weights, biases = list(mlp.weights), list(mlp.biases)
@@ -128,7 +128,7 @@ def forward_and_jacobian_norm(mlp: MLP, x: torch.Tensor, out_mask: torch.Tensor 
 
 
 def jacobian_spectral_norm(mlp: MLP, x: torch.Tensor, out_mask: torch.Tensor | None = None,
-                           chunk: int = 2048) -> torch.Tensor:
+                           chunk: int = 512) -> torch.Tensor:
     """||J(x)||_2 per row (see forward_and_jacobian_norm)."""
     return forward_and_jacobian_norm(mlp, x, out_mask, chunk)[1]
 

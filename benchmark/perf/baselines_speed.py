@@ -95,7 +95,7 @@ def reference_labels_and_bounds(model, demos: FakeDemos) -> None:
     torch.cat(norms)
 
 
-def matmul_floor(n: int, hidden: int, chunk: int = 2048) -> Callable[[], None]:
+def matmul_floor(n: int, hidden: int, chunk: int = 512) -> Callable[[], None]:
     """The Jacobian products at minimum: [B, out, h] @ [h, h] and [B, out, h] @ [h, d_in], chunked."""
     g = torch.Generator().manual_seed(0)
     left = torch.randn(chunk, OBS_DIM, hidden, generator=g)
