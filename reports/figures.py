@@ -561,8 +561,8 @@ def tuning_aids(record: Record) -> Figure:
                "unconstrained model (K = ∞) a constraint K well above its bulk leaves the model as it is. Right: the "
                "CDF of the labels' error bounds; the rejection quantile q cuts its tail (dashed: the quantiles this "
                "study ran). "
-               + ("The study has no unconstrained model for some panel, so the panel shows the least constrained one "
-                  "(its K in the title): the procedure proper needs K = ∞. " if constrained else "")
+               + ("Where this study has no unconstrained model, a panel shows the least constrained one (its K in the "
+                  "title); the procedure proper needs K = ∞. " if constrained else "")
                + "; ".join(f"{t}: " + ", ".join(x for x in (f"histogram {_describe(record, h[0])}" if h else "",
                                                             f"CDF {_describe(record, c[0])}" if c else "") if x)
                            for t, h, c in rows) + ".")
