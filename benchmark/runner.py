@@ -190,7 +190,7 @@ def _execute(plan: Plan, study: Study, results_dir: Path, executor: Executor,
             dataset_paths[key] = result.path
             if key in plan.datasets_missing:
                 print(f"dataset {job.task} data_seed={job.data_seed}: collected in "
-                      f"{format_seconds(result.seconds)}", file=out)
+                      f"{format_seconds(result.seconds)}", file=out, flush=True)
         else:
             dataset_errors[key] = f"dataset {job.task} data_seed={job.data_seed} failed: {result.error}"
 
@@ -219,7 +219,7 @@ def _execute(plan: Plan, study: Study, results_dir: Path, executor: Executor,
                 dynamics_errors[job.dynamics_id] = f"dynamics model {job.dynamics_id} failed: {result.error}"
             else:
                 print(f"dynamics {job.cell.task} demos={job.cell.num_demos} seed={job.cell.seed}: trained in "
-                      f"{format_seconds(result.seconds)}", file=out)
+                      f"{format_seconds(result.seconds)}", file=out, flush=True)
         else:
             finish(job.cell, result)
 
