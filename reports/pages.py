@@ -241,7 +241,8 @@ def method_table(record: Record, task: str) -> list[Figure]:
              "is the unit: the interval resamples seeds and, within a seed, initial conditions (with their trials); the "
              "comparison with BC pairs seed s of each (same data and trial noise). The sign-flip test is exact and "
              "assumes nothing about the distribution, so with k seeds its smallest p-value is 2/2^k (k = 4: 0.125): "
-             "a method-level star needs at least 5 seeds."]
+             "a method-level star needs at least 5 seeds. With few seeds the bootstrap intervals understate the seed-to-seed "
+             "variance (they can only resample the seeds there are): read them as descriptive, and the sign-flip p as the test."]
     return table_pages(f"Results: {task} (per method, over training seeds)", METHOD_COLUMNS, rows, notes,
                        METHOD_WIDTHS)
 
