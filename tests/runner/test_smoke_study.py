@@ -6,8 +6,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 from benchmark import names
 from benchmark.study import load_study
 from benchmark.tracking import StudyRecord, default_tracking_uri
@@ -15,7 +13,7 @@ from benchmark.tracking import StudyRecord, default_tracking_uri
 ROOT = Path(__file__).resolve().parents[2]
 
 
-@pytest.mark.slow
+# Not marked slow: this is CI's one end-to-end run of a shipped study (issue: runs once, in CI).
 def test_smoke_study_runs_end_to_end(tmp_path):
     cmd = [sys.executable, "-m", "benchmark", "run", "smoke", "--workers", "2", "--results-dir", str(tmp_path)]
     done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
