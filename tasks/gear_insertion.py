@@ -35,7 +35,7 @@ import mujoco
 import numpy as np
 
 from tasks import quat
-from tasks.grasp_cube import held
+from tasks.grasp import held
 from tasks.noise import NoiseModel
 from tasks.scripted import ScriptedExpert, step_towards
 from tasks.task import Task

@@ -15,17 +15,15 @@ it is round). Noise magnitudes: NOISE below.
 
 from __future__ import annotations
 
-import mujoco
 import numpy as np
 
-from tasks.grasp_cube import GraspExpert, GraspParams, held
+from tasks.grasp import GraspParams, GraspTask
 from tasks.noise import NoiseModel
-from tasks.task import Task, grid_initial_conditions, place_free_body
+from tasks.task import grid_initial_conditions
 
 COIN_RADIUS = 0.014  # m
 COIN_HALF_THICKNESS = 0.0015  # m
 COIN_MASS = 0.007  # kg
-LIFT_HEIGHT = 0.03  # m above the resting height
 MAX_STEPS = 100  # 5 s
 # Headings within +-90 degrees: the coin is round, and a heading near 180 degrees would put the observed
 # quaternion (w >= 0) at its sign flip, a discontinuity in a policy's input for nothing.
@@ -42,12 +40,15 @@ COIN_GRASP = GraspParams(
     offset=0.001, lift_z=(0.05, 0.06), lift_speed=(0.05, 0.08))
 
 
-class GraspCoin(Task):
+class GraspCoin(GraspTask):
     name = "GraspCoin"
     version = 4
     max_steps = MAX_STEPS
     default_num_demos = 200
     noise = NOISE
+    rest_height = COIN_HALF_THICKNESS
+    place_low, place_high = PLACE_LOW, PLACE_HIGH
+    grasp = COIN_GRASP
     initial_conditions = grid_initial_conditions((-0.05, -0.017, 0.017, 0.05), (-0.05, -0.017, 0.017, 0.05),
                                                  yaw_span=np.pi / 2 * 0.9)
 
@@ -58,19 +59,3 @@ class GraspCoin(Task):
             rgba="0.8 0.65 0.3 1"/>
     </body>'''
 
-    def sample_placement(self, rng: np.random.Generator) -> np.ndarray:
-        return rng.uniform(PLACE_LOW, PLACE_HIGH)
-
-    def place(self, model: mujoco.MjModel, data: mujoco.MjData, placement: np.ndarray,
-              rng: np.random.Generator) -> None:
-        x, y, yaw = placement + np.array([self.noise.placement_pos] * 2 + [self.noise.placement_yaw]) \
-            * rng.standard_normal(3)
-        place_free_body(model, data, "object", x, y, COIN_HALF_THICKNESS, yaw)
-
-    def is_success(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
-        body = self.body_id("object")
-        lifted = data.xpos[body][2] - COIN_HALF_THICKNESS >= LIFT_HEIGHT
-        return bool(lifted and held(model, data, body, (self.body_id("stick_l"), self.body_id("stick_r"))))
-
-    def make_expert(self) -> GraspExpert:
-        return GraspExpert(self.obs_layout, self.act_layout, COIN_GRASP)
