@@ -147,7 +147,7 @@ class ChopstickEnv(gymnasium.Env):
         left, right = d.qpos[self._stick_qpos].tolist()
         parts = [d.site_xpos[self._tcp], d.xquat[self._ee_body],
                  [chopsticks.TIP_ARM * (math.sin(left) + math.sin(right))],
-                 d.xpos[self._object], d.xquat[self._object]]
+                 d.xpos[self._object], self.task.observed_object_quat(self.model, d)]
         if self.task.extra_obs:
             parts.append(self.task.extra_observation(self.model, d))
         obs = np.concatenate(parts)

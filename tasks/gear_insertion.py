@@ -7,6 +7,14 @@ half turn first).
 The board is a plate (radius 20 mm, 10 mm thick) with a hole of radius 2.6 mm: 0.2 mm radial clearance,
 as on the paper's robot, and a 0.8 mm 45-degree chamfer at the mouth.
 
+v3 (vs v2): the observed `object_quat` is the gear's tilt only, without its turn about its own axle
+(`axle_tilt`). The gear is round, so that turn is unobservable; in v2 it was a random input (any heading,
+jumping with the w >= 0 sign flip) that a policy had to learn to ignore. Scene, noise, true state and success
+predicate are as in v2 (the observations, hence the datasets, differ). Measured, this alone does not make
+the task learnable for BC (still 0/48 at 100 demos, eval seed 1): BC grasps the gear 3-5 mm off its
+diameter (off the sticks' plane), so the gear slips out of the sticks on the carry; a 1.5 mm chamfer did not
+change that (0/48 at 100 demos, 1/48 at 300).
+
 Success (true state, after every control step): the axle's bottom is at least INSERT_DEPTH below the
 board's top surface and inside the hole, while both sticks still touch the gear (a released gear that
 lands half over the hole falls in by itself). Time limit: MAX_STEPS control steps (6 s at 20 Hz).
@@ -111,7 +119,7 @@ _FEEDER = "\n      ".join(
 
 class GearInsertion(Task):
     name = "GearInsertion"
-    version = 2  # v1: feeder tube, lighter squeeze, actuation noise 0.3 mm
+    version = 3  # v2: yaw in object_quat; v1: feeder tube, lighter squeeze, actuation noise 0.3 mm
     max_steps = MAX_STEPS
     default_num_demos = 100
     noise = NOISE
@@ -168,6 +176,9 @@ class GearInsertion(Task):
     def extra_observation(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
         return hole_mouth(model, data)
 
+    def observed_object_quat(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+        return axle_tilt(data.xmat[self.body_id("gear")])
+
     def is_success(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
         depth, lateral = insertion(model, data)
         return bool(depth >= INSERT_DEPTH and lateral < HOLE_RADIUS and held(model, data, "gear"))
@@ -179,6 +190,14 @@ class GearInsertion(Task):
 def hole_mouth(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
     """Centre of the hole's mouth (the board's top surface on the hole's axis)."""
     return data.mocap_pos[model.body("board").mocapid[0]] + np.array([0.0, 0.0, BOARD_THICKNESS])
+
+
+def axle_tilt(xmat: np.ndarray) -> np.ndarray:
+    """The gear's orientation without its turn about its own axle (which is not observable: the gear is
+    round): the shortest rotation taking the vertical to the axle's direction, as (w, x, y, z)."""
+    ax, ay, az = xmat[2], xmat[5], xmat[8]  # the body's z axis: the third column of the row-major matrix
+    q = np.array([1.0 + az, -ay, ax, 0.0])  # (1 + z . a, z x a), normalised: half the angle between them
+    return q / np.linalg.norm(q)
 
 
 def insertion(model: mujoco.MjModel, data: mujoco.MjData) -> tuple[float, float]:

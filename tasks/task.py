@@ -88,6 +88,11 @@ class Task:
         """True values of `extra_obs` (noise is added by kind: positions and quaternions get sensor noise)."""
         return np.zeros(0)
 
+    def observed_object_quat(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+        """True value of `object_quat` (w, x, y, z): the object body's orientation. A task whose object is
+        symmetric overrides it to drop the rotation that is not observable (sensor noise comes on top)."""
+        return data.xquat[self.body_id(self.object_body)]
+
     # ---- derived --------------------------------------------------------------------------------
     @property
     def gym_id(self) -> str:

@@ -76,3 +76,17 @@ def test_base_tracks_a_rotated_pose_target():
     assert np.linalg.norm(obs[lay["ee_pos"].slice] - act[:3]) < 0.01
     assert quat.angle_between(obs[lay["ee_quat"].slice], target_q) < 0.1
     assert abs(obs[lay["opening"].slice][0] - 0.02) < 0.004
+
+
+def _quat_angle(a, b):
+    return 2 * np.arccos(min(1.0, abs(float(np.dot(a, b)))))
+
+
+def test_object_quat_is_the_task_observed_orientation_plus_sensor_noise():
+    """The base observes the object body's true orientation (Task.observed_object_quat's default)."""
+    env = make_env("GraspCube")
+    obs, _ = env.reset(seed=3)
+    task, part = env.unwrapped.task, get_task("GraspCube").obs_layout["object_quat"]
+    true = env.unwrapped.data.xquat[task.body_id(task.object_body)]
+    assert np.array_equal(task.observed_object_quat(env.unwrapped.model, env.unwrapped.data), true)
+    assert _quat_angle(obs[part.slice], true) < 5 * task.noise.sensor_rot * np.sqrt(3)

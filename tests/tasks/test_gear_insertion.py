@@ -6,7 +6,7 @@ import numpy as np
 from gymnasium.utils.env_checker import check_env
 
 from benchmark.protocol import evaluate
-from tasks import chopsticks
+from tasks import chopsticks, quat
 from tasks import gear_insertion as gi
 from tasks.datasets import attempt_seed
 from tasks.env import STATE_SPEC, ChopstickEnv
@@ -29,6 +29,31 @@ def test_observation_has_the_hole_position():
     true = gi.hole_mouth(env.model, env.data)
     assert np.linalg.norm(obs[part.slice] - true) < 5 * gi.NOISE.sensor_pos  # true value plus sensor noise
     assert abs(true[2] - gi.BOARD_THICKNESS) < 1e-12
+
+
+def test_axle_tilt_drops_the_turn_about_the_axle_and_keeps_the_axle():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        q = quat.normalize(rng.standard_normal(4))
+        turned = quat.mul(q, quat.from_yaw(rng.uniform(-np.pi, np.pi)))  # turned about the body's own z
+        a, b = gi.axle_tilt(quat.to_matrix(q).reshape(-1)), gi.axle_tilt(quat.to_matrix(turned).reshape(-1))
+        assert np.allclose(a, b, atol=1e-12) and a[0] >= 0 and a[3] == 0.0
+        assert np.allclose(quat.to_matrix(a)[:, 2], quat.to_matrix(q)[:, 2], atol=1e-12)
+    tilted = quat.from_rotvec([0.0, 0.3, 0.0])  # a tilt alone is kept as it is
+    assert np.allclose(gi.axle_tilt(quat.to_matrix(tilted).reshape(-1)), tilted, atol=1e-12)
+
+
+def test_observed_gear_orientation_hides_its_heading():
+    """The gear starts upright at a random heading: observed, it is upright (identity) up to sensor noise."""
+    task, part = get_task(NAME), get_task(NAME).obs_layout["object_quat"]
+    env = make_env(NAME)
+    headings = []
+    for seed in range(4):
+        obs, _ = env.reset(seed=seed, options={"initial_condition": 1})
+        q = obs[part.slice].astype(np.float64)
+        assert 2 * np.arccos(min(1.0, abs(q[0]))) < 5 * gi.NOISE.sensor_rot * np.sqrt(3)
+        headings.append(quat.yaw_of(env.unwrapped.data.xquat[task.body_id("gear")]))
+    assert np.ptp(headings) > 0.5  # the true headings differ
 
 
 def test_hole_leaves_the_stated_clearance():
