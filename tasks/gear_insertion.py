@@ -180,16 +180,21 @@ class GearInsertion(Task):
         return axle_tilt(data.xmat[self.body_id("gear")])
 
     def is_success(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
-        depth, lateral = insertion(model, data)
-        return bool(depth >= INSERT_DEPTH and lateral < HOLE_RADIUS and held(model, data, "gear"))
+        # Cached ids: this runs every control step, and MuJoCo's named lookups cost about as much as it.
+        gear = self.body_id("gear")
+        depth, lateral = insertion(model, data, gear, model.body_mocapid[self.body_id("board")])
+        return bool(depth >= INSERT_DEPTH and lateral < HOLE_RADIUS
+                    and held(model, data, gear, (self.body_id("stick_l"), self.body_id("stick_r"))))
 
     def make_expert(self) -> GearExpert:
         return GearExpert(self.obs_layout, self.act_layout)
 
 
-def hole_mouth(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+def hole_mouth(model: mujoco.MjModel, data: mujoco.MjData, board_mocap: int | None = None) -> np.ndarray:
     """Centre of the hole's mouth (the board's top surface on the hole's axis)."""
-    return data.mocap_pos[model.body("board").mocapid[0]] + np.array([0.0, 0.0, BOARD_THICKNESS])
+    if board_mocap is None:
+        board_mocap = model.body("board").mocapid[0]
+    return data.mocap_pos[board_mocap] + np.array([0.0, 0.0, BOARD_THICKNESS])
 
 
 def axle_tilt(xmat: np.ndarray) -> np.ndarray:
@@ -200,11 +205,14 @@ def axle_tilt(xmat: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q)
 
 
-def insertion(model: mujoco.MjModel, data: mujoco.MjData) -> tuple[float, float]:
-    """(depth of the axle's bottom below the board's top, its distance from the hole's axis)."""
-    gear = model.body("gear").id
+def insertion(model: mujoco.MjModel, data: mujoco.MjData, gear: int | None = None,
+              board_mocap: int | None = None) -> tuple[float, float]:
+    """(depth of the axle's bottom below the board's top, its distance from the hole's axis). Pass the
+    gear's body id and the board's mocap id when calling every step."""
+    if gear is None:
+        gear = model.body("gear").id
     bottom = data.xpos[gear] - data.xmat[gear].reshape(3, 3)[:, 2] * (DISC_HALF + AXLE_LENGTH)
-    mouth = hole_mouth(model, data)
+    mouth = hole_mouth(model, data, board_mocap)
     return float(mouth[2] - bottom[2]), float(np.hypot(*(bottom[:2] - mouth[:2])))
 
 
