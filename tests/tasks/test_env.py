@@ -7,7 +7,7 @@ from gymnasium.utils.env_checker import check_env
 
 from tasks.registry import get_task, make_env, task_names
 
-TASKS = ["GraspCube", "GraspCoin"]
+TASKS = task_names()  # every registered task: a new task gets these checks by its registry line
 
 
 @pytest.mark.parametrize("name", TASKS)
@@ -17,8 +17,8 @@ def test_env_checker_passes(name):
     env.close()
 
 
-def test_registry_lists_tasks():
-    assert set(TASKS) <= set(task_names())
+def test_registry_lists_the_papers_tasks():
+    assert {"GraspCube", "GearInsertion", "GraspCoin"} <= set(TASKS)
 
 
 @pytest.mark.parametrize("name", TASKS)

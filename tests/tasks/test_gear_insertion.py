@@ -1,9 +1,7 @@
 """GearInsertion: the scene's geometry, the success predicate, initial conditions, determinism, expert."""
 
-import gymnasium
 import mujoco
 import numpy as np
-from gymnasium.utils.env_checker import check_env
 
 from benchmark.protocol import evaluate
 from tasks import chopsticks, quat
@@ -13,12 +11,6 @@ from tasks.env import STATE_SPEC, ChopstickEnv
 from tasks.registry import get_task, make_env
 
 NAME = "GearInsertion"
-
-
-def test_env_checker_passes():
-    env = gymnasium.make(f"ccil_bench/{NAME}-v{get_task(NAME).version}")
-    check_env(env.unwrapped, skip_render_check=True)
-    env.close()
 
 
 def test_observation_has_the_hole_position():
@@ -148,26 +140,6 @@ def test_sixteen_fixed_distinct_conditions_and_no_demo_starts_there():
         assert info["initial_condition"] == -1 and not task.near_initial_condition(info["placement"])
     assert task.near_initial_condition(ics[3] + 0.001)
     assert not task.near_initial_condition(np.concatenate([ics[3][:2], ics[4][2:]]))  # same feeder only
-
-
-def _rollout(seed: int, steps: int = 40):
-    env = make_env(NAME)
-    expert = get_task(NAME).make_expert()
-    expert.reset(1, seed=7)
-    obs, _ = env.reset(seed=seed, options={"initial_condition": 3})
-    out = [obs]
-    for _ in range(steps):
-        obs, *_ = env.step(expert.act(obs[None], np.array([0]))[0])
-        out.append(obs)
-    return np.array(out), env.state()
-
-
-def test_same_seed_same_trajectory_other_seed_differs():
-    a, state_a = _rollout(11)
-    b, state_b = _rollout(11)
-    c, _ = _rollout(12)
-    assert np.array_equal(a, b) and np.array_equal(state_a, state_b)
-    assert not np.allclose(a, c)
 
 
 def test_expert_inserts_the_gear_in_one_trial():
