@@ -4,16 +4,26 @@ The runner hands an executor a function and a list of jobs and consumes the resu
 distributed engine (Ray, Dask, a batch queue) can take the pool's place by implementing `map_unordered`.
 Job functions return their own failures as values (see benchmark.cell), so an executor only has to
 report what the function could not: a crashed worker process.
+
+Executors are chosen by name (`--executor local|serial|ray`, the EXECUTORS registry); a new engine is one
+file with an `Executor` subclass and one registry line. Jobs never assume a disk shared with the driver
+or with other workers: a job writes its files under `scratch_dir()` (one directory per worker process)
+and returns what it made by value.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
+import importlib
 import multiprocessing
 import os
+import tempfile
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
 from typing import Any, TypeVar
+
+from tasks.errors import InputError
 
 Job = TypeVar("Job")
 Result = TypeVar("Result")
@@ -26,10 +36,33 @@ def available_cores() -> int:
         return os.cpu_count() or 1
 
 
+SCRATCH_ENV = "CCIL_BENCH_SCRATCH"
+_SCRATCH: dict[tuple[int, str], Path] = {}  # (pid, root) -> that process's scratch directory
+
+
+def scratch_dir() -> Path:
+    """This worker process's own scratch directory (made on first use; never shared with another process).
+
+    Under $CCIL_BENCH_SCRATCH if set (e.g. a node-local disk), else the system's temporary directory."""
+    key = (os.getpid(), os.environ.get(SCRATCH_ENV) or tempfile.gettempdir())
+    if key not in _SCRATCH:
+        root = Path(key[1])
+        root.mkdir(parents=True, exist_ok=True)
+        _SCRATCH[key] = Path(tempfile.mkdtemp(prefix=f"ccil-bench-worker-{key[0]}-", dir=root))
+    return _SCRATCH[key]
+
+
 class Executor(ABC):
     """Runs independent jobs; yields `(index of the job, result or the exception that lost it)`."""
 
     workers: int
+
+    @classmethod
+    def create(cls, workers: int | None = None, address: str | None = None) -> Executor:
+        """The executor for the command line's `--workers` and `--address` (only cluster engines take one)."""
+        if address is not None:
+            raise InputError(f"--address {address}: only --executor ray connects to a cluster")
+        return cls(workers)
 
     @abstractmethod
     def map_unordered(self, fn: Callable[[Job], Result], jobs: Sequence[Job]
@@ -43,6 +76,25 @@ class Executor(ABC):
 
     def __exit__(self, *exc: Any) -> None:
         self.close()
+
+
+class SerialExecutor(Executor):
+    """Every job in the driver's own process, one after the other, in order: for debugging (a breakpoint
+    or a traceback lands in the job itself) and as the reference the other executors are tested against."""
+
+    def __init__(self, workers: int | None = None):
+        if workers not in (None, 1):
+            raise InputError(f"--workers {workers}: the serial executor runs one job at a time (allowed: 1)")
+        self.workers = 1
+
+    def map_unordered(self, fn: Callable[[Job], Result], jobs: Sequence[Job]
+                      ) -> Iterator[tuple[int, Result | BaseException]]:
+        for i, job in enumerate(jobs):
+            try:
+                result: Result | BaseException = fn(job)
+            except Exception as exc:  # as a pool reports it: this job's loss, not the run's
+                result = exc
+            yield i, result
 
 
 class LocalPool(Executor):
@@ -113,3 +165,23 @@ def _die_with_parent() -> None:
         libc.prctl(pr_set_pdeathsig, signal.SIGKILL)
     except (OSError, AttributeError):
         pass
+
+
+# executor name -> "module:class" (one registry line per engine; modules load only when chosen)
+EXECUTORS: dict[str, str] = {
+    "local": "benchmark.executor:LocalPool",
+    "serial": "benchmark.executor:SerialExecutor",
+    "ray": "benchmark.executor_ray:RayExecutor",
+}
+
+
+def executor_names() -> list[str]:
+    return list(EXECUTORS)
+
+
+def make_executor(name: str, workers: int | None = None, address: str | None = None) -> Executor:
+    """The executor registered as `name`, for `--workers` and `--address`."""
+    if name not in EXECUTORS:
+        raise InputError(f"--executor {name}: unknown (allowed: {', '.join(EXECUTORS)})")
+    module, cls = EXECUTORS[name].split(":")
+    return getattr(importlib.import_module(module), cls).create(workers, address)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from benchmark.executor import available_cores
+from benchmark.executor import available_cores, executor_names
 from tasks.errors import InputError
 
 HELP = "run a study (a shipped name or a .toml path): train and evaluate its unfinished cells, log them to MLflow"
@@ -15,6 +15,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("study", help="a shipped study (see `benchmark list`) or the path of a study file")
     parser.add_argument("--workers", type=int, default=None,
                         help=f"worker processes (default: the cores, here {available_cores()})")
+    parser.add_argument("--executor", default="local", choices=executor_names(),
+                        help="where jobs run: local (a process pool, default), serial (in this process, for "
+                             "debugging), ray (a Ray cluster, see --address)")
+    parser.add_argument("--address", default=None,
+                        help="--executor ray: 'auto' (the cluster this node is in) or HOST:PORT of its head "
+                             "(default: start Ray on this machine with --workers CPUs)")
     parser.add_argument("--tracking-uri", default=None,
                         help="MLflow tracking URI (default: $MLFLOW_TRACKING_URI, else sqlite under --results-dir)")
     parser.add_argument("--results-dir", type=Path, default=Path("results"),
@@ -30,7 +36,9 @@ def run(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers: got {args.workers}; allowed: an integer >= 1")
     study = load_study(args.study)  # validates everything before any work or write
-    workers = args.workers or available_cores()
+    if args.address is not None and args.executor != "ray":
+        raise InputError(f"--address {args.address}: only --executor ray connects to a cluster")
+    workers = args.workers or (1 if args.executor == "serial" else available_cores())
     if args.dry_run:
         from benchmark.runner import dry_run
 
@@ -38,10 +46,12 @@ def run(args: argparse.Namespace) -> int:
                       results_dir=args.results_dir).describe(workers))
         return 0
 
+    from benchmark.executor import make_executor
     from benchmark.runner import run_study
     from benchmark.tracking import resolve_tracking_uri
 
-    summary = run_study(study, workers=workers, tracking_uri=args.tracking_uri, results_dir=args.results_dir)
+    executor = make_executor(args.executor, args.workers if args.address else workers, args.address)
+    summary = run_study(study, tracking_uri=args.tracking_uri, results_dir=args.results_dir, executor=executor)
     if args.report:
         from reports import build_report  # the reports part sits above the runner: imported only when asked
 

@@ -1,0 +1,139 @@
+"""Jobs on a Ray cluster (or a Ray instance on this machine): one Ray task per job.
+
+    python -m benchmark run STUDY --executor ray                       # a Ray instance on this machine
+    python -m benchmark run STUDY --executor ray --address auto        # the cluster this node belongs to
+    python -m benchmark run STUDY --executor ray --address HOST:PORT   # a head node (ray://HOST:PORT: Ray Client)
+
+Each task asks Ray for `cpus_per_job` CPUs and runs torch with that many threads, so a cell's numbers do
+not depend on how many tasks share a node (training is deterministic whatever the thread count). Every
+worker starts with the pinned numeric settings in its environment (Ray's `runtime_env`, applied before
+the worker imports anything) and the project's code shipped with the job (`py_modules`), so cluster nodes
+need the pinned packages but no checkout. Tasks are not retried: a worker or node that dies costs only
+the job it was running, which the runner records as failed and a rerun redoes.
+
+At most `workers` tasks are in flight at once: the driver's progress and the cells' order stay as with the
+local pool, and an interrupted run has at most that many tasks to cancel.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+from benchmark.executor import SCRATCH_ENV, Executor, Job, Result
+from tasks.errors import InputError
+
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("tasks", "baselines", "benchmark")  # what a worker imports (reports stays with the driver)
+_ADDRESS_RE = re.compile(r"^(auto|(ray://)?[A-Za-z0-9_.\-]+:\d{1,5})$")
+
+
+def check_address(address: str) -> str:
+    if not _ADDRESS_RE.match(address):
+        raise InputError(f"--address {address!r}: allowed: 'auto', HOST:PORT (a head node's GCS) or "
+                         f"ray://HOST:PORT (Ray Client)")
+    return address
+
+
+def numeric_env() -> dict[str, str]:
+    """Environment variables every worker needs before torch loads (thread pools, pinned numerics)."""
+    env = {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "osmesa")}  # no display on workers
+    env["PYOPENGL_PLATFORM"] = os.environ.get("PYOPENGL_PLATFORM", env["MUJOCO_GL"])
+    if os.environ.get(SCRATCH_ENV):  # a scratch root the driver chose (it must exist on every node)
+        env[SCRATCH_ENV] = os.environ[SCRATCH_ENV]
+    return env
+
+
+def _run_in_worker(fn: Callable[[Any], Any], job: Any) -> Any:
+    """Inside a Ray task: torch threads from the CPUs Ray granted this task, then the job."""
+    import ray
+    import torch
+
+    cpus = max(1, int(ray.get_runtime_context().get_assigned_resources().get("CPU", 1)))
+    if torch.get_num_threads() != cpus:
+        torch.set_num_threads(cpus)
+    return fn(job)
+
+
+class RayExecutor(Executor):
+    """One Ray task per job, at most `workers` in flight, each with `cpus_per_job` CPUs."""
+
+    def __init__(self, workers: int | None = None, address: str | None = None, cpus_per_job: int | None = None):
+        self.address = None if address is None else check_address(address)
+        self._requested_workers = workers
+        self._requested_cpus = cpus_per_job
+        self._started_ray = False
+        self._task: Any = None
+        self.workers = workers or 1  # the real number once connected (`connect`)
+        self.cpus_per_job = cpus_per_job or 1
+
+    @classmethod
+    def create(cls, workers: int | None = None, address: str | None = None) -> RayExecutor:
+        executor = cls(workers, address)
+        executor.connect()
+        return executor
+
+    def connect(self) -> None:
+        """Join (or start) Ray, and size the work to the CPUs it offers (idempotent)."""
+        if self._task is not None:
+            return
+        import ray
+
+        runtime_env = {"env_vars": numeric_env(),
+                       "py_modules": [str(PROJECT_ROOT / p) for p in PACKAGES]}
+        if not ray.is_initialized():
+            from benchmark.executor import available_cores
+
+            num_cpus = None if self.address else (self._requested_workers or available_cores())
+            try:
+                ray.init(address=self.address, num_cpus=num_cpus, runtime_env=runtime_env, include_dashboard=False,
+                         log_to_driver=False, logging_level="WARNING")
+            except ConnectionError as exc:
+                raise InputError(f"--address {self.address}: no Ray cluster answers there ({exc})") from None
+            self._started_ray = True
+        total = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        largest_node = max((int(n["Resources"].get("CPU", 0)) for n in ray.nodes() if n.get("Alive")), default=1)
+        self.workers = self._requested_workers or total
+        self.cpus_per_job = self._requested_cpus or max(1, min(total // self.workers, largest_node))
+        # A session someone else started (a test, a notebook) ships its own code (Ray uploads modules only
+        # at ray.init); the environment variables ride on each task.
+        self._task = ray.remote(_run_in_worker).options(
+            num_cpus=self.cpus_per_job, max_retries=0,
+            runtime_env=None if self._started_ray else {"env_vars": runtime_env["env_vars"]})
+
+    def map_unordered(self, fn: Callable[[Job], Result], jobs: Sequence[Job]
+                      ) -> Iterator[tuple[int, Result | BaseException]]:
+        if not jobs:
+            return
+        import ray
+
+        self.connect()
+        pending: dict[Any, int] = {}
+        queue = iter(enumerate(jobs))
+        try:
+            while True:
+                while len(pending) < self.workers and (item := next(queue, None)) is not None:
+                    pending[self._task.remote(fn, item[1])] = item[0]
+                if not pending:
+                    return
+                [ref], _ = ray.wait(list(pending), num_returns=1)
+                index = pending.pop(ref)
+                try:
+                    result: Any = ray.get(ref)
+                except ray.exceptions.RayError as exc:  # a dead worker or node: this job's loss only
+                    result = exc
+                yield index, result
+        finally:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+
+    def close(self) -> None:
+        if self._started_ray:
+            import ray
+
+            ray.shutdown()
+            self._started_ray = False
+        self._task = None
