@@ -66,6 +66,9 @@ class CellResult:
     tags: dict[str, str] = field(default_factory=dict)
     artifact_dir: Path | None = None
     seconds: float = 0.0
+    started_at: float = 0.0  # wall clock (time.time()) in the worker: the run's real start and end in MLflow
+    ended_at: float = 0.0
+    curves: dict[str, list[tuple[int, float]]] = field(default_factory=dict)  # loss metric -> (step, loss)
 
 
 def failed(cell: Cell, error: str) -> CellResult:
@@ -122,17 +125,23 @@ def run_job(job: DatasetJob | DynamicsJob | CellJob) -> JobResult | CellResult:
 # --- one cell ----------------------------------------------------------------------------------------
 def run_cell(job: CellJob) -> CellResult:
     """Train and evaluate one agent (or analyse one dynamics model); never raises."""
-    start = time.perf_counter()
+    from baselines.training import observe
+    from benchmark.progress import LossCurves
+
+    started_at, start = time.time(), time.perf_counter()
     cell = job.cell
+    curves = LossCurves()
     try:
         if job.artifact_dir.exists():  # left by an interrupted run
             shutil.rmtree(job.artifact_dir)
         job.artifact_dir.mkdir(parents=True)
-        result = _dynamics_cell(job) if cell.kind == names.CELL_KIND_DYNAMICS else _agent_cell(job)
+        with observe(curves):
+            result = _dynamics_cell(job) if cell.kind == names.CELL_KIND_DYNAMICS else _agent_cell(job)
     except Exception as exc:
         result = failed(cell, describe(exc))
         result.artifact_dir = job.artifact_dir if job.artifact_dir.exists() else None
     result.seconds = time.perf_counter() - start
+    result.started_at, result.ended_at, result.curves = started_at, time.time(), curves.curves
     return result
 
 

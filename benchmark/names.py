@@ -6,6 +6,13 @@ This module is the contract between the runner (which writes the record) and the
 
 from __future__ import annotations
 
+import json
+from collections.abc import Iterable
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from benchmark.study import Cell
+
 # --- experiments and runs -------------------------------------------------------------------------
 EXPERIMENT_PREFIX = ""  # one experiment per study, named exactly as the study's `name`
 RUN_KIND = "ccil_bench.kind"  # tag on every run: one of the RUN_KIND_* values
@@ -51,9 +58,43 @@ M_DYNAMICS_TRAIN_MSE = "dynamics_train_mse"
 M_LOCAL_L_MEAN = "local_lipschitz_mean"
 M_LOCAL_L_P2_5 = "local_lipschitz_p2_5"
 M_LOCAL_L_P97_5 = "local_lipschitz_p97_5"
+M_TRAIN_LOSS_PREFIX = "train_loss/"  # step metrics: one curve per training loop of a cell (loss_metric)
 EVAL_METRICS = (M_SUCCESS_RATE, M_N_SUCCESS, M_N_TRIALS, M_CI_LOW, M_CI_HIGH)
 CCIL_METRICS = (M_NUM_LABELS, M_NUM_LABELS_SELECTED, M_DYNAMICS_TRAIN_MSE, M_LOCAL_L_MEAN,
                 M_LOCAL_L_P2_5, M_LOCAL_L_P97_5)
+
+
+
+def run_names(cells: Iterable[Cell]) -> dict[str, str]:
+    """cell id -> its run name: the cell's label (task, method, demos, seed) and every hyperparameter whose
+    value differs between the study's cells of that method and kind, e.g.
+    `GraspCube ccil demos=100 seed=0 quantile=0.8 generator=backtrack`. Unique within the study (a cell
+    id prefix settles what the hyperparameters cannot)."""
+    cells = list(cells)
+    groups: dict[tuple[str, str], list[Cell]] = {}
+    for cell in cells:
+        groups.setdefault((cell.method, cell.kind), []).append(cell)
+    out: dict[str, str] = {}
+    for group in groups.values():
+        keys = list(dict.fromkeys(k for c in group for k in c.config))
+        varied = [k for k in keys if len({json.dumps(c.config.get(k), sort_keys=True) for c in group}) > 1]
+        for cell in group:
+            parts = [f"{k}={_value(cell.config.get(k))}" for k in varied]
+            out[cell.cell_id] = " ".join([cell.label(), *parts])
+    seen: dict[str, int] = {}
+    for name in out.values():
+        seen[name] = seen.get(name, 0) + 1
+    return {cid: f"{name} [{cid[:8]}]" if seen[name] > 1 else name for cid, name in out.items()}
+
+
+def _value(value: object) -> str:
+    return json.dumps(value, separators=(",", ":")) if isinstance(value, list | tuple | dict) else str(value)
+
+
+def loss_metric(what: str) -> str:
+    """The step metric of one training loop's loss, e.g. "train_loss/dynamics_model", "train_loss/bc_policy"."""
+    return M_TRAIN_LOSS_PREFIX + "_".join("".join(c if c.isalnum() else " " for c in what).split())
+
 
 # --- tags ------------------------------------------------------------------------------------------
 T_STUDY = "ccil_bench.study"

@@ -70,11 +70,11 @@ class Plan:
             users = sum(1 for c in self.todo if c.dynamics_id == dyn_id)
             lines.append(f"  dynamics {dyn_id} {cell.task} demos={cell.num_demos} seed={cell.seed} "
                          f"lipschitz={cell.config.get('lipschitz')}: {state}, used by {users} cell(s)")
-        lines.append("cells:")
+        lines.append("cells (as named in MLflow):")
+        run_names = names.run_names(study.cells)
         for cell in study.cells:
             state = "finished" if cell.cell_id in self.finished else "todo"
-            lines.append(f"  {cell.cell_id} {state:8s} {cell.label()} {_hyper_summary(cell)} "
-                         f"[{','.join(cell.experiments)}]")
+            lines.append(f"  {cell.cell_id} {state:8s} {run_names[cell.cell_id]} [{','.join(cell.experiments)}]")
         lines.append(f"estimated time left on {workers} worker(s): {format_seconds(self.estimate_seconds)}")
         return "\n".join(lines)
 
@@ -150,9 +150,11 @@ def run_study(study: Study, *, workers: int | None = None, tracking_uri: str | N
         bar = tqdm(total=len(plan.todo), unit="cell", file=sys.stderr, dynamic_ncols=True,
                    disable=not plan.todo)
 
+        run_names = names.run_names(study.cells)
+
         def finish(cell: Cell, result: CellResult) -> None:
             log_start = time.perf_counter()
-            record.log_cell(cell, result)
+            record.log_cell(cell, result, run_names[cell.cell_id])
             summary.log_seconds.append(time.perf_counter() - log_start)
             summary.cell_seconds.append(result.seconds)
             if result.artifact_dir is not None:
@@ -160,9 +162,9 @@ def run_study(study: Study, *, workers: int | None = None, tracking_uri: str | N
             if result.status == names.STATUS_FINISHED:
                 summary.finished_now.append(cell.cell_id)
             else:
-                summary.failed[cell.label()] = result.error
+                summary.failed[run_names[cell.cell_id]] = result.error
             bar.update(1)
-            bar.write(_cell_line(cell, result), file=out)
+            bar.write(_cell_line(run_names[cell.cell_id], cell, result), file=out)
             out.flush()  # one line per finished cell, visible at once in a log file too
 
         try:
@@ -245,25 +247,14 @@ def _run(executor: Executor, jobs: Sequence[Any]) -> Any:
         yield job, result
 
 
-def _cell_line(cell: Cell, result: CellResult) -> str:
+def _cell_line(run_name: str, cell: Cell, result: CellResult) -> str:
     m = result.metrics
     if result.status != names.STATUS_FINISHED:
-        return f"FAILED {cell.label()}: {result.error}"
+        return f"FAILED {run_name}: {result.error}"
     if cell.kind == names.CELL_KIND_DYNAMICS:
-        return (f"done   {cell.label()}: local L mean {m.get(names.M_LOCAL_L_MEAN, float('nan')):.3g}, "
+        return (f"done   {run_name}: local L mean {m.get(names.M_LOCAL_L_MEAN, float('nan')):.3g}, "
                 f"train mse {m.get(names.M_DYNAMICS_TRAIN_MSE, float('nan')):.3g} ({result.seconds:.0f}s)")
-    return (f"done   {' '.join(filter(None, (cell.label(), _hyper_summary(cell))))}: success "
+    return (f"done   {run_name}: success "
             f"{int(m[names.M_N_SUCCESS])}/{int(m[names.M_N_TRIALS])} = {m[names.M_SUCCESS_RATE]:.2f} "
             f"[{m[names.M_CI_LOW]:.2f}, {m[names.M_CI_HIGH]:.2f}] (train {m[names.M_TRAIN_SECONDS]:.0f}s, "
             f"eval {m[names.M_EVAL_SECONDS]:.0f}s)")
-
-
-_SUMMARY_KEYS = ("noise_std", "lipschitz", "quantile", "label_selection", "generator")
-
-
-def _hyper_summary(cell: Cell) -> str:
-    """The hyperparameters that usually tell cells apart, for one-line listings."""
-    parts = [f"{k}={cell.config[k]}" for k in _SUMMARY_KEYS if k in cell.config]
-    if cell.kind == names.CELL_KIND_DYNAMICS:
-        parts = [f"lipschitz={cell.config.get('lipschitz')}"]
-    return " ".join(parts)

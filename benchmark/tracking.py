@@ -229,8 +229,9 @@ class StudyRecord:
                                                      "wall_seconds": seconds})
         self.client.set_terminated(self.parent_run_id, "FAILED" if num_failed else "FINISHED")
 
-    def log_cell(self, cell: Cell, result: CellResult) -> str:
-        """One child run; its status tag is its last write."""
+    def log_cell(self, cell: Cell, result: CellResult, run_name: str | None = None) -> str:
+        """One child run, spanning the cell's real start and end in its worker (its loss curves as step
+        metrics); its status tag is its last write."""
         assert self.parent_run_id is not None, "start_invocation first"
         finished = result.status == names.STATUS_FINISHED
         tags = {
@@ -241,22 +242,41 @@ class StudyRecord:
         }
         if result.error:
             tags[names.T_ERROR] = result.error[:5000]
-        run = self.client.create_run(self.experiment_id, run_name=cell.label(),
+        start_ms = int(result.started_at * 1000) if result.started_at else None
+        end_ms = int(result.ended_at * 1000) if result.ended_at else None
+        run = self.client.create_run(self.experiment_id, run_name=run_name or cell.label(), start_time=start_ms,
                                      tags={names.RUN_KIND: names.RUN_KIND_CELL, names.T_CELL_ID: cell.cell_id,
                                            names.PARENT_RUN_ID: self.parent_run_id})
         run_id = run.info.run_id
-        self._log_batch(run_id, params=cell_params(cell), metrics=result.metrics, tags=tags)
+        self._log_batch(run_id, params=cell_params(cell), metrics=result.metrics, tags=tags, at_ms=end_ms)
+        self._log_curves(run_id, result.curves, start_ms, end_ms)
         if result.artifact_dir is not None and Path(result.artifact_dir).is_dir():
             self.client.log_artifacts(run_id, str(result.artifact_dir))
-        self.client.set_terminated(run_id, "FINISHED" if finished else "FAILED")
+        self.client.set_terminated(run_id, "FINISHED" if finished else "FAILED", end_time=end_ms)
         self.client.set_tag(run_id, names.T_STATUS, result.status)  # last: now the cell counts as done
         return run_id
 
+    def _log_curves(self, run_id: str, curves: Mapping[str, list[tuple[int, float]]], start_ms: int | None,
+                    end_ms: int | None) -> None:
+        """Loss curves as step metrics, in batches (timestamps spread over the run: the worker does not
+        report when each step ran)."""
+        from mlflow.entities import Metric
+
+        start_ms = start_ms or int(time.time() * 1000)
+        span = max(0, (end_ms or start_ms) - start_ms)
+        points = []
+        for key, curve in curves.items():
+            last = max((step for step, _ in curve), default=1)
+            points += [Metric(key, float(loss), start_ms + span * step // last, step) for step, loss in curve]
+        for chunk in _chunks(points, _MAX_METRICS):
+            self.client.log_batch(run_id, metrics=chunk)
+
     def _log_batch(self, run_id: str, params: Mapping[str, Any] | None = None,
-                   metrics: Mapping[str, float] | None = None, tags: Mapping[str, str] | None = None) -> None:
+                   metrics: Mapping[str, float] | None = None, tags: Mapping[str, str] | None = None,
+                   at_ms: int | None = None) -> None:
         from mlflow.entities import Metric, Param, RunTag
 
-        now = int(time.time() * 1000)
+        now = at_ms or int(time.time() * 1000)
         p = [Param(k, param_value(v)) for k, v in (params or {}).items()]
         m = [Metric(k, float(v), now, 0) for k, v in (metrics or {}).items()]
         t = [RunTag(k, str(v)) for k, v in (tags or {}).items()]

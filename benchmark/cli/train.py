@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 from pathlib import Path
 
 import numpy as np
 
 from baselines.registry import get_method, method_names
+from baselines.training import observe
 from benchmark.cli._checks import check_output, check_seed
 from benchmark.cli._training_inputs import add_data_arguments, check_num_demos, parse_sets, task_demos
+from benchmark.progress import ProgressBars
 from tasks.registry import get_task
 
 HELP = "train one agent (bc, noise_bc or ccil) on the first N demos of a task's dataset and write its policy file"
@@ -36,8 +40,18 @@ def run(args: argparse.Namespace) -> int:
     check_num_demos(task.name, args.num_demos)
     out = check_output(args.out, "--out", args.overwrite, create_parent=True)
 
+    resolved = {"task": task.name, "task_version": task.version, "method": method.name,
+                "method_version": method.version, "num_demos": args.num_demos, "seed": seed, "data_seed": data_seed,
+                "config": dataclasses.asdict(config)}
+    print(f"training {method.name} on {task.name}; resolved configuration:\n"
+          f"{json.dumps(resolved, indent=2, default=str)}", flush=True)
     demos = task_demos(task.name, args.num_demos, data_seed, args.results_dir)
-    result = method.fit(demos, config, seed)
+    bars = ProgressBars()
+    try:
+        with observe(bars):
+            result = method.fit(demos, config, seed)
+    finally:
+        bars.close()
     result.policy.save(out)
     print(f"{method.name} v{method.version} on {task.name} v{task.version}, {demos.num_demos} demos "
           f"({len(demos.obs)} transitions), seed {seed}: trained in {result.train_seconds:.1f} s -> {out}")

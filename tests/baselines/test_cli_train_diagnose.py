@@ -34,7 +34,12 @@ def test_train_ccil_writes_policy_and_diagnostics(results_dir, tmp_path, capsys)
     assert actions.shape == (5, 8) and np.isfinite(actions).all()
     diagnostics = np.load(tmp_path / "ccil.ccil_diagnostics.npz")
     assert diagnostics["label_selected"].sum() == len(demos.obs) // 2
-    assert "num_labels_selected" in capsys.readouterr().out
+    printed = capsys.readouterr()
+    assert "num_labels_selected" in printed.out
+    # the resolved configuration first, then a progress bar per training loop (steps, ETA)
+    assert '"quantile": 0.5' in printed.out.split("trained in")[0]
+    assert "training dynamics model" in printed.err and "training ccil policy" in printed.err
+    assert "30/30" in printed.err
     # the same file again needs --overwrite
     assert main(["train", "GraspCube", "--method", "bc", "--num-demos", "2", "--out", str(out),
                  "--results-dir", str(results_dir)]) == 2

@@ -212,3 +212,23 @@ def test_paper_dry_run_lists_cells_shared_work_and_time_without_writing(tmp_path
     assert "estimated time left on 2 worker(s):" in out
     assert sum(line.startswith("  ") and " todo " in line for line in out.splitlines()) == len(study.cells)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_runs_read_well_in_the_ui(two_workers, study_file):
+    """Each run is named by every varied hyperparameter, spans its real compute time, and holds its loss
+    curves as step metrics."""
+    study = load_study(study_file)
+    run_names = names.run_names(study.cells)
+    record = StudyRecord(store_uri(two_workers), "micro", create=False)
+    for run in finished_runs(two_workers):
+        cell_id = run.data.tags[names.T_CELL_ID]
+        assert run.info.run_name == run_names[cell_id]
+        metrics = run.data.metrics
+        if names.M_TRAIN_SECONDS in metrics:  # agent cells: the run lasted at least its training and evaluation
+            assert run.info.end_time - run.info.start_time >= 1000 * (metrics[names.M_TRAIN_SECONDS]
+                                                                        + metrics[names.M_EVAL_SECONDS])
+            curve = [m for k in metrics if k.startswith(names.M_TRAIN_LOSS_PREFIX)
+                     for m in record.client.get_metric_history(run.info.run_id, k)]
+            steps = [m.step for m in curve]
+            assert steps and steps[-1] == 30 and steps == sorted(steps) and len(set(steps)) == len(steps)
+            assert all(run.info.start_time <= m.timestamp <= run.info.end_time for m in curve)
