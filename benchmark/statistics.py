@@ -6,11 +6,15 @@ Two kinds of claim, kept apart on purpose:
   sample. `compare_agents` gives the paper's pooled two-proportion z-test and, beside it, Boschloo's
   exact test, because the z-test's normal approximation is unreliable near 0 and 1 at n = 48.
 - About a method (several training seeds): the training seed is the unit of replication, so the 48
-  trials of different seeds are not pooled as if independent. `seed_bootstrap_interval` resamples
-  seeds and, within each seed, initial conditions; `compare_methods` tests the per-seed paired
-  differences with an exact sign-flip permutation test (distribution-free; with k seeds its smallest
-  possible p-value is 2 / 2**k, so fewer than 5 seeds can never reach p < 0.1) and gives a paired
-  cluster-bootstrap interval for the mean difference.
+  trials of different seeds are not pooled as if independent. `compare_methods` tests the per-seed
+  paired differences with `seed_t_test` (a paired t-test on per-seed success rates; the trials stand
+  in for the variance where the seeds' differences happen to be equal) and gives the matching t
+  interval; beside it the exact sign-flip test (distribution-free, but with k seeds its smallest
+  p-value is 2 / 2**k: 5 seeds cannot reach p < 0.05). Measured by simulation
+  (tests/test_statistics_simulation.py, through benchmark.power): the seed t-test holds its 5% level
+  from 2 to 10 seeds; the paired seed bootstrap (`MethodComparison.boot_low/high`) excludes 0 too
+  often with few seeds, and like `seed_bootstrap_interval` (seeds, then initial conditions) it is
+  descriptive only.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.stats import boschloo_exact, norm
+from scipy.stats import t as student_t
 from statsmodels.stats.proportion import proportion_confint
 
 # The paper's significance levels, strictest first: p < threshold earns the stars.
@@ -30,6 +35,7 @@ NOT_SIGNIFICANT = "ns"
 Z_TEST = "z"  # the paper's pooled two-proportion z-test, two-sided
 EXACT_TEST = "Boschloo"  # scipy.stats.boschloo_exact, two-sided
 SIGN_FLIP_TEST = "sign-flip"  # exact permutation test on per-seed paired differences
+SEED_T_TEST = "seed t"  # paired t-test on per-seed rate differences, binomial variance floor
 BOOTSTRAP_SEED = 0  # fixed, so that the same record gives the same intervals (and report bytes)
 
 
@@ -162,20 +168,65 @@ def seed_bootstrap_interval(outcomes: np.ndarray | Sequence, level: float = 0.95
     return float(per_seed_rates(array).mean()), float(low), float(high)
 
 
-def sign_flip_test(differences: Sequence[float]) -> float:
+def sign_flip_test(differences: np.ndarray | Sequence[float]) -> float | np.ndarray:
     """Exact two-sided sign-flip permutation test that the mean paired difference is 0.
 
     Under the null each seed's difference is as likely positive as negative; all 2**k sign patterns
-    are enumerated (k seeds), so the smallest possible p-value is 2 / 2**k.
+    are enumerated (k seeds), so the smallest possible p-value is 2 / 2**k. `differences` is [k] or
+    [..., k] (a batch of designs, as the power simulation passes): one p-value per row.
     """
     d = np.asarray(differences, dtype=float)
-    if d.ndim != 1 or d.size == 0:
+    if d.ndim == 0 or d.shape[-1] == 0:
         raise ValueError("need at least one paired difference")
-    observed = abs(d.mean())
-    signs = np.array(list(itertools.product((1.0, -1.0), repeat=d.size)))
-    flipped = np.abs((signs * d).mean(axis=1))
+    observed = np.abs(d.mean(axis=-1))
+    signs = np.array(list(itertools.product((1.0, -1.0), repeat=d.shape[-1])))
+    flipped = np.abs(d @ signs.T) / d.shape[-1]  # [..., 2**k]
     # A tolerance, so that patterns equal to the observed statistic up to rounding count as extreme.
-    return float(np.mean(flipped >= observed - 1e-12))
+    p = np.mean(flipped >= observed[..., None] - 1e-12, axis=-1)
+    return float(p) if p.ndim == 0 else p
+
+
+def _seed_t(rates_a: np.ndarray, rates_b: np.ndarray, n_trials: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """(mean difference, its standard error, degrees of freedom) of the seed t-test, over the last axis.
+
+    The variance is the sample variance of the k differences, as in any paired t-test. Where it is 0
+    (all differences equal, which the 1/n steps of success rates make likely with few seeds) the binomial
+    variance of the trials stands in, estimated with (x + 1/2) / (n + 1) rates so that it is not 0 either
+    at 0 or n successes: equal differences are no proof of zero variance.
+    """
+    a, b = np.asarray(rates_a, dtype=float), np.asarray(rates_b, dtype=float)
+    if a.shape != b.shape or a.ndim == 0 or a.shape[-1] < 2:
+        raise ValueError(f"need paired per-seed rates of at least 2 seeds, got shapes {a.shape} and {b.shape}")
+    if n_trials < 1:
+        raise ValueError(f"n_trials must be >= 1, got {n_trials}")
+    k = a.shape[-1]
+    d = a - b
+    smoothed = [(r * n_trials + 0.5) / (n_trials + 1) for r in (a, b)]
+    binomial = sum(r * (1 - r) for r in smoothed).mean(axis=-1) / n_trials
+    sample = d.var(axis=-1, ddof=1)
+    variance = np.where(sample > 1e-15, sample, binomial)
+    return d.mean(axis=-1), np.sqrt(variance / k), k - 1
+
+
+def seed_t_test(rates_a: np.ndarray | Sequence[float], rates_b: np.ndarray | Sequence[float],
+                n_trials: int) -> float | np.ndarray:
+    """Two-sided p-value that method a's and b's mean success rates over paired seeds are equal.
+
+    `rates_a[s]`, `rates_b[s]`: the success rates of seed s's agents, each from `n_trials` trials;
+    [k] or [..., k] (a batch). A paired t-test on the k differences with k - 1 degrees of freedom (see
+    `_seed_t` for equal differences); unlike the sign-flip test it can reject at 0.05 from 2 seeds on.
+    """
+    mean, se, df = _seed_t(np.asarray(rates_a, dtype=float), np.asarray(rates_b, dtype=float), n_trials)
+    p = 2.0 * student_t.sf(np.abs(mean) / se, df)
+    return float(p) if np.ndim(p) == 0 else p
+
+
+def seed_t_interval(rates_a: Sequence[float], rates_b: Sequence[float], n_trials: int,
+                    level: float = 0.95) -> tuple[float, float]:
+    """The interval of the mean paired difference that inverts `seed_t_test` (excludes 0 iff p < 1 - level)."""
+    mean, se, df = _seed_t(np.asarray(rates_a, dtype=float), np.asarray(rates_b, dtype=float), n_trials)
+    half = float(student_t.ppf(0.5 + level / 2.0, df) * se)
+    return float(mean) - half, float(mean) + half
 
 
 @dataclass(frozen=True)
@@ -186,9 +237,12 @@ class MethodComparison:
     rates_a: tuple[float, ...]
     rates_b: tuple[float, ...]
     mean_difference: float
-    ci_low: float  # paired cluster bootstrap (seeds, then initial conditions), 95%
+    ci_low: float  # 95% interval of the mean paired difference, inverting the seed t-test
     ci_high: float
-    p_value: float  # exact sign-flip test on per-seed differences
+    p_value: float  # the seed t-test on per-seed differences (the method-level test)
+    p_sign_flip: float  # exact sign-flip test on the same differences (distribution-free, >= 2/2**k)
+    boot_low: float  # paired cluster bootstrap (seeds, then initial conditions), 95%: descriptive only,
+    boot_high: float  # it excludes 0 too often when the methods are equal and seeds are few
 
     @property
     def stars(self) -> str:
@@ -199,26 +253,32 @@ def compare_methods(outcomes_a: np.ndarray | Sequence, outcomes_b: np.ndarray | 
                     n_boot: int = 4000, seed: int = BOOTSTRAP_SEED) -> MethodComparison:
     """Method a against method b; row s of both is training seed s (a paired design).
 
-    The bootstrap draws the same seeds and the same initial conditions for a and b (they were
-    evaluated at the same placements with the same trial noise), so the interval is of the paired
-    difference; the p-value treats the seed, not the trial, as the unit.
+    The test and its interval treat the seed, not the trial, as the unit. The bootstrap draws the same
+    seeds and the same initial conditions for a and b (they were evaluated at the same placements with
+    the same trial noise), so its interval is of the paired difference.
     """
     a, b = _as_outcomes(outcomes_a), _as_outcomes(outcomes_b)
-    if a.shape[:2] != b.shape[:2]:
-        raise ValueError(f"paired outcomes need equal seeds and initial conditions: {a.shape} vs {b.shape}")
+    if a.shape != b.shape:
+        raise ValueError(f"paired outcomes need equal seeds, initial conditions and trials: {a.shape} vs {b.shape}")
+    if a.shape[0] < 2:
+        raise ValueError("a method comparison needs at least 2 paired seeds (one seed: compare_agents)")
     rng = np.random.default_rng(seed)
-    n_seeds, n_ics, _ = a.shape
+    n_seeds, n_ics, n_trials = a.shape
     seed_idx = rng.integers(0, n_seeds, size=(n_boot, n_seeds))
     ic_idx = rng.integers(0, n_ics, size=(n_boot, n_seeds, n_ics))
     diffs = _bootstrap_means(a, rng, n_boot, seed_idx, ic_idx) - _bootstrap_means(b, rng, n_boot, seed_idx, ic_idx)
-    low, high = np.quantile(diffs, [0.025, 0.975])
+    boot_low, boot_high = np.quantile(diffs, [0.025, 0.975])
     rates_a, rates_b = per_seed_rates(a), per_seed_rates(b)
+    ci_low, ci_high = seed_t_interval(rates_a, rates_b, n_ics * n_trials)
     return MethodComparison(
         n_seeds=n_seeds,
         rates_a=tuple(float(r) for r in rates_a),
         rates_b=tuple(float(r) for r in rates_b),
         mean_difference=float((rates_a - rates_b).mean()),
-        ci_low=float(low),
-        ci_high=float(high),
-        p_value=sign_flip_test(rates_a - rates_b),
+        ci_low=ci_low,
+        ci_high=ci_high,
+        p_value=seed_t_test(rates_a, rates_b, n_ics * n_trials),
+        p_sign_flip=sign_flip_test(rates_a - rates_b),
+        boot_low=float(boot_low),
+        boot_high=float(boot_high),
     )

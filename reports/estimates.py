@@ -2,8 +2,10 @@
 
 One seed: the claim is about that trained agent; its interval is Wilson's and it is compared with its
 paired BC agent by the paper's z-test and by Boschloo's exact test. Several seeds: the claim is about
-the method; the interval is the bootstrap over seeds and initial conditions and the comparison is the
-sign-flip test on per-seed paired differences (benchmark.statistics says why).
+the method; the interval is the bootstrap over seeds and initial conditions (descriptive) and the
+comparison is the seed t-test on per-seed paired differences, with the sign-flip test beside it
+(benchmark.statistics says why). Beside every method comparison, the smallest gain the design could
+detect with power 0.8 at the seed variance the record shows (benchmark.power).
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from benchmark import names
+from benchmark import power as pw
 from benchmark import statistics as st
 
 from .record import Record
@@ -50,20 +53,20 @@ class Versus:
 
     @property
     def p(self) -> float:
-        """The p-value used to decide significance: the exact test (one seed) or sign-flip (seeds)."""
+        """The p-value used to decide significance: the exact test (one seed) or the seed t-test (seeds)."""
         return self.agent.p_exact if self.agent is not None else self.method.p_value
 
     @property
     def test(self) -> str:
-        return st.EXACT_TEST if self.agent is not None else st.SIGN_FLIP_TEST
+        return st.EXACT_TEST if self.agent is not None else st.SEED_T_TEST
 
     def label(self, p_adjusted: float | None = None) -> str:
-        """Stars naming their test: 'z **** / B ***' (one seed); 'sf ns' over a line of each seed's z-test
-        stars, 'z/seed **** ***' (several seeds)."""
+        """Stars naming their test: 'z **** / B ***' (one seed); 't ns' (the seed t-test) over a line of each
+        seed's z-test stars, 'z/seed **** ***' (several seeds)."""
         p = self.p if p_adjusted is None else p_adjusted
         if self.agent is not None:
             return f"z {self.agent.stars_z} / B {st.stars(p)}"
-        return f"sf {st.stars(p)}\nz/seed {' '.join(c.stars_z for c in self.per_seed)}"
+        return f"t {st.stars(p)}\nz/seed {' '.join(c.stars_z for c in self.per_seed)}"
 
 
 def estimate(record: Record, cell_ids: Sequence[str]) -> Estimate:
@@ -107,3 +110,36 @@ def versus_bc(record: Record, cell_ids: Sequence[str]) -> Versus | None:
     b = _stack([record.outcomes(b) for _, b in pairs])
     per_seed = tuple(st.compare_agents(int(x.sum()), x.size, int(y.sum()), y.size) for x, y in zip(a, b, strict=True))
     return Versus(None, st.compare_methods(a, b), per_seed)
+
+
+@dataclass(frozen=True)
+class SeedSpread:
+    """The SD of the success probability across training seeds on one task, as the record shows it."""
+
+    sd: float
+    dof: int  # 0: not estimable from the record; `sd` is then the planner's assumption
+
+    @property
+    def text(self) -> str:
+        if self.dof == 0:
+            return f"seed SD {self.sd:.2f} (assumed: no config of this task has several seeds)"
+        return f"seed SD {self.sd:.2f} (estimated from the record, {self.dof} df)"
+
+
+def seed_spread(record: Record, task: str) -> SeedSpread:
+    """Pooled over every config of the task trained with several seeds (benchmark.power.seed_sd_estimate)."""
+    agents = record.agents[record.agents[names.P_TASK] == task]
+    groups, n_trials = [], 0
+    for _, g in agents.groupby(["config", names.P_NUM_DEMOS], sort=True):
+        outcomes = [record.outcomes(c) for c in sorted(g[names.T_CELL_ID])]
+        groups.append([float(o.mean()) for o in outcomes])
+        n_trials = max(n_trials, max(o.size for o in outcomes))
+    estimate_ = pw.seed_sd_estimate(groups, n_trials) if n_trials else None
+    return SeedSpread(*estimate_) if estimate_ is not None else SeedSpread(pw.DEFAULT_SEED_SD, 0)
+
+
+def detectable_gain(versus: Versus, spread: SeedSpread, n_trials: int) -> float | None:
+    """The smallest gain over BC this comparison's design detects with power 0.8 (None: none possible)."""
+    m = versus.method
+    base = float(np.mean(m.rates_b))
+    return pw.detectable_effect(pw.Design(m.n_seeds, n_trials, round(base, 4), round(spread.sd, 4)))

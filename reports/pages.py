@@ -9,10 +9,11 @@ from datetime import datetime
 from matplotlib.figure import Figure
 
 from benchmark import names
+from benchmark import power as pw
 from benchmark import statistics as st
 from tasks.errors import InputError
 
-from .estimates import estimate, versus_bc
+from .estimates import detectable_gain, estimate, seed_spread, versus_bc
 from .figures import PAGE, FigureOut
 from .record import Record
 
@@ -211,14 +212,16 @@ def agent_table(record: Record, task: str) -> list[Figure]:
     return table_pages(f"Results: {task} (per agent)", AGENT_COLUMNS, rows, notes, AGENT_WIDTHS)
 
 
-METHOD_COLUMNS = ["config", "demos", "seeds", "per-seed rates", "mean (95% bootstrap)", "diff vs BC",
-                  "diff 95% (paired)", "p sign-flip"]
-METHOD_WIDTHS = [0.25, 0.05, 0.05, 0.16, 0.14, 0.09, 0.14, 0.12]
+METHOD_COLUMNS = ["config", "demos", "seeds", "per-seed rates", "mean (bootstrap)", "diff vs BC",
+                  "diff 95% (seed t)", "p seed t", "p sign-flip", "detectable (80%)"]
+METHOD_WIDTHS = [0.19, 0.05, 0.05, 0.14, 0.12, 0.07, 0.12, 0.1, 0.07, 0.1]
 
 
 def method_table(record: Record, task: str) -> list[Figure]:
-    """Configs run with several training seeds: the method-level estimate and comparison with BC."""
+    """Configs run with several training seeds: the method-level estimate, comparison with BC, and the
+    smallest gain the comparison could have detected."""
     agents = record.agents[record.agents[names.P_TASK] == task]
+    spread = seed_spread(record, task)
     rows = []
     for (config, n), g in agents.groupby(["config", names.P_NUM_DEMOS], sort=False):
         ids = sorted(g[names.T_CELL_ID])
@@ -229,20 +232,26 @@ def method_table(record: Record, task: str) -> list[Figure]:
         rates = ", ".join(_pct(r) for r in est.seed_rates)
         row = [config, str(n), str(est.n_seeds), rates, f"{_pct(est.rate)} ({_pct(est.low)}-{_pct(est.high)})"]
         if v is None or v.method is None:
-            row += ["reference" if g[names.P_METHOD].iloc[0] == "bc" else "no paired BC seeds", "", ""]
+            row += ["reference" if g[names.P_METHOD].iloc[0] == "bc" else "no paired BC seeds", "", "", "", ""]
         else:
             m = v.method
+            n_trials = est.n_trials // est.n_seeds
             row += [f"{100 * m.mean_difference:+.0f} pts", f"{100 * m.ci_low:+.0f} to {100 * m.ci_high:+.0f} pts",
-                    f"{_p(m.p_value)} {m.stars} (k={m.n_seeds})"]
+                    f"{_p(m.p_value)} {m.stars} (k={m.n_seeds})", _p(m.p_sign_flip),
+                    pw.format_effect(detectable_gain(v, spread, n_trials), float(sum(m.rates_b) / m.n_seeds))]
         rows.append(row)
     if not rows:
         return []
     notes = ["Configs trained with several seeds: claims here are about the method at that config. The training seed "
-             "is the unit: the interval resamples seeds and, within a seed, initial conditions (with their trials); the "
-             "comparison with BC pairs seed s of each (same data and trial noise). The sign-flip test is exact and "
-             "assumes nothing about the distribution, so with k seeds its smallest p-value is 2/2^k (k = 4: 0.125): "
-             "a method-level star needs at least 5 seeds. With few seeds the bootstrap intervals understate the seed-to-seed "
-             "variance (they can only resample the seeds there are): read them as descriptive, and the sign-flip p as the test."]
+             "is the unit, and seed s of each method shares its data and trial noise with seed s of BC. The test is the "
+             "seed t-test: a paired t-test on the per-seed differences in success rate (k - 1 degrees of freedom); its "
+             "interval is the one beside it. Measured by simulation (48 trials per agent, seed SD 0.10) it rejects "
+             "equal methods at most 6% of the time from 2 to 10 seeds. The sign-flip test assumes nothing about the "
+             "distribution but cannot go below 2/2^k (k = 5: 0.0625). The mean's bootstrap interval (seeds, then "
+             "initial conditions) is descriptive: with few seeds it is too narrow.",
+             f"Detectable (80%): the smallest gain over BC's mean rate that this many seeds and trials detect by the seed "
+             f"t-test at p < 0.05 with power 0.8 (simulated, benchmark.power) at this task's {spread.text}. A 'ns' "
+             "row says only that no gain of at least that size was likely to be missed."]
     return table_pages(f"Results: {task} (per method, over training seeds)", METHOD_COLUMNS, rows, notes,
                        METHOD_WIDTHS)
 
@@ -276,8 +285,19 @@ def findings(record: Record) -> list[str]:
         method_v = [v for ids in groups if len(ids) > 1 and (v := versus_bc(record, ids)) is not None]
         if method_v:
             better = sum(v.method.p_value < 0.05 and v.method.mean_difference > 0 for v in method_v)
-            line += (f" Over training seeds, {better} of {len(method_v)} method configs beat BC at p < 0.05 "
-                     "(sign-flip).")
+            worse = sum(v.method.p_value < 0.05 and v.method.mean_difference < 0 for v in method_v)
+            line += (f" Over training seeds, {better} of {len(method_v)} method configs beat BC and {worse} fall "
+                     "behind it at p < 0.05 (seed t-test).")
+            spread = seed_spread(record, task)
+            null = [v for v in method_v if v.method.p_value >= 0.05]
+            gains = [detectable_gain(v, spread, v.per_seed[0].trials_a) for v in null]
+            if null:
+                found = [g for g in gains if g is not None]
+                none = sum(g is None for g in gains)
+                reach = (f"the smallest gain their designs detect with power 0.8 is {100 * min(found):.0f} to "
+                         f"{100 * max(found):.0f} points" + (f" ({none} could detect none)" if none else "")
+                         if found else "their designs could detect no gain at all with power 0.8")
+                line += f" Of the {len(null)} method-level null results, {reach} ({spread.text})."
         lines.append(line)
     return lines
 
@@ -293,8 +313,9 @@ def closing_page(record: Record) -> Figure:
             "often than its paired BC agent on this task's initial conditions and trial noise. The 48 trials are "
             "the sample; the agent is fixed.",
             "Per method (the tables over seeds, figures with several seeds): whether the method at that config beats "
-            f"BC over training seeds. The most seeds of any config here is {most}; the smallest sign-flip p-value "
-            f"{most} seeds can give is {min_p:.3g}.",
+            f"BC over training seeds, by the seed t-test (it holds its 5% level in simulation). The most seeds of any "
+            f"config here is {most}; the smallest sign-flip p-value {most} seeds can give is {min_p:.3g}. A null "
+            "result is read beside its 'detectable (80%)' gain: the design could easily have missed anything smaller.",
             "Wilson intervals are sound at n = 48 near 0% and 100%, where Wald intervals under-cover badly.",
         ]),
         ("What they cannot claim", [

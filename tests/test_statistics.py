@@ -7,7 +7,8 @@ import math
 
 import numpy as np
 import pytest
-from scipy.stats import boschloo_exact
+from scipy.stats import boschloo_exact, ttest_ind, ttest_rel
+from scipy.stats import t as t_dist
 from statsmodels.stats.multitest import multipletests
 from statsmodels.stats.proportion import proportion_confint, proportions_ztest
 
@@ -150,14 +151,101 @@ def test_compare_methods_pairs_by_seed() -> None:
     assert result.n_seeds == 6
     assert result.mean_difference == pytest.approx(a.mean() - b.mean())
     assert result.ci_low < result.mean_difference < result.ci_high
-    assert result.ci_low > 0
-    assert result.p_value == pytest.approx(2 / 64)
-    # Two seeds can never give a star, however many trials: the seed is the unit.
+    assert result.ci_low > 0 and result.boot_low > 0
+    assert result.p_value < 0.001 and result.stars == "****"
+    assert result.p_sign_flip == pytest.approx(2 / 64)
+    # Two seeds: the sign-flip test can never go below 1/2, the t-test can when the seeds agree.
     two = st.compare_methods(a[:2], b[:2])
-    assert two.p_value == 1.0 / 2 and two.stars == "ns"
+    assert two.p_sign_flip == 1.0 / 2
+    assert st.seed_t_test([0.9, 0.85], [0.1, 0.12], 48) < 0.05
     assert math.isclose(st.compare_methods(a, a).mean_difference, 0.0)
+    assert st.compare_methods(a, a).p_value == 1.0
 
 
 def test_compare_methods_rejects_unpaired_shapes() -> None:
     with pytest.raises(ValueError):
         st.compare_methods(np.ones((3, 16, 3)), np.ones((2, 16, 3)))
+    with pytest.raises(ValueError):
+        st.compare_methods(np.ones((1, 16, 3)), np.ones((1, 16, 3)))
+
+
+# --- the seed t-test and its interval ----------------------------------------------------------------
+
+def test_seed_t_test_is_the_paired_t_test() -> None:
+    a, b = [0.5, 0.6, 0.55, 0.7, 0.4], [0.4, 0.45, 0.5, 0.5, 0.42]
+    assert st.seed_t_test(a, b, 48) == pytest.approx(ttest_rel(a, b).pvalue, rel=1e-12)
+    low, high = st.seed_t_interval(a, b, 48)
+    d = np.subtract(a, b)
+    ref = t_dist.interval(0.95, len(d) - 1, loc=d.mean(), scale=d.std(ddof=1) / math.sqrt(len(d)))
+    assert (low, high) == pytest.approx(ref, rel=1e-12)
+    # paired: the unpaired test on the same rates sees the seed spread and finds nothing
+    a, b = [0.2, 0.5, 0.9, 0.35], [0.1, 0.42, 0.78, 0.27]
+    assert st.seed_t_test(a, b, 48) < 0.01 < 0.5 < ttest_ind(a, b).pvalue
+    # one p-value per row of a batch, the same as one by one
+    batch = np.array([a, b, a])
+    np.testing.assert_allclose(st.seed_t_test(batch, batch[::-1], 48),
+                               [st.seed_t_test(x, y, 48) for x, y in zip(batch, batch[::-1], strict=True)])
+
+
+def test_seed_t_interval_inverts_the_test() -> None:
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        k = int(rng.integers(2, 8))
+        a, b = rng.integers(0, 49, k) / 48, rng.integers(0, 49, k) / 48
+        low, high = st.seed_t_interval(a, b, 48)
+        assert (st.seed_t_test(a, b, 48) < 0.05) == (not low <= 0 <= high)
+
+
+def test_seed_t_test_with_equal_differences_uses_the_trials() -> None:
+    """Two seeds that both gain exactly 2 of 48 prove no zero variance: the binomial variance stands in."""
+    p = st.seed_t_test([0.5, 0.5], [0.5 - 2 / 48, 0.5 - 2 / 48], 48)
+    assert 0.5 < p < 1.0
+    assert st.seed_t_test([1.0, 1.0, 1.0], [0.0, 0.0, 0.0], 48) < 0.001  # all against none, three times
+    assert st.seed_t_test([0.0, 0.0], [0.0, 0.0], 48) == 1.0
+
+
+def test_comparison_bootstrap_is_paired() -> None:
+    """Kills an unpaired bootstrap: b is a with one trial per seed flipped, the seeds far apart. Paired,
+    the difference is precisely known; unpaired, the seed-to-seed spread would swamp it."""
+    rng = np.random.default_rng(3)
+    a = _outcomes([0.1, 0.5, 0.9, 0.3, 0.7], rng)
+    b = a.copy()
+    for s in range(5):  # one success fewer per seed
+        ic, trial = np.argwhere(b[s] == 1)[0]
+        b[s, ic, trial] = 0
+    m = st.compare_methods(a, b)
+    assert m.mean_difference == pytest.approx(1 / 48)
+    assert 0 < m.boot_high - m.boot_low < 0.06  # unpaired resampling: about 0.4 wide
+    assert m.boot_low > 0
+
+
+def test_comparison_bootstrap_is_95_percent() -> None:
+    """Against a constant b the paired bootstrap draws exactly what the one-method bootstrap draws (same
+    generator, same order), so their 95% intervals are equal."""
+    rng = np.random.default_rng(4)
+    a = _outcomes([0.2, 0.5, 0.7], rng)
+    m = st.compare_methods(a, np.zeros_like(a))
+    _, low, high = st.seed_bootstrap_interval(a, level=0.95)
+    assert (m.boot_low, m.boot_high) == pytest.approx((low, high), abs=1e-12)
+
+
+def test_seed_bootstrap_resamples_initial_conditions() -> None:
+    """Identical seeds, but half the initial conditions always succeed and half never: only resampling the
+    initial conditions can show that 16 placements leave the rate uncertain."""
+    outcomes = np.zeros((4, 16, 3))
+    outcomes[:, :8] = 1.0
+    mean, low, high = st.seed_bootstrap_interval(outcomes)
+    assert mean == 0.5
+    assert high - low > 0.15  # 64 placements drawn per replicate: about 0.375-0.625; without, 0 wide
+
+
+def test_seed_bootstrap_interval_is_95_percent_by_default() -> None:
+    """Coverage at 10 seeds (where the bootstrap is about right): the default level is 95%, not 80%."""
+    rng = np.random.default_rng(6)
+    covered = []
+    for _ in range(150):
+        p = np.clip(0.5 + 0.1 * rng.standard_normal(10), 0, 1)
+        outcomes = (rng.random((10, 16, 3)) < p[:, None, None]).astype(float)
+        _, low, high = st.seed_bootstrap_interval(outcomes, n_boot=1000)
+        covered.append(low <= 0.5 <= high)
+    assert np.mean(covered) >= 0.88  # an 80% interval covers about 78% here

@@ -23,6 +23,7 @@ COMMANDS: dict[str, str] = {
     "ui": "ui",
     "train": "train",
     "diagnose": "diagnose",
+    "plan": "plan",
 }
 
 

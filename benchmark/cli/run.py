@@ -40,10 +40,12 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--address {args.address}: only --executor ray connects to a cluster")
     workers = args.workers or (1 if args.executor == "serial" else available_cores())
     if args.dry_run:
+        from benchmark.power import describe_study_power
         from benchmark.runner import dry_run
 
-        print(dry_run(study, workers=workers, tracking_uri=args.tracking_uri,
-                      results_dir=args.results_dir).describe(workers))
+        plan = dry_run(study, workers=workers, tracking_uri=args.tracking_uri, results_dir=args.results_dir)
+        print(plan.describe(workers))
+        print(describe_study_power(study, plan.finished))
         return 0
 
     from benchmark.executor import make_executor

@@ -129,3 +129,20 @@ def test_constrained_dynamics_respects_k_in_its_coordinates():
         local = model.local_lipschitz(torch.as_tensor(demos.obs), torch.as_tensor(demos.actions))
         assert local.max().item() <= k * (1 + 1e-5)
         assert model.lipschitz == k
+
+
+def test_label_distances_are_in_standardised_units():
+    """BackTrack's distance is taken where f's Jacobian is: in standardised state units. On states whose
+    dims span four orders of magnitude the physical distance would rank labels by the metre-sized dim."""
+    system = linear_system()
+    demos = linear_demos(system, num_demos=8)
+    units = np.array([100.0, 0.01, 1.0, 10.0], dtype=np.float32)  # the same system in other units
+    demos.obs, demos.next_obs = demos.obs * units, demos.next_obs * units
+    model = ccil.train_dynamics(demos, SMALL | {"dynamics_steps": 100}, seed=0)
+    labels = backtrack(model, demos)
+    scale = model.state_norm.scale.numpy()
+    standardised = np.linalg.norm((labels.states - demos.obs) / scale, axis=1)
+    physical = np.linalg.norm(labels.states - demos.obs, axis=1)
+    np.testing.assert_allclose(labels.distance, standardised, rtol=1e-4, atol=1e-6)
+    assert np.median(physical / standardised) > 5  # the two really differ on this data
+    np.testing.assert_allclose(labels.bound, labels.local_lipschitz * labels.distance, rtol=1e-5)

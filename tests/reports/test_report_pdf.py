@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 from pypdf import PdfReader
+from scipy.stats import ttest_rel
 from statsmodels.stats.proportion import proportions_ztest
 from synthetic_study import START_MS, STUDY, study_cells
 
@@ -64,8 +65,10 @@ def test_pairing_and_config_choice(synthetic_store: str) -> None:
     coin = agents[(agents[names.P_TASK] == "GraspCoin") & (agents[names.P_METHOD] == "ccil")
                   & (agents[names.P_NUM_DEMOS] == 40)]
     seeds = versus_bc(record, list(coin[names.T_CELL_ID]))
-    assert seeds.agent is None and seeds.method.n_seeds == 3 and seeds.method.p_value == pytest.approx(0.25)
-    assert len(seeds.per_seed) == 3 and seeds.label().startswith("sf ns\nz/seed ")
+    m = seeds.method
+    assert seeds.agent is None and m.n_seeds == 3 and m.p_sign_flip == pytest.approx(0.25)
+    assert m.p_value == pytest.approx(ttest_rel(m.rates_a, m.rates_b).pvalue)  # the seed t-test
+    assert len(seeds.per_seed) == 3 and seeds.label().startswith(f"t {m.stars}\nz/seed ")
 
 
 def test_grid_prefers_the_named_experiment(synthetic_store: str) -> None:
@@ -107,6 +110,26 @@ def test_report_numbers_come_from_the_record(report: Path, synthetic_store: str)
     text = _flat(_text(report))
     assert f"{k_ccil}/48" in text and f"{k_bc}/48" in text
     assert (f"{p:.2g}" if p >= 1e-4 else f"{p:.1e}") in text
+
+
+def test_method_table_shows_what_each_comparison_could_detect(report: Path, synthetic_store: str) -> None:
+    """Beside each method-level comparison: the planner's smallest detectable gain at the record's seed SD."""
+    from benchmark import power as pw
+    from reports.estimates import seed_spread
+
+    record = load_record(STUDY, synthetic_store)
+    a = record.agents
+    spread = seed_spread(record, "GraspCoin")
+    assert spread.dof == 4 * 2  # four configs (BC and CCIL at two sizes) of three seeds, 2 df each
+    text = _flat(_text(report))
+    assert "detectable (80%)" in text and spread.text in text
+    for n in (40, 200):
+        pick = (a[names.P_TASK] == "GraspCoin") & (a[names.P_NUM_DEMOS] == n)
+        v = versus_bc(record, list(a[pick & (a[names.P_METHOD] == "ccil")][names.T_CELL_ID]))
+        base = sum(v.method.rates_b) / 3
+        gain = pw.detectable_effect(pw.Design(3, 48, round(base, 4), round(spread.sd, 4)))
+        assert pw.format_effect(gain, base) in text
+    assert "method-level null results" in text or "0 fall behind" in text
 
 
 def test_pdf_date_is_the_newest_run(report: Path) -> None:

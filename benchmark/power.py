@@ -1,0 +1,259 @@
+"""What a design can detect: the power of the method-level tests, by simulation through benchmark.statistics.
+
+A design is k paired training seeds per method and n trials per agent. The model the simulation draws
+from (the one the issue's figures were measured with): seed s's agent of a method succeeds in each trial
+with probability p_s = clip(rate + seed_sd * N(0, 1), 0, 1), independently per agent, so its successes
+are Binomial(n, p_s); method a's rate is BC's plus the effect. Each replication is tested with the very
+functions the report uses (`statistics.seed_t_test`, `statistics.sign_flip_test`); power is the share of
+replications rejecting at `alpha` in the effect's direction. Draws are seeded and shared across effects
+(common random numbers), so the answers are deterministic and power grows with the effect.
+
+    detectable_effect(Design(seeds=5))        # smallest effect found with power 0.8
+    seeds_needed(0.15, n_trials=48)           # seeds per method for +15 points
+    seed_sd_estimate([[0.3, 0.4], ...], 48)   # the between-seed SD a record shows
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from scipy.stats import binom
+
+from benchmark import names
+from benchmark import statistics as st
+
+if TYPE_CHECKING:
+    from benchmark.study import Study
+
+REPLICATIONS = 2000
+POWER = 0.8
+ALPHA = 0.05
+DEFAULT_SEED_SD = 0.10  # when a record cannot show it: the issue's assumption
+DEFAULT_BASE_RATE = 0.5  # BC's rate when unknown: the binomial variance is largest there
+SIMULATION_SEED = 0
+MAX_SEEDS = 200
+TESTS = (st.SEED_T_TEST, st.SIGN_FLIP_TEST)
+
+
+@dataclass(frozen=True)
+class Design:
+    """k paired seeds per method, n trials per agent, BC's success rate, the SD of p across seeds."""
+
+    seeds: int
+    n_trials: int = 48
+    base_rate: float = DEFAULT_BASE_RATE
+    seed_sd: float = DEFAULT_SEED_SD
+
+    def __post_init__(self) -> None:
+        if self.seeds < 2 or self.n_trials < 1 or not 0 <= self.base_rate <= 1 or not self.seed_sd >= 0:
+            raise ValueError(f"need seeds >= 2, n_trials >= 1, 0 <= base_rate <= 1, seed_sd >= 0: {self}")
+
+
+def simulate_rates(design: Design, effect: float, replications: int = REPLICATIONS,
+                   seed: int = SIMULATION_SEED) -> tuple[np.ndarray, np.ndarray]:
+    """Per-seed success rates [replications, seeds] of method a (BC + effect) and of BC."""
+    rng = np.random.default_rng(seed)
+    shape = (replications, design.seeds)
+    noise_a, noise_b = rng.standard_normal(shape), rng.standard_normal(shape)
+    u_a, u_b = rng.random(shape), rng.random(shape)  # inverse-CDF draws: the same u for every effect
+    p_a = np.clip(design.base_rate + effect + design.seed_sd * noise_a, 0.0, 1.0)
+    p_b = np.clip(design.base_rate + design.seed_sd * noise_b, 0.0, 1.0)
+    n = design.n_trials
+    return binom.ppf(u_a, n, p_a) / n, binom.ppf(u_b, n, p_b) / n
+
+
+def p_values(test: str, rates_a: np.ndarray, rates_b: np.ndarray, n_trials: int) -> np.ndarray:
+    """The named method-level test's p-values, one per row of paired per-seed rates."""
+    if test == st.SEED_T_TEST:
+        return np.asarray(st.seed_t_test(rates_a, rates_b, n_trials))
+    if test == st.SIGN_FLIP_TEST:
+        return np.asarray(st.sign_flip_test(rates_a - rates_b))
+    raise ValueError(f"unknown test {test!r}; allowed: {', '.join(TESTS)}")
+
+
+def rejection_rate(design: Design, effect: float, test: str = st.SEED_T_TEST, alpha: float = ALPHA,
+                   replications: int = REPLICATIONS, seed: int = SIMULATION_SEED) -> float:
+    """Share of replications with p < alpha (and, for effect != 0, the difference in its direction).
+
+    At effect 0 this is the test's false-positive rate (either direction); otherwise its power.
+    """
+    a, b = simulate_rates(design, effect, replications, seed)
+    reject = p_values(test, a, b, design.n_trials) < alpha
+    if effect != 0:
+        reject &= np.sign((a - b).mean(axis=1)) == np.sign(effect)
+    return float(reject.mean())
+
+
+@lru_cache(maxsize=4096)
+def detectable_effect(design: Design, power: float = POWER, test: str = st.SEED_T_TEST,
+                      alpha: float = ALPHA, replications: int = REPLICATIONS) -> float | None:
+    """The smallest gain over BC (a rate difference, 0..1) detected with `power`; None if even the largest
+    possible gain (BC's rate to 100%) is not. Bisection to 0.0025 on common random numbers."""
+    upper = 1.0 - design.base_rate
+    if upper <= 0 or rejection_rate(design, upper, test, alpha, replications) < power:
+        return None
+    low = 0.0
+    while upper - low > 0.0025:
+        middle = (low + upper) / 2.0
+        if rejection_rate(design, middle, test, alpha, replications) >= power:
+            upper = middle
+        else:
+            low = middle
+    return upper
+
+
+def seeds_needed(effect: float, n_trials: int = 48, base_rate: float = DEFAULT_BASE_RATE,
+                 seed_sd: float = DEFAULT_SEED_SD, power: float = POWER, test: str = st.SEED_T_TEST,
+                 alpha: float = ALPHA, max_seeds: int = MAX_SEEDS) -> int | None:
+    """The fewest paired seeds per method that detect a gain of `effect` with `power`; None beyond max_seeds."""
+    if not 0 < effect <= 1 - base_rate:
+        raise ValueError(f"effect must be in (0, 1 - base_rate] = (0, {1 - base_rate:g}], got {effect}")
+
+    def enough(k: int) -> bool:
+        return rejection_rate(Design(k, n_trials, base_rate, seed_sd), effect, test, alpha) >= power
+
+    high = 2
+    while not enough(high):  # doubling, then bisection: power grows with the seeds
+        if high >= max_seeds:
+            return None
+        high = min(2 * high, max_seeds)
+    low = max(1, high // 2)
+    while high - low > 1:
+        middle = (low + high) // 2
+        if middle >= 2 and enough(middle):
+            high = middle
+        else:
+            low = middle
+    return high
+
+
+def seed_sd_estimate(groups: Sequence[Sequence[float]], n_trials: int) -> tuple[float, int] | None:
+    """(SD of the success probability across seeds, degrees of freedom) pooled over groups of per-seed rates.
+
+    Each group is one method config's seeds (same task and data size). The spread of its rates is seed
+    variance plus binomial noise: the binomial part (r (1 - r) / (n - 1), unbiased) is subtracted, the
+    rest pooled over groups weighted by k - 1, and floored at 0. None without a group of 2 or more seeds.
+    """
+    numerator, dof = 0.0, 0
+    for rates in groups:
+        r = np.asarray(rates, dtype=float)
+        if r.size < 2:
+            continue
+        within = float((r * (1 - r)).mean()) / (n_trials - 1) if n_trials > 1 else 0.0
+        numerator += (r.size - 1) * (float(r.var(ddof=1)) - within)
+        dof += r.size - 1
+    if dof == 0:
+        return None
+    return math.sqrt(max(0.0, numerator / dof)), dof
+
+
+def format_effect(effect: float | None, base_rate: float) -> str:
+    """'+23 pts' or, when no gain up to 100% is detectable, '> +50 pts (none possible)'."""
+    if effect is None:
+        return f"> +{100 * (1 - base_rate):.0f} pts (none possible)"
+    return f"+{100 * effect:.0f} pts"
+
+
+# --- a study's comparisons, before or while it runs (`plan STUDY`, `run --dry-run`) ---------------------
+
+@dataclass(frozen=True)
+class PlannedComparison:
+    """A non-BC config against BC at one task and data size, over the study's paired seeds."""
+
+    task: str
+    num_demos: int
+    label: str  # method and the hyperparameters that vary among its cells
+    seeds: int
+    base_rate: float  # BC's mean rate in the record, else DEFAULT_BASE_RATE
+    base_measured: bool
+
+
+def _group_key(cell: Any) -> tuple:
+    return (cell.task, cell.num_demos, cell.method, json.dumps(dict(cell.config), sort_keys=True, default=str),
+            cell.data_seed, cell.eval_seed)
+
+
+def _rate(run: Any) -> float:
+    metrics = run.data.metrics
+    return float(metrics[names.M_N_SUCCESS]) / float(metrics[names.M_N_TRIALS])
+
+
+def study_power(study: Study, finished: Mapping[str, Any], n_trials: int = 48) -> tuple[list[PlannedComparison],
+                                                                                         dict[str, tuple[float, int]]]:
+    """The study's method-level comparisons, and per task the seed SD (sd, df; df 0 = assumed) that the
+    finished cells show. `finished`: cell id -> finished MLflow run (metrics n_success, n_trials)."""
+    agents = [c for c in study.cells if c.kind == names.CELL_KIND_AGENT]
+    groups: dict[tuple, list[Any]] = {}
+    for cell in agents:
+        groups.setdefault(_group_key(cell), []).append(cell)
+    spread: dict[str, tuple[float, int]] = {}
+    for task in sorted({c.task for c in agents}):
+        rates = [[_rate(finished[c.cell_id]) for c in cells if c.cell_id in finished]
+                 for key, cells in groups.items() if key[0] == task]
+        spread[task] = seed_sd_estimate(rates, n_trials) or (DEFAULT_SEED_SD, 0)
+    varying = {m: sorted(k for k in {k for c in agents if c.method == m for k in c.config}
+                         if len({json.dumps(c.config.get(k), default=str) for c in agents if c.method == m}) > 1)
+               for m in {c.method for c in agents}}
+    comparisons = []
+    for (task, num_demos, method, *_), cells in sorted(groups.items(), key=lambda kv: kv[0]):
+        paired = [c for c in cells if c.paired_bc_cell_id]
+        if not paired:
+            continue
+        bc_rates = [_rate(finished[c.paired_bc_cell_id]) for c in paired if c.paired_bc_cell_id in finished]
+        label = " ".join([method, *(f"{k}={paired[0].config[k]}" for k in varying[method] if k in paired[0].config)])
+        comparisons.append(PlannedComparison(task, num_demos, label, len(paired),
+                                             float(np.mean(bc_rates)) if bc_rates else DEFAULT_BASE_RATE,
+                                             bool(bc_rates)))
+    return comparisons, spread
+
+
+def spread_text(sd: float, dof: int) -> str:
+    return f"seed SD {sd:.2f} " + ("(assumed)" if dof == 0 else f"(from the record, {dof} df)")
+
+
+def describe_study_power(study: Study, finished: Mapping[str, Any], n_trials: int = 48,
+                         effect: float = 0.15) -> str:
+    """Text for `plan STUDY` and `run --dry-run`: per comparison the smallest gain detectable with power 0.8,
+    and per task the seeds a gain of `effect` needs."""
+    comparisons, spread = study_power(study, finished, n_trials)
+    lines = [f"power of the method-level test (seed t-test, p < {ALPHA}, power {POWER}, {n_trials} trials per "
+             f"agent, {REPLICATIONS} simulated replications; benchmark.power):"]
+    for task, (sd, dof) in spread.items():
+        rows = [c for c in comparisons if c.task == task]
+        bases = [c.base_rate for c in rows] or [DEFAULT_BASE_RATE]
+        base = float(np.mean(bases))
+        needed = seeds_needed(effect, n_trials, base, sd) if 0 < effect <= 1 - base else None
+        lines.append(f"  {task}: {spread_text(sd, dof)}; a gain of +{100 * effect:.0f} pts over BC at "
+                     f"{100 * base:.0f}% needs " + (f"{needed} seeds per method" if needed else
+                                                   f"more than {MAX_SEEDS} seeds (or is not possible)"))
+        for c in rows:
+            bc = f"BC at {100 * c.base_rate:.0f}%" + ("" if c.base_measured else " (assumed)")
+            if c.seeds < 2:
+                lines.append(f"    {c.label} demos={c.num_demos}: 1 seed, per-agent claims only")
+                continue
+            gain = detectable_effect(Design(c.seeds, n_trials, round(c.base_rate, 4), round(sd, 4)))
+            lines.append(f"    {c.label} demos={c.num_demos}: {c.seeds} seeds, {bc}: detects "
+                         f"{format_effect(gain, c.base_rate)}")
+    return "\n".join(lines)
+
+
+def describe_design(n_trials: int, base_rate: float, seed_sd: float, effect: float,
+                    seeds: Sequence[int] = (2, 3, 5, 10, 20)) -> str:
+    """Text for `plan` without a study: what each number of seeds detects, and what `effect` needs."""
+    lines = [f"design: {n_trials} trials per agent, BC at {100 * base_rate:.0f}%, seed SD {seed_sd:.2f}; seed t-test "
+             f"at p < {ALPHA} with power {POWER} ({REPLICATIONS} simulated replications)",
+             "smallest detectable gain over BC:"]
+    for k in seeds:
+        lines.append(f"  {k:3d} seeds per method: "
+                     f"{format_effect(detectable_effect(Design(k, n_trials, base_rate, seed_sd)), base_rate)}")
+    lines.append(f"seeds per method for a gain of +{100 * effect:.0f} pts:")
+    for trials in (n_trials, 2 * n_trials, 4 * n_trials):
+        needed = seeds_needed(effect, trials, base_rate, seed_sd)
+        lines.append(f"  {trials:4d} trials per agent: " + (str(needed) if needed else f"more than {MAX_SEEDS}"))
+    return "\n".join(lines)

@@ -1,0 +1,38 @@
+"""`python -m benchmark plan`: the planner's answers on the command line, and its refusals."""
+
+from __future__ import annotations
+
+import pytest
+
+from benchmark import power as pw
+from benchmark.cli import main
+
+
+def test_plan_of_a_design_prints_the_planner_answers(capsys: pytest.CaptureFixture) -> None:
+    assert main(["plan", "--effect", "0.2", "--base-rate", "0.3", "--seed-sd", "0.05"]) == 0
+    out = capsys.readouterr().out
+    gain = pw.detectable_effect(pw.Design(5, 48, 0.3, 0.05))
+    assert f"  5 seeds per method: {pw.format_effect(gain, 0.3)}" in out
+    assert "  2 seeds per method: > +70 pts (none possible)" in out
+    assert f"  48 trials per agent: {pw.seeds_needed(0.2, 48, 0.3, 0.05)}" in out
+
+
+def test_plan_of_a_study_without_a_record_assumes_the_seed_sd(capsys: pytest.CaptureFixture, tmp_path) -> None:
+    assert main(["plan", "smoke", "--results-dir", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "GraspCube: seed SD 0.10 (assumed)" in out
+    assert "ccil demos=5: 1 seed, per-agent claims only" in out
+    assert not (tmp_path / "mlflow.db").exists()  # planning writes nothing
+
+
+@pytest.mark.parametrize(("argv", "fragment"), [
+    (["--effect", "0.6"], "--effect: got 0.6"),
+    (["--effect", "0"], "--effect: got 0.0"),
+    (["--trials", "0"], "--trials: got 0"),
+    (["--base-rate", "1.2"], "--base-rate: got 1.2"),
+    (["--seed-sd", "-0.1"], "--seed-sd: got -0.1"),
+])
+def test_bad_plan_input_exits_2(argv: list[str], fragment: str, capsys: pytest.CaptureFixture) -> None:
+    assert main(["plan", *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and fragment in err and "allowed" in err

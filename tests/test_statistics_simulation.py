@@ -1,0 +1,90 @@
+"""The method-level tests' false-positive rate and power, by simulation through benchmark.statistics.
+
+The issue's design: 48 trials per agent, per-seed success probability varying with SD 0.10 across
+training seeds, 2000 replications; equal methods at 50% for the false-positive rate, +15 points (50% ->
+65%) for the power. Run with `-s` to see the table. The bounds leave room for Monte Carlo error (the
+standard error of a 5% rate over 2000 replications is 0.5 points).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from benchmark import power as pw
+from benchmark import statistics as st
+
+SEED_SD = 0.10
+N_TRIALS = 48
+GAIN = 0.15
+
+
+def _rates(seeds: int) -> dict[str, tuple[float, float]]:
+    """test -> (false-positive rate at equal methods, power at +15 points)."""
+    design = pw.Design(seeds, N_TRIALS, 0.5, SEED_SD)
+    return {test: (pw.rejection_rate(design, 0.0, test), pw.rejection_rate(design, GAIN, test)) for test in pw.TESTS}
+
+
+@pytest.fixture(scope="module")
+def table() -> dict[int, dict[str, tuple[float, float]]]:
+    rates = {k: _rates(k) for k in (2, 3, 5, 10)}
+    print(f"\n{pw.REPLICATIONS} replications, {N_TRIALS} trials per agent, seed SD {SEED_SD}, BC at 50%:")
+    for k, by_test in rates.items():
+        print(f"  {k:2d} seeds: " + "; ".join(f"{test}: false positives {fp:.3f}, power at +15 pts {power:.3f}"
+                                               for test, (fp, power) in by_test.items()))
+    return rates
+
+
+def test_seed_t_test_holds_its_level(table) -> None:
+    for k, by_test in table.items():
+        false_positives, _ = by_test[st.SEED_T_TEST]
+        assert false_positives <= 0.07, f"{k} seeds"
+    assert table[10][st.SEED_T_TEST][0] >= 0.035  # not trivially conservative where it has the df
+
+
+def test_seed_t_test_rejects_with_five_seeds_where_sign_flip_cannot(table) -> None:
+    assert table[5][st.SIGN_FLIP_TEST] == (0.0, 0.0)  # its smallest p with 5 seeds is 2/32 = 0.0625
+    assert table[5][st.SEED_T_TEST][1] > 0.25
+    # with 10 seeds both have the degrees of freedom; the t-test is at least as powerful
+    assert table[10][st.SIGN_FLIP_TEST][1] > 0.6
+    assert table[10][st.SEED_T_TEST][1] >= table[10][st.SIGN_FLIP_TEST][1] - 0.01
+    assert [table[k][st.SEED_T_TEST][1] for k in (2, 3, 5, 10)] == sorted(table[k][st.SEED_T_TEST][1]
+                                                                           for k in (2, 3, 5, 10))
+
+
+def _outcomes(rng: np.random.Generator, replications: int, seeds: int) -> np.ndarray:
+    """Trials [replications, seeds, 16 initial conditions, 3] of equal methods at 50%."""
+    p = np.clip(0.5 + SEED_SD * rng.standard_normal((replications, seeds)), 0, 1)
+    return (rng.random((replications, seeds, 16, 3)) < p[..., None, None]).astype(float)
+
+
+def test_paired_bootstrap_and_one_agent_z_test_are_not_evidence() -> None:
+    """Why the report does not print them as tests: with equal methods they 'find' a difference far more
+    often than 5% (the issue measured 13% for the bootstrap at 2 seeds and 25% for the z-test)."""
+    rng = np.random.default_rng(0)
+    a, b = _outcomes(rng, 400, 2), _outcomes(rng, 400, 2)
+    excludes = np.mean([not (m.boot_low <= 0 <= m.boot_high)
+                        for m in (st.compare_methods(x, y, n_boot=1000) for x, y in zip(a, b, strict=True))])
+    z_rejects = np.mean([st.two_proportion_ztest(int(x[0].sum()), N_TRIALS, int(y[0].sum()), N_TRIALS)[1] < 0.05
+                         for x, y in zip(a, b, strict=True)])
+    t_rejects = np.mean([st.compare_methods(x, y, n_boot=10).p_value < 0.05 for x, y in zip(a, b, strict=True)])
+    print(f"\nequal methods, 2 seeds, 400 replications: paired bootstrap excludes 0 in {excludes:.3f}, "
+          f"one agent's z-test rejects in {z_rejects:.3f}, the seed t-test in {t_rejects:.3f}")
+    assert excludes > 0.08
+    assert z_rejects > 0.15
+    assert t_rejects <= 0.06
+
+
+def test_planner_answers_are_deterministic_and_consistent() -> None:
+    design = pw.Design(5, N_TRIALS, 0.5, SEED_SD)
+    effect = pw.detectable_effect(design)
+    assert effect is not None and 0.2 < effect < 0.4
+    assert pw.rejection_rate(design, effect) >= pw.POWER > pw.rejection_rate(design, effect - 0.01)
+    needed = pw.seeds_needed(GAIN, N_TRIALS, 0.5, SEED_SD)
+    assert pw.rejection_rate(pw.Design(needed, N_TRIALS, 0.5, SEED_SD), GAIN) >= pw.POWER
+    assert pw.rejection_rate(pw.Design(needed - 1, N_TRIALS, 0.5, SEED_SD), GAIN) < pw.POWER
+    # More trials per agent shrink only the binomial part of the variance: fewer seeds, never more.
+    assert pw.seeds_needed(GAIN, 4 * N_TRIALS, 0.5, SEED_SD) <= needed
+    # Two seeds cannot detect even the largest gain with power 0.8.
+    assert pw.detectable_effect(pw.Design(2, N_TRIALS, 0.5, SEED_SD)) is None
+    assert pw.detectable_effect.__wrapped__(design) == effect  # same answer without the cache
