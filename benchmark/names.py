@@ -20,6 +20,8 @@ RUN_KIND_PARENT = "study"  # one parent run per `benchmark run` invocation
 RUN_KIND_CELL = "cell"  # one child run per cell (trained + evaluated agent, or dynamics-only)
 RUN_KIND_REPORT = "report"  # the one run per experiment that holds the latest report
 PARENT_RUN_ID = "mlflow.parentRunId"  # MLflow's own tag for nesting
+T_EXPERIMENT_KIND = "mlflow.experimentKind"  # MLflow's own experiment tag: which UI view opens
+EXPERIMENT_KIND = "custom_model_development"  # the classic runs table, not the GenAI (traces) view
 
 # --- params of a cell run ------------------------------------------------------------------------
 P_TASK = "task"

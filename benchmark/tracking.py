@@ -158,7 +158,8 @@ class StudyRecord:
             db = sqlite_path(uri)
             # Embedded store: artifacts beside the database, not in an `mlruns/` of whatever the cwd is.
             location = (db.parent / "mlartifacts" / study_name).as_uri() if db is not None else None
-            self.experiment_id = self.client.create_experiment(study_name, artifact_location=location)
+            self.experiment_id = self.client.create_experiment(
+                study_name, artifact_location=location, tags={names.T_EXPERIMENT_KIND: names.EXPERIMENT_KIND})
         else:
             self.experiment_id = experiment.experiment_id if experiment is not None else None
         self.parent_run_id: str | None = None

@@ -1,49 +1,198 @@
-"""`python -m benchmark ui`: the MLflow UI on the study record, on this machine only by default."""
+"""`python -m benchmark ui [STUDY]`: the MLflow UI on the study record, on this machine only by default.
+
+The MLflow server and everything it starts (uvicorn workers) run in a process group of their own, which
+`ui` stops when it stops: on Ctrl-C, on SIGTERM or SIGHUP, and, through a small guard process that
+watches `ui`, even when `ui` itself is killed with SIGKILL. `ui` says when the server answers and prints
+the address of the study's cell runs (a flat table in MLflow's classic runs view).
+"""
 
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import os
+import signal
 import subprocess
 import sys
+import time
+import urllib.parse
+import urllib.request
 from pathlib import Path
 
+from benchmark import names
 from tasks.errors import InputError
 
-HELP = "start the MLflow UI on the embedded store (127.0.0.1 unless --host says otherwise)"
+HELP = "start the MLflow UI on the study record (127.0.0.1 unless --host and --allow-remote say otherwise)"
+STOP_GRACE_SECONDS = 10.0
+NO_AUTH_WARNING = (
+    "warning: MLflow's UI has no authentication: anyone who can reach {host}:{port} can read, change and "
+    "delete the record. Put authentication in front of it: keep --host 127.0.0.1 and reach it through an SSH "
+    "tunnel (ssh -L {port}:127.0.0.1:{port} THIS_HOST), or a reverse proxy with authentication (nginx or "
+    "Caddy with basic auth and TLS) on 127.0.0.1, or run `mlflow server --app-name basic-auth` yourself.")
+
+# Runs in a process of its own: when `ui` dies by any means its end of the pipe closes, and the guard
+# stops the server's process group (TERM, then KILL after the grace period).
+_GUARD = """
+import os, signal, sys, time
+group, grace = int(sys.argv[1]), float(sys.argv[2])
+sys.stdin.buffer.read()
+for sig in (signal.SIGTERM, signal.SIGKILL):
+    try:
+        os.killpg(group, sig)
+    except ProcessLookupError:
+        break
+    deadline = time.monotonic() + grace
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(group, 0)
+        except ProcessLookupError:
+            sys.exit(0)
+        time.sleep(0.1)
+"""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("study", nargs="?", default=None,
+                        help="open on this study's runs (default: the study with the most recent run)")
     parser.add_argument("--host", default="127.0.0.1",
-                        help="interface to listen on (default 127.0.0.1: this machine only)")
+                        help="interface to listen on (default 127.0.0.1: this machine only; any other needs "
+                             "--allow-remote)")
+    parser.add_argument("--allow-remote", action="store_true",
+                        help="confirm listening on a non-loopback --host although MLflow's UI has no authentication")
     parser.add_argument("--port", type=int, default=5000, help="port (default 5000)")
     parser.add_argument("--tracking-uri", default=None,
                         help="the store to show (default: $MLFLOW_TRACKING_URI, else sqlite under --results-dir)")
     parser.add_argument("--results-dir", type=Path, default=Path("results"), help="default: results")
+    parser.add_argument("--ready-timeout", type=float, default=600.0,
+                        help="seconds to wait for the server to answer (default 600)")
+
+
+def is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def check_host(host: str, allow_remote: bool) -> None:
+    """A non-loopback interface only with --allow-remote, and then with the warning."""
+    if is_loopback(host):
+        return
+    if not allow_remote:
+        raise InputError(f"--host {host}: not a loopback address; MLflow's UI has no authentication, so listening "
+                         f"on {host} needs --allow-remote (allowed without it: 127.0.0.1, ::1, localhost)")
 
 
 def command(args: argparse.Namespace) -> list[str]:
-    """The `mlflow ui` command line for these arguments."""
+    """The `mlflow server` command line for these arguments."""
     from benchmark.tracking import resolve_tracking_uri, sqlite_path, store_exists
 
     uri = resolve_tracking_uri(args.tracking_uri, args.results_dir)
     if not store_exists(uri):
         raise InputError(f"--tracking-uri: no store at {uri}; run a study first (python -m benchmark run quick)")
-    cmd = [sys.executable, "-m", "mlflow", "ui", "--backend-store-uri", uri, "--host", args.host,
-           "--port", str(args.port)]
+    cmd = [sys.executable, "-m", "mlflow", "server", "--backend-store-uri", uri, "--host", args.host,
+           "--port", str(args.port), "--workers", "1"]
     db = sqlite_path(uri)
     if db is not None:  # runs' artifacts live beside the database (see benchmark.tracking)
         cmd += ["--default-artifact-root", (db.parent / "mlartifacts").as_uri()]
     return cmd
 
 
+def study_page(uri: str, study: str | None) -> tuple[str, str]:
+    """(study name, the UI's address of its cell runs, relative to the server's root)."""
+    from mlflow.tracking import MlflowClient
+
+    client = MlflowClient(tracking_uri=uri)
+    if study is None:
+        ids = [e.experiment_id for e in client.search_experiments()]
+        latest = client.search_runs(ids, f"tags.`{names.RUN_KIND}` = '{names.RUN_KIND_PARENT}'", max_results=1,
+                                    order_by=["attributes.start_time DESC"]) if ids else []
+        if not latest:
+            return "", "#/experiments"
+        experiment = client.get_experiment(latest[0].info.experiment_id)
+    else:
+        experiment = client.get_experiment_by_name(study)
+        if experiment is None:
+            known = sorted(e.name for e in client.search_experiments())
+            raise InputError(f"study {study!r}: not in the store {uri} (it holds: {', '.join(known) or 'nothing'})")
+    if experiment.tags.get(names.T_EXPERIMENT_KIND) != names.EXPERIMENT_KIND:
+        client.set_experiment_tag(experiment.experiment_id, names.T_EXPERIMENT_KIND, names.EXPERIMENT_KIND)
+    # A search filter makes the table list the cell runs flat (MLflow nests children under their parent).
+    query = urllib.parse.urlencode({"searchFilter": f"tags.`{names.RUN_KIND}` = '{names.RUN_KIND_CELL}'"},
+                                   quote_via=urllib.parse.quote)
+    return experiment.name, f"#/experiments/{experiment.experiment_id}/runs?{query}"
+
+
+def wait_ready(url: str, server: subprocess.Popen, timeout: float) -> bool:
+    """True once the server answers its health check; False if it exited or did not answer in time."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and server.poll() is None:
+        try:
+            with urllib.request.urlopen(f"{url}/health", timeout=2) as response:
+                if response.status == 200:
+                    return True
+        except OSError:
+            pass
+        time.sleep(0.5)
+    return False
+
+
+def stop_group(server: subprocess.Popen, grace: float = STOP_GRACE_SECONDS) -> None:
+    """Stop the server's whole process group: TERM, then KILL what is left after `grace` seconds."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(server.pid, sig)
+        except ProcessLookupError:
+            return
+        deadline = time.monotonic() + grace
+        while time.monotonic() < deadline:
+            server.poll()
+            try:
+                os.killpg(server.pid, 0)
+            except ProcessLookupError:
+                return
+            time.sleep(0.1)
+
+
 def run(args: argparse.Namespace) -> int:
     if not 0 < args.port < 65536:
         raise InputError(f"--port: got {args.port}; allowed: 1..65535")
+    check_host(args.host, args.allow_remote)
     cmd = command(args)
-    print(f"MLflow UI on http://{args.host}:{args.port} (store {cmd[cmd.index('--backend-store-uri') + 1]}); "
-          f"Ctrl-C stops it. It takes 10-20 s to answer.", flush=True)
+    uri = cmd[cmd.index("--backend-store-uri") + 1]
+    study, page = study_page(uri, args.study)
+    if not is_loopback(args.host):
+        print(NO_AUTH_WARNING.format(host=args.host, port=args.port), file=sys.stderr, flush=True)
+    host = f"[{args.host}]" if ":" in args.host else args.host
+    url = f"http://{'127.0.0.1' if args.host in ('0.0.0.0', '::') else host}:{args.port}"
+    print(f"starting the MLflow UI on {host}:{args.port} (store {uri}); Ctrl-C stops it", flush=True)
+    # No GenAI job runner (huey consumers): the record needs none, and they slow the start.
+    env = {**os.environ, "MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"}
+    server = subprocess.Popen(cmd, env=env, start_new_session=True)
+    guard = subprocess.Popen([sys.executable, "-c", _GUARD, str(server.pid), str(STOP_GRACE_SECONDS)],
+                             stdin=subprocess.PIPE, start_new_session=True)
+
+    def stop(signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = {s: signal.signal(s, stop) for s in (signal.SIGTERM, signal.SIGHUP)}
+    started = time.monotonic()
     try:
-        return subprocess.call(cmd, env=os.environ.copy())
+        if not wait_ready(url, server, args.ready_timeout):
+            why = f"exited with code {server.returncode}" if server.poll() is not None else \
+                f"did not answer within {args.ready_timeout:.0f} s"
+            print(f"error: the MLflow server {why}", file=sys.stderr)
+            return 1
+        print(f"ready after {time.monotonic() - started:.0f} s: {url}/{page}"
+              + (f" (study {study}'s cell runs)" if study else ""), flush=True)
+        return 0 if server.wait() == 0 else 1
     except KeyboardInterrupt:
         return 0
+    finally:
+        stop_group(server)
+        guard.stdin.close()  # the group is gone: the guard finds nothing left to stop
+        guard.wait()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
