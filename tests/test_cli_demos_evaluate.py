@@ -1,5 +1,6 @@
 """`python -m benchmark demos` and `evaluate`: outputs and bad input."""
 
+import hashlib
 import json
 import os
 import select
@@ -11,6 +12,8 @@ import time
 import pytest
 
 from benchmark.cli import main
+from benchmark.tracking import git_commit
+from tasks.registry import get_task
 
 
 def test_demos_writes_file_and_refuses_existing(tmp_path, capsys):
@@ -105,5 +108,22 @@ def test_evaluate_trained_policy_file_and_task_mismatch(tmp_path, capsys):
     assert main(["evaluate", "GraspCube", "--policy", str(policy), "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["policy"] == str(policy) and result["n_trials"] == 48
+    # the eval file beside the policy: LeRobot's eval_info.json layout plus the record's provenance
+    info = json.loads((tmp_path / "bc.seed0.eval_info.json").read_text())
+    assert len(info["per_episode"]) == 48 and info["aggregated"]["n_success"] == result["n_success"]
+    assert info["aggregated"]["pc_success"] == 100 * result["success_rate"]
+    assert info["aggregated"]["success_ci_low"] <= result["success_rate"] <= info["aggregated"]["success_ci_high"]
+    assert info["policy"]["sha256"] == hashlib.sha256(policy.read_bytes()).hexdigest()
+    assert info["git_commit"] == git_commit() and info["task_version"] == get_task("GraspCube").version
+    assert main(["evaluate", "GraspCube", "--policy", str(policy), "--eval-file", str(tmp_path / "bc.pt")]) == 2
+    assert "--overwrite" in capsys.readouterr().err
     assert main(["evaluate", "GraspCoin", "--policy", str(policy)]) == 2
     assert "trained on GraspCube" in capsys.readouterr().err
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0
+    out = capsys.readouterr().out
+    assert out.startswith("ccil-bench 0.") and git_commit()[:12] in out

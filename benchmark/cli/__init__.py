@@ -27,8 +27,38 @@ COMMANDS: dict[str, str] = {
 }
 
 
+def version() -> str:
+    """`ccil-bench 0.1.0 (commit 1a2b3c4d5e6f, python 3.11.7)`: the package version and the code's commit."""
+    import platform
+    import tomllib
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as installed
+
+    from benchmark.tracking import PROJECT_ROOT, git_commit
+
+    try:
+        number = installed("ccil-bench")
+    except PackageNotFoundError:  # run from a checkout
+        number = tomllib.loads((PROJECT_ROOT / "pyproject.toml").read_text())["project"]["version"]
+    commit = git_commit()
+    return f"ccil-bench {number} (commit {commit[:12]}{'+dirty' if commit.endswith('+dirty') else ''}, " \
+           f"python {platform.python_version()})"
+
+
+class _Version(argparse.Action):
+    """--version, computed only when asked (it runs git)."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: object):
+        super().__init__(option_strings, dest, nargs=0, help="print the version and the code's commit, then exit")
+
+    def __call__(self, parser: argparse.ArgumentParser, *args: object) -> None:
+        print(version())
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m benchmark", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action=_Version)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, module_name in COMMANDS.items():
         module = importlib.import_module(f"benchmark.cli.{module_name}")

@@ -1,13 +1,23 @@
-"""`python -m benchmark evaluate TASK --policy expert|PATH [--seed S] [--json]`: the 16 x 3 protocol."""
+"""`python -m benchmark evaluate TASK --policy expert|PATH [--seed S] [--json]`: the 16 x 3 protocol.
+
+Besides what it prints, it writes an eval file in LeRobot's `eval_info.json` layout (`per_episode`,
+`aggregated` with `pc_success`, `video_paths`) with what makes it a record: the Wilson interval, the
+policy file's SHA-256, the task's version and the code's git commit. By default beside a policy file
+(`<stem>.seed<S>.eval_info.json`, replaced by a re-evaluation); `--eval-file PATH` puts it anywhere (also
+for the expert, which writes none by default).
+"""
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
+import time
 from pathlib import Path
 
+from benchmark import names
 from benchmark.cli._checks import check_output, check_seed
-from benchmark.protocol import evaluate, record_rollout
+from benchmark.protocol import Evaluation, evaluate, record_rollout
 from tasks.errors import InputError
 from tasks.policy import Policy
 from tasks.registry import get_task
@@ -24,7 +34,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object with every trial")
     parser.add_argument("--video", type=Path, default=None,
                         help=f"also write an mp4 of trials (ic, trial) {list(VIDEO_TRIALS)}")
-    parser.add_argument("--overwrite", action="store_true", help="replace an existing --video file")
+    parser.add_argument("--eval-file", type=Path, default=None,
+                        help="where to write the eval file (eval_info.json layout; default: beside a policy "
+                             "file as <stem>.seed<S>.eval_info.json, none for the expert)")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --video or --eval-file")
 
 
 def load(task: Task, policy: str) -> Policy:
@@ -52,8 +65,16 @@ def run(args: argparse.Namespace) -> int:
     seed = check_seed(args.seed)
     if args.video is not None:
         check_output(args.video, "--video", args.overwrite)
+    eval_file = args.eval_file
+    if eval_file is not None:
+        check_output(eval_file, "--eval-file", args.overwrite, create_parent=True)
+    elif args.policy != "expert":  # beside the policy file: a re-evaluation replaces it
+        eval_file = Path(args.policy).with_name(f"{Path(args.policy).stem}.seed{seed}.eval_info.json")
+        check_output(eval_file, "--eval-file", overwrite=True)
     policy = load(task, args.policy)
+    start = time.perf_counter()
     result = evaluate(policy, task.name, seed, policy_name=args.policy)
+    seconds = time.perf_counter() - start
     if args.json:
         print(json.dumps(result.to_dict()))
     else:
@@ -64,4 +85,37 @@ def run(args: argparse.Namespace) -> int:
         record_rollout(policy, task.name, seed, VIDEO_TRIALS, args.video)
         if not args.json:
             print(f"wrote {args.video}")
+    if eval_file is not None:
+        info = eval_info(result, task, args.policy, getattr(policy, "meta", None) or {}, seconds, args.video)
+        eval_file.write_text(json.dumps(info, indent=2) + "\n")
+        if not args.json:
+            print(f"wrote {eval_file}")
     return 0
+
+
+def eval_info(result: Evaluation, task: Task, policy: str, meta: dict, seconds: float,
+              video: Path | None) -> dict:
+    """The eval file: LeRobot's eval_info.json keys, and what this benchmark's record needs beside them."""
+    from benchmark.statistics import wilson_interval
+    from benchmark.tracking import environment_tags
+    from tasks.seeding import trial_seed
+
+    low, high = wilson_interval(result.n_success, result.n_trials)
+    path = None if policy == "expert" else Path(policy).resolve()
+    env = environment_tags()
+    return {
+        "per_episode": [{"episode_ix": i, "ic": t.ic, "trial": t.trial, "success": bool(t.success),
+                         "steps": t.steps, "seed": trial_seed(task.name, t.ic, t.trial, result.seed)}
+                        for i, t in enumerate(result.trials)],
+        "aggregated": {"pc_success": 100.0 * result.success_rate, "n_success": result.n_success,
+                       "n_episodes": result.n_trials, "success_ci_low": low, "success_ci_high": high,
+                       "ci": "Wilson 95%", "eval_s": seconds, "eval_ep_s": seconds / result.n_trials},
+        "per_ic": result.per_ic,
+        "video_paths": [] if video is None else [str(Path(video).resolve())],
+        "task": task.name, "task_version": task.version, "eval_seed": result.seed,
+        "policy": {"name": policy, "path": None if path is None else str(path),
+                   "sha256": None if path is None else hashlib.sha256(path.read_bytes()).hexdigest(),
+                   "method": meta.get("method"), "method_version": meta.get("method_version")},
+        "git_commit": env[names.T_GIT_COMMIT], "package_versions": json.loads(env[names.T_PACKAGE_VERSIONS]),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
