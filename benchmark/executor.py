@@ -13,6 +13,7 @@ and returns what it made by value.
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures as cf
 import importlib
 import multiprocessing
@@ -53,7 +54,9 @@ def scratch_dir() -> Path:
 
 
 class Executor(ABC):
-    """Runs independent jobs; yields `(index of the job, result or the exception that lost it)`."""
+    """Runs jobs as they are handed in: `submit(fn, job)` returns a handle, `wait_any()` blocks until a
+    submitted job is done and returns `(its handle, its result or the exception that lost it)`. The runner's
+    scheduler submits a job once what it depends on is done; `map_unordered` runs a fixed list."""
 
     workers: int
 
@@ -65,8 +68,32 @@ class Executor(ABC):
         return cls(workers)
 
     @abstractmethod
+    def submit(self, fn: Callable[[Job], Result], job: Job) -> Any: ...
+
+    @abstractmethod
+    def wait_any(self) -> tuple[Any, Result | BaseException]:
+        """The next finished job (any order); only called while a submitted job is not returned yet."""
+
+    def cancel_pending(self) -> None:  # noqa: B027 (optional)
+        """Drop the jobs submitted and not returned (an interrupted run)."""
+
     def map_unordered(self, fn: Callable[[Job], Result], jobs: Sequence[Job]
-                      ) -> Iterator[tuple[int, Result | BaseException]]: ...
+                      ) -> Iterator[tuple[int, Result | BaseException]]:
+        """`(index of the job, result or the exception that lost it)` for every job, as they finish; at
+        most `workers` in flight."""
+        index: dict[Any, int] = {}
+        queue = iter(enumerate(jobs))
+        try:
+            while True:
+                while len(index) < self.workers and (item := next(queue, None)) is not None:
+                    index[self.submit(fn, item[1])] = item[0]
+                if not index:
+                    return
+                handle, result = self.wait_any()
+                yield index.pop(handle), result
+        finally:
+            if index:
+                self.cancel_pending()
 
     def close(self) -> None:  # noqa: B027 (optional for executors without resources)
         """Release workers (idempotent)."""
@@ -86,15 +113,23 @@ class SerialExecutor(Executor):
         if workers not in (None, 1):
             raise InputError(f"--workers {workers}: the serial executor runs one job at a time (allowed: 1)")
         self.workers = 1
+        self._queue: collections.deque[tuple[int, Callable[[Any], Any], Any]] = collections.deque()
+        self._next = 0
 
-    def map_unordered(self, fn: Callable[[Job], Result], jobs: Sequence[Job]
-                      ) -> Iterator[tuple[int, Result | BaseException]]:
-        for i, job in enumerate(jobs):
-            try:
-                result: Result | BaseException = fn(job)
-            except Exception as exc:  # as a pool reports it: this job's loss, not the run's
-                result = exc
-            yield i, result
+    def submit(self, fn: Callable[[Job], Result], job: Job) -> int:
+        self._next += 1
+        self._queue.append((self._next, fn, job))
+        return self._next
+
+    def wait_any(self) -> tuple[int, Any]:
+        handle, fn, job = self._queue.popleft()
+        try:
+            return handle, fn(job)
+        except Exception as exc:  # as a pool reports it: this job's loss, not the run's
+            return handle, exc
+
+    def cancel_pending(self) -> None:
+        self._queue.clear()
 
 
 class LocalPool(Executor):
@@ -111,6 +146,7 @@ class LocalPool(Executor):
         self.workers = max(1, workers or self.cores)
         self.threads = max(1, self.cores // self.workers)
         self._pool: cf.ProcessPoolExecutor | None = None
+        self._pending: set[cf.Future] = set()
 
     def _get_pool(self) -> cf.ProcessPoolExecutor:
         if self._pool is None:
@@ -119,21 +155,24 @@ class LocalPool(Executor):
                 initializer=_init_worker, initargs=(self.threads,))
         return self._pool
 
-    def map_unordered(self, fn: Callable[[Job], Result], jobs: Sequence[Job]
-                      ) -> Iterator[tuple[int, Result | BaseException]]:
-        if not jobs:
-            return
-        pool = self._get_pool()
-        futures = {pool.submit(fn, job): i for i, job in enumerate(jobs)}
-        try:
-            for future in cf.as_completed(futures):
-                exc = future.exception()
-                if isinstance(exc, cf.process.BrokenProcessPool):
-                    self._pool = None  # a worker died (a crash, the OOM killer): start afresh next time
-                yield futures[future], (exc if exc is not None else future.result())
-        finally:
-            for future in futures:
-                future.cancel()
+    def submit(self, fn: Callable[[Job], Result], job: Job) -> cf.Future:
+        future = self._get_pool().submit(fn, job)
+        self._pending.add(future)
+        return future
+
+    def wait_any(self) -> tuple[cf.Future, Any]:
+        done, _ = cf.wait(self._pending, return_when=cf.FIRST_COMPLETED)
+        future = next(iter(done))
+        self._pending.discard(future)
+        exc = future.exception()
+        if isinstance(exc, cf.process.BrokenProcessPool):
+            self._pool = None  # a worker died (a crash, the OOM killer): start afresh next time
+        return future, (exc if exc is not None else future.result())
+
+    def cancel_pending(self) -> None:
+        for future in self._pending:
+            future.cancel()
+        self._pending.clear()
 
     def close(self) -> None:
         if self._pool is not None:

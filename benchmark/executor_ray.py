@@ -11,15 +11,16 @@ the worker imports anything) and the project's code shipped with the job (`py_mo
 need the pinned packages but no checkout. Tasks are not retried: a worker or node that dies costs only
 the job it was running, which the runner records as failed and a rerun redoes.
 
-At most `workers` tasks are in flight at once: the driver's progress and the cells' order stay as with the
-local pool, and an interrupted run has at most that many tasks to cancel.
+The runner submits a job when what it depends on is done, at most `workers` at once: the driver's progress
+and the cells' order stay as with the local pool, and an interrupted run has at most that many tasks to
+cancel.
 """
 
 from __future__ import annotations
 
 import os
 import re
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -67,6 +68,7 @@ class RayExecutor(Executor):
         self._requested_cpus = cpus_per_job
         self._started_ray = False
         self._task: Any = None
+        self._pending: set[Any] = set()
         self.workers = workers or 1  # the real number once connected (`connect`)
         self.cpus_per_job = cpus_per_job or 1
 
@@ -104,31 +106,28 @@ class RayExecutor(Executor):
             num_cpus=self.cpus_per_job, max_retries=0,
             runtime_env=None if self._started_ray else {"env_vars": runtime_env["env_vars"]})
 
-    def map_unordered(self, fn: Callable[[Job], Result], jobs: Sequence[Job]
-                      ) -> Iterator[tuple[int, Result | BaseException]]:
-        if not jobs:
-            return
+    def submit(self, fn: Callable[[Job], Result], job: Job) -> Any:
+        self.connect()
+        ref = self._task.remote(fn, job)
+        self._pending.add(ref)
+        return ref
+
+    def wait_any(self) -> tuple[Any, Any]:
         import ray
 
-        self.connect()
-        pending: dict[Any, int] = {}
-        queue = iter(enumerate(jobs))
+        [ref], _ = ray.wait(list(self._pending), num_returns=1)
+        self._pending.discard(ref)
         try:
-            while True:
-                while len(pending) < self.workers and (item := next(queue, None)) is not None:
-                    pending[self._task.remote(fn, item[1])] = item[0]
-                if not pending:
-                    return
-                [ref], _ = ray.wait(list(pending), num_returns=1)
-                index = pending.pop(ref)
-                try:
-                    result: Any = ray.get(ref)
-                except ray.exceptions.RayError as exc:  # a dead worker or node: this job's loss only
-                    result = exc
-                yield index, result
-        finally:
-            for ref in pending:
-                ray.cancel(ref, force=True)
+            return ref, ray.get(ref)
+        except ray.exceptions.RayError as exc:  # a dead worker or node: this job's loss only
+            return ref, exc
+
+    def cancel_pending(self) -> None:
+        import ray
+
+        for ref in self._pending:
+            ray.cancel(ref, force=True)
+        self._pending.clear()
 
     def close(self) -> None:
         if self._started_ray:
