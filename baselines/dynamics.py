@@ -17,7 +17,14 @@ from typing import Any
 import numpy as np
 import torch
 
-from baselines.files import read_model_file, write_model_file
+from baselines.files import (
+    ModelFileCheck,
+    mlp_from_tensors,
+    mlp_shapes,
+    normalizer_shapes,
+    read_model_file,
+    write_model_file,
+)
 from baselines.networks import MLP, forward_and_jacobian_norm, jacobian_spectral_norm
 from baselines.normalization import Normalizer
 from baselines.training import STREAM_DYNAMICS_BATCHES, STREAM_DYNAMICS_INIT, generator, train
@@ -87,17 +94,27 @@ class DynamicsModel:
 
     @classmethod
     def load(cls, path: str | Path) -> DynamicsModel:
+        """The model saved in `path`; InputError (one line) for any file that is not exactly one."""
         tensors, meta = read_model_file(path, KIND)
-        net = MLP(meta.pop("net_sizes"), torch.Generator().manual_seed(0))
-        with torch.no_grad():
-            for i in range(net.num_layers):
-                net.weights[i].copy_(tensors[f"net.w{i}"])
-                net.biases[i].copy_(tensors[f"net.b{i}"])
-        net.eval()
-        meta["lipschitz"] = float(meta["lipschitz"])
-        norms = [Normalizer.from_state_dict(tensors, n) for n in ("state_norm", "action_norm", "delta_norm")]
-        return cls(net, *norms, Layout.from_json(meta.pop("obs_layout")), Layout.from_json(meta.pop("act_layout")),
-                   meta)
+        check = ModelFileCheck(path, KIND)
+        obs_layout, act_layout = check.layout(meta, "obs_layout"), check.layout(meta, "act_layout")
+        sizes = check.net_sizes(meta, obs_layout.dim + act_layout.dim, obs_layout.dim)
+        norms = {"state_norm": obs_layout.dim, "action_norm": act_layout.dim, "delta_norm": obs_layout.dim}
+        shapes = mlp_shapes(sizes)
+        for prefix, dim in norms.items():
+            shapes |= normalizer_shapes(prefix, dim)
+        check.tensors(tensors, shapes)
+        for prefix in norms:
+            check.normalizer(tensors, prefix)
+        lipschitz = check.number(meta, "lipschitz", low=0, inf_ok=True)
+        if lipschitz == 0:
+            raise check.error("metadata 'lipschitz' is 0; expected a number > 0 or \"inf\"")
+        check.number(meta, "train_mse", low=0)
+        check.meta(meta, "key", dict, "the table of dynamics hyperparameters")
+        net = mlp_from_tensors(sizes, tensors)
+        meta = {k: v for k, v in meta.items() if k not in ("obs_layout", "act_layout", "net_sizes")}
+        meta["lipschitz"] = lipschitz
+        return cls(net, *(Normalizer.from_state_dict(tensors, n) for n in norms), obs_layout, act_layout, meta)
 
 
 def fit_dynamics(obs: np.ndarray, actions: np.ndarray, next_obs: np.ndarray, obs_layout: Layout,

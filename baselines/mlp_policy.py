@@ -14,7 +14,14 @@ import numpy as np
 import torch
 
 from baselines.config import PolicyConfig
-from baselines.files import read_model_file, write_model_file
+from baselines.files import (
+    ModelFileCheck,
+    mlp_from_tensors,
+    mlp_shapes,
+    normalizer_shapes,
+    read_model_file,
+    write_model_file,
+)
 from baselines.losses import ActionLoss
 from baselines.networks import MLP
 from baselines.normalization import Normalizer
@@ -75,15 +82,21 @@ class MLPPolicy:
 
     @classmethod
     def load(cls, path: str | Path) -> MLPPolicy:
+        """The policy saved in `path`; InputError (one line) for any file that is not exactly one."""
         tensors, meta = read_model_file(path, KIND)
-        net = MLP(meta["net_sizes"], torch.Generator().manual_seed(0))
-        with torch.no_grad():
-            for i in range(net.num_layers):
-                net.weights[i].copy_(tensors[f"net.w{i}"])
-                net.biases[i].copy_(tensors[f"net.b{i}"])
-        net.eval()
-        obs_layout, act_layout = Layout.from_json(meta.pop("obs_layout")), Layout.from_json(meta.pop("act_layout"))
-        meta.pop("net_sizes")
+        check = ModelFileCheck(path, KIND)
+        obs_layout, act_layout = check.layout(meta, "obs_layout"), check.layout(meta, "act_layout")
+        sizes = check.net_sizes(meta, obs_layout.dim, act_layout.dim)
+        check.tensors(tensors, mlp_shapes(sizes) | normalizer_shapes("obs_norm", obs_layout.dim)
+                      | normalizer_shapes("act_norm", act_layout.dim))
+        for prefix in ("obs_norm", "act_norm"):
+            check.normalizer(tensors, prefix)
+        # What callers read from it (evaluate checks the task it was trained on).
+        check.meta(meta, "method", str, "a method name")
+        check.meta(meta, "task", (str, type(None)), "a task name or null")
+        check.meta(meta, "task_version", (int, type(None)), "an integer or null")
+        net = mlp_from_tensors(sizes, tensors)
+        meta = {k: v for k, v in meta.items() if k not in ("obs_layout", "act_layout", "net_sizes")}
         return cls(net, Normalizer.from_state_dict(tensors, "obs_norm"),
                    Normalizer.from_state_dict(tensors, "act_norm"), obs_layout, act_layout, meta)
 

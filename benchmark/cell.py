@@ -10,7 +10,6 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
-import os
 import shutil
 import time
 import traceback
@@ -22,6 +21,7 @@ import numpy as np
 
 from benchmark import names
 from benchmark.study import CCIL, Cell
+from tasks import integrity
 
 
 @dataclass(frozen=True)
@@ -104,13 +104,20 @@ def train_dynamics(job: DynamicsJob) -> JobResult:
         demos = load_demos(job.dataset_path, job.cell.num_demos)
         config = get_method(CCIL).config_cls.from_dict(job.cell.config)
         model = fit_dynamics(demos, config, job.cell.seed)
-        job.model_path.parent.mkdir(parents=True, exist_ok=True)
-        partial = job.model_path.with_name(f"{job.model_path.name}.{os.getpid()}.partial")
-        model.save(partial)
-        os.replace(partial, job.model_path)
+        model.save(job.model_path)  # atomic, and the same model gives the same bytes
+        integrity.write_digest(job.model_path)
         return JobResult(job.model_path, seconds=time.perf_counter() - start)
     except Exception as exc:
         return JobResult(None, describe(exc), time.perf_counter() - start)
+
+
+def load_cached_dynamics(path: Path) -> Any:
+    """The cached dynamics model, only if it still matches the digest written when it was trained."""
+    from baselines.ccil import DynamicsModel
+
+    if problem := integrity.problem(path):
+        raise RuntimeError(f"cached dynamics model {path}: {problem}; the next run trains it again")
+    return DynamicsModel.load(path)
 
 
 def run_job(job: DatasetJob | DynamicsJob | CellJob) -> JobResult | CellResult:
@@ -146,7 +153,6 @@ def run_cell(job: CellJob) -> CellResult:
 
 
 def _agent_cell(job: CellJob) -> CellResult:
-    from baselines.ccil import DynamicsModel
     from baselines.registry import get_method
     from benchmark.protocol import evaluate
     from benchmark.statistics import wilson_interval
@@ -157,7 +163,7 @@ def _agent_cell(job: CellJob) -> CellResult:
     demos = load_demos(job.dataset_path, cell.num_demos)
     method = get_method(cell.method)
     config = method.config_cls.from_dict(cell.config)
-    dynamics = DynamicsModel.load(job.dynamics_path) if job.dynamics_path is not None else None
+    dynamics = load_cached_dynamics(job.dynamics_path) if job.dynamics_path is not None else None
     fit = method.fit(demos, config, cell.seed, dynamics=dynamics)
     fit.policy.save(out / names.A_POLICY)
     if fit.diagnostics:
@@ -183,13 +189,13 @@ def _agent_cell(job: CellJob) -> CellResult:
 
 def _dynamics_cell(job: CellJob) -> CellResult:
     """The local-coefficient figure's data: local Lipschitz coefficients of one dynamics model."""
-    from baselines.ccil import DynamicsModel, dynamics_diagnostics
+    from baselines.ccil import dynamics_diagnostics
     from tasks.datasets import load_demos
 
     cell, out = job.cell, job.artifact_dir
     _write_config(cell, out)
     demos = load_demos(job.dataset_path, cell.num_demos)
-    model = DynamicsModel.load(job.dynamics_path)
+    model = load_cached_dynamics(job.dynamics_path)
     diagnostics = dynamics_diagnostics(model, demos)
     np.savez_compressed(out / names.A_DIAGNOSTICS, **diagnostics)
     local = np.asarray(diagnostics["local_lipschitz"], dtype=np.float64)

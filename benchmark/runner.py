@@ -28,6 +28,7 @@ from benchmark.estimate import estimate_seconds, format_seconds
 from benchmark.executor import Executor, LocalPool
 from benchmark.study import Cell, Study
 from benchmark.tracking import StoreLock, StudyRecord, resolve_tracking_uri, store_exists
+from tasks import integrity
 
 
 def dynamics_path(results_dir: Path, cell: Cell) -> Path:
@@ -53,10 +54,14 @@ class Plan:
     datasets: list[tuple[str, int]]  # needed by `todo`
     datasets_missing: list[tuple[str, int]]  # ... and not collected yet
     dynamics: dict[str, Cell]  # dynamics id -> a cell using it, needed by `todo`
-    dynamics_missing: dict[str, Cell]  # ... and not trained yet
+    dynamics_missing: dict[str, Cell]  # ... and not trained yet (or their cached file failed its check)
     estimate_seconds: float
+    damaged: dict[Path, str] = field(default_factory=dict)  # cached file -> why it cannot be used
+    results_dir: Path = Path("results")
 
     def describe(self, workers: int) -> str:
+        from tasks.datasets import dataset_path
+
         study = self.study
         lines = [f"study {study.name} ({study.path}): {len(study.cells)} cells, {len(self.finished)} finished, "
                  f"{len(self.todo)} to run"]
@@ -64,9 +69,11 @@ class Plan:
                      f"{len(self.dynamics)} dynamics model(s) ({len(self.dynamics_missing)} to train)")
         for task, seed in self.datasets:
             state = "to collect" if (task, seed) in self.datasets_missing else "cached"
+            state = self._damaged(dataset_path(task, seed, self.results_dir), state)
             lines.append(f"  dataset {task} data_seed={seed}: {state}")
         for dyn_id, cell in self.dynamics.items():
             state = "to train" if dyn_id in self.dynamics_missing else "cached"
+            state = self._damaged(dynamics_path(self.results_dir, cell), state)
             users = sum(1 for c in self.todo if c.dynamics_id == dyn_id)
             lines.append(f"  dynamics {dyn_id} {cell.task} demos={cell.num_demos} seed={cell.seed} "
                          f"lipschitz={cell.config.get('lipschitz')}: {state}, used by {users} cell(s)")
@@ -78,21 +85,40 @@ class Plan:
         lines.append(f"estimated time left on {workers} worker(s): {format_seconds(self.estimate_seconds)}")
         return "\n".join(lines)
 
+    def _damaged(self, path: Path, state: str) -> str:
+        problem = self.damaged.get(path)
+        return f"cached file unusable ({problem}), {state} again" if problem else state
+
+    def damage_lines(self) -> list[str]:
+        """One line per cached file that failed its check (the run rebuilds each)."""
+        return [f"cached {path}: {problem}; rebuilding it" for path, problem in self.damaged.items()]
+
 
 def plan_study(study: Study, results_dir: Path, finished: dict[str, Any], workers: int = 1) -> Plan:
+    """What is left to do. A cached dataset or dynamics model counts only if it matches the digest
+    written beside it when it was made (`tasks.integrity`); one that does not is listed in `damaged`."""
     from tasks.datasets import dataset_path
 
     todo = [c for c in study.cells if c.cell_id not in finished]
     datasets = study.datasets(todo)
-    datasets_missing = [(t, s) for t, s in datasets if not dataset_path(t, s, results_dir).exists()]
+    damaged: dict[Path, str] = {}
+
+    def usable(path: Path) -> bool:
+        problem = integrity.problem(path)
+        if problem and problem != "missing":
+            damaged[path] = problem
+        return not problem
+
+    datasets_missing = [(t, s) for t, s in datasets if not usable(dataset_path(t, s, results_dir))]
     dynamics: dict[str, Cell] = {}
     for cell in todo:
         if needs_dynamics(cell):
             dynamics.setdefault(cell.dynamics_id, cell)
-    dynamics_missing = {k: c for k, c in dynamics.items() if not dynamics_path(results_dir, c).exists()}
+    dynamics_missing = {k: c for k, c in dynamics.items() if not usable(dynamics_path(results_dir, c))}
     seconds = estimate_seconds(todo, datasets_missing, list(dynamics_missing.values()), study.protocol,
                                list(finished.values()), workers)
-    return Plan(study, finished, todo, datasets, datasets_missing, dynamics, dynamics_missing, seconds)
+    return Plan(study, finished, todo, datasets, datasets_missing, dynamics, dynamics_missing, seconds, damaged,
+                Path(results_dir))
 
 
 @dataclass
@@ -146,6 +172,10 @@ def run_study(study: Study, *, workers: int | None = None, tracking_uri: str | N
         summary = Summary(study.name, finished_before=len(plan.finished))
         print(plan.describe(executor.workers).splitlines()[0] + f" on {executor.workers} worker(s)"
               + (f"; closed {stale} stale run(s) of an interrupted invocation" if stale else ""), file=out)
+        for line in plan.damage_lines():
+            print(line, file=out, flush=True)
+        for path in plan.damaged:
+            integrity.remove(path)  # the jobs below rebuild it
         summary.parent_run_id = record.start_invocation(study, executor.workers, len(plan.todo))
         bar = tqdm(total=len(plan.todo), unit="cell", file=sys.stderr, dynamic_ncols=True,
                    disable=not plan.todo)

@@ -10,14 +10,15 @@ random, so the first N demos of a file are a random subset of it and a larger N 
 
 The same arguments give the same bytes: every attempt has its own seed derived from (task, seed,
 attempt), HDF5 object timestamps are off, and the file is written to a temporary name and renamed, so
-an interrupted collection never leaves a partial file under the final name.
+an interrupted collection never leaves a partial file under the final name. Its SHA-256 is then written
+beside it (`tasks.integrity`): a cached file is used only while it matches, and collected again otherwise.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
+import sys
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -26,6 +27,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from tasks import integrity
 from tasks.errors import InputError
 from tasks.layout import Layout
 from tasks.registry import get_task
@@ -121,6 +123,7 @@ def write_dataset(path: Path, task: Task, episodes: list[Episode], expert: str, 
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+    integrity.write_digest(path)
 
 
 def make_dataset(task_name: str, num: int, seed: int, path: Path,
@@ -140,20 +143,40 @@ def dataset_path(task: str, seed: int, results_dir: str | Path = "results") -> P
 
 def ensure_dataset(task: str, seed: int, results_dir: str | Path = "results",
                    progress: Callable[[int], None] | None = None) -> Path:
-    """The cached dataset of the task's default size, collected the first time it is asked for."""
+    """The cached dataset of the task's default size, collected the first time it is asked for, and again
+    whenever the cached file no longer matches its digest (one line on stderr says why)."""
     path = dataset_path(task, seed, results_dir)
-    if not path.exists():
+    problem = integrity.problem(path)
+    if problem:
+        if problem != "missing":
+            print(f"cached dataset {path}: {problem}; collecting it again", file=sys.stderr, flush=True)
+        integrity.remove(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         make_dataset(task, get_task(task).default_num_demos, seed, path, progress)
     return path
 
 
 def load_demos(path: str | Path, num_demos: int | None = None) -> Demos:
-    """The first `num_demos` demos of a dataset file (all when None), as flat transition arrays."""
+    """The first `num_demos` demos of a dataset file (all when None), as flat transition arrays.
+
+    InputError (one line naming the file) if it is missing, is not a readable dataset, or no longer matches
+    the digest written beside it."""
     path = Path(path)
     if not path.is_file():
         raise InputError(f"dataset {path}: no such file")
-    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    digest = integrity.file_sha256(path)
+    if integrity.recorded_sha256(path) is not None and (problem := integrity.problem(path, digest)):
+        raise InputError(f"dataset {path}: {problem}")
+    try:
+        return _read_demos(path, num_demos, digest)
+    except (OSError, KeyError, ValueError, TypeError) as exc:
+        if isinstance(exc, InputError):
+            raise
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise InputError(f"dataset {path}: not a readable ccil-bench dataset ({reason})") from None
+
+
+def _read_demos(path: Path, num_demos: int | None, digest: str) -> Demos:
     with h5py.File(path, "r") as f:
         if "data" not in f or "kept" not in f["data"].attrs:
             raise InputError(f"dataset {path}: not a ccil-bench dataset (no data group with attributes)")

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from benchmark.tracking import default_tracking_uri
+from tasks import integrity
 
 TASK = "GraspCube"
 DATASET_DEMOS = 6  # a small real dataset; the micro study cuts at most this many demos from it
@@ -102,6 +103,7 @@ def results_with_dataset(results_dir: Path, dataset: Path) -> Path:
     target = dataset_path(TASK, 0, results_dir)
     target.parent.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(dataset, target)
+    shutil.copyfile(integrity.digest_path(dataset), integrity.digest_path(target))
     return results_dir
 
 
