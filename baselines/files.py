@@ -46,7 +46,7 @@ def read_model_file(path: str | Path, kind: str) -> tuple[dict[str, torch.Tensor
     path = Path(path)
     check = ModelFileCheck(path, kind)
     if not path.is_file():
-        raise check.error("no such file")
+        raise check.error("does not exist")
     try:
         with path.open("rb") as f:
             head = f.read(len(_ZIP_MAGIC))
