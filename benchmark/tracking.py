@@ -141,10 +141,48 @@ class StoreLock:
             self._file.close()
 
 
-class StudyRecord:
-    """Reads and writes one study's experiment."""
+HEARTBEAT_SECONDS = 30.0  # how often a live invocation renews its heartbeat
+LEASE_SECONDS = 300.0  # an invocation whose heartbeat is older is dead (drivers' clocks must agree this well)
 
-    def __init__(self, uri: str, study_name: str, create: bool = True):
+
+class Heartbeat:
+    """Renews the invocation's heartbeat tag from a thread of its own while the invocation runs, so other
+    drivers on the same store know its claims are alive even while one cell trains for an hour."""
+
+    def __init__(self, uri: str, run_id: str, interval: float = HEARTBEAT_SECONDS):
+        import threading
+
+        from mlflow.tracking import MlflowClient
+
+        self._client, self._run_id, self._interval = MlflowClient(tracking_uri=uri), run_id, interval
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="ccil-bench-heartbeat", daemon=True)
+
+    def _loop(self) -> None:
+        while not self._stop.wait(self._interval):
+            try:
+                self._client.set_tag(self._run_id, names.T_HEARTBEAT, f"{time.time():.0f}")
+            except Exception:  # a store hiccup: the next beat retries; the lease is 10 beats long
+                logging.getLogger(__name__).debug("heartbeat failed", exc_info=True)
+
+    def __enter__(self) -> Heartbeat:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self._stop.set()
+        self._thread.join(timeout=10)
+
+
+class StudyRecord:
+    """Reads and writes one study's experiment.
+
+    Several drivers may run one study against one tracking server at once: before a cell runs, its driver
+    claims it through the store itself (`claim`), and a cell whose claim is held by a live invocation is
+    left to it. `exclusive` (the embedded store's file lock is held) means no other invocation is alive.
+    """
+
+    def __init__(self, uri: str, study_name: str, create: bool = True, exclusive: bool = False):
         from mlflow.tracking import MlflowClient
 
         # "Creating initial MLflow database tables..." is MLflow's business, not a line of the study's log.
@@ -163,6 +201,7 @@ class StudyRecord:
         else:
             self.experiment_id = experiment.experiment_id if experiment is not None else None
         self.parent_run_id: str | None = None
+        self.exclusive = exclusive
 
     # --- reading ----------------------------------------------------------------------------------
     def cell_runs(self) -> list[Any]:
@@ -183,19 +222,74 @@ class StudyRecord:
         return {r.data.tags[names.T_CELL_ID]: r for r in self.cell_runs()
                 if r.data.tags.get(names.T_STATUS) == names.STATUS_FINISHED}
 
+    def alive(self, parent_run_id: str) -> bool:
+        """Whether that invocation is still running (its heartbeat is fresh); ours always is."""
+        if parent_run_id == self.parent_run_id:
+            return True
+        if self.exclusive or not parent_run_id:
+            return False
+        from mlflow.exceptions import MlflowException
+
+        try:
+            run = self.client.get_run(parent_run_id)
+        except MlflowException:
+            return False
+        beat = float(run.data.tags.get(names.T_HEARTBEAT, 0) or 0)
+        return run.info.status == "RUNNING" and time.time() - beat < LEASE_SECONDS
+
     # --- writing ----------------------------------------------------------------------------------
+    def claim(self, cell_id: str) -> str:
+        """Claim a cell for this invocation through the store itself (a remote server has no file lock).
+
+        A claim is an experiment named `<CLAIM_PREFIX>/<study>/<cell id>/<attempt>`, created and at once
+        deleted (hidden from the UI; its name stays taken): the store's unique experiment names make
+        creating it atomic, so of two drivers exactly one gets each attempt. A claim whose holder died
+        (stale heartbeat) is superseded by the next attempt. Returns "" when the cell is ours to run, else
+        why not: its holder (a live invocation) or "finished" (another invocation finished it meanwhile).
+        """
+        from mlflow.exceptions import MlflowException
+
+        attempt = 0
+        while True:
+            name = f"{names.CLAIM_PREFIX}/{self.study_name}/{cell_id}/{attempt}"
+            try:
+                claim_id = self.client.create_experiment(name, tags={names.T_CLAIM_HOLDER: self.parent_run_id})
+                self.client.delete_experiment(claim_id)
+                break
+            except MlflowException as exc:
+                if exc.error_code != "RESOURCE_ALREADY_EXISTS":
+                    raise
+            existing = self.client.get_experiment_by_name(name)
+            holder = "" if existing is None else existing.tags.get(names.T_CLAIM_HOLDER, "")
+            if holder == self.parent_run_id:
+                break
+            if self.alive(holder):
+                return holder
+            attempt += 1
+        return "finished" if self.cell_finished(cell_id) else ""
+
+    def cell_finished(self, cell_id: str) -> bool:
+        """Whether the cell has a finished run now (a fresh read of the store)."""
+        if self.experiment_id is None:
+            return False
+        return bool(self.client.search_runs(
+            [self.experiment_id], f"tags.`{names.T_CELL_ID}` = '{cell_id}' and "
+            f"tags.`{names.T_STATUS}` = '{names.STATUS_FINISHED}'", max_results=1))
+
     def close_stale_runs(self) -> int:
-        """Close runs left by a killed invocation (no status tag) as KILLED, so none is ever mistaken for a
-        finished cell or a live invocation. Returns how many."""
+        """Close runs left by a killed invocation (no status tag, or a parent still RUNNING whose heartbeat
+        stopped) as KILLED, so none is ever mistaken for a finished cell or a live invocation; the runs of
+        a live invocation (another driver on the same server) are left alone. Returns how many."""
         from mlflow.entities import RunStatus
 
-        stale = [r for r in self.cell_runs() if names.T_STATUS not in r.data.tags]
+        stale = [r for r in self.cell_runs() if names.T_STATUS not in r.data.tags
+                 and not self.alive(r.data.tags.get(names.PARENT_RUN_ID, ""))]
         if self.experiment_id is not None:
             running = RunStatus.to_string(RunStatus.RUNNING)
             parents = self.client.search_runs(
                 [self.experiment_id], f"tags.`{names.RUN_KIND}` = '{names.RUN_KIND_PARENT}' "
                 f"and attributes.status = '{running}'", max_results=1000)
-            stale += list(parents)
+            stale += [r for r in parents if not self.alive(r.info.run_id)]
         for run in stale:
             self.client.set_terminated(run.info.run_id, "KILLED")
             if run.data.tags.get(names.RUN_KIND) == names.RUN_KIND_CELL:
@@ -213,7 +307,7 @@ class StudyRecord:
 
     def start_invocation(self, study: Study, workers: int, num_todo: int) -> str:
         tags = {names.RUN_KIND: names.RUN_KIND_PARENT, names.T_STUDY: study.name,
-                names.T_STUDY_FILE: str(study.path), **environment_tags()}
+                names.T_STUDY_FILE: str(study.path), names.T_HEARTBEAT: f"{time.time():.0f}", **environment_tags()}
         run = self.client.create_run(self.experiment_id, tags=tags,
                                      run_name=f"{study.name} {time.strftime('%Y-%m-%d %H:%M:%S')}")
         self.parent_run_id = run.info.run_id

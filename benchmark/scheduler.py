@@ -1,0 +1,98 @@
+"""One scheduler for every executor: jobs with dependencies, each handed in as soon as what it needs is done.
+
+    schedule(executor, run_job, nodes, on_done=..., on_failed=...)
+
+A node is a job and the keys of the nodes it depends on; its job is built when those are done (`make`
+receives their results, e.g. the path of a dataset or a model). Shared work (a node others depend on)
+goes first among the ready nodes, the rest in the order given; at most `executor.workers` jobs are in
+flight. A node whose dependency failed fails without running, with that dependency's error; `admit` may
+refuse a ready node (another driver holds its claim), and nodes that depend on it are refused too.
+There are no waves: a CCIL cell starts the moment its dynamics model is trained, while BC cells and other
+models are still running.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Hashable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass
+class Node:
+    key: Hashable
+    make: Callable[[Mapping[Hashable, Any]], Any]  # results of `deps` -> the job
+    deps: tuple[Hashable, ...] = ()
+    label: str = ""
+    payload: Any = None  # the caller's own data (e.g. the cell)
+    dependents: list[Hashable] = field(default_factory=list, repr=False)
+
+
+def schedule(executor: Any, fn: Callable[[Any], Any], nodes: Sequence[Node], *,
+             on_done: Callable[[Node, Any], str],
+             on_failed: Callable[[Node, str], None],
+             admit: Callable[[Node], str] = lambda node: "",
+             on_refused: Callable[[Node, str], None] = lambda node, why: None) -> None:
+    """Run every node whose dependencies succeed.
+
+    `on_done(node, result)` receives every result (a lost worker's exception included) and returns "" if
+    the nodes that depend on it may run, else the error they fail with (`on_failed(dependent, error)`).
+    `admit(node)` returns "" to run a ready node, else why not (`on_refused`, for it and its dependents).
+    """
+    by_key = {n.key: n for n in nodes}
+    unknown = [(n.key, d) for n in nodes for d in n.deps if d not in by_key]
+    if unknown:
+        raise ValueError(f"nodes depend on unknown keys: {unknown[:3]}")
+    for node in nodes:
+        for dep in node.deps:
+            by_key[dep].dependents.append(node.key)
+    order = {n.key: (0 if n.dependents else 1, i) for i, n in enumerate(nodes)}
+    waiting = {n.key: set(n.deps) for n in nodes}
+    results: dict[Hashable, Any] = {}
+    ready = sorted((k for k, deps in waiting.items() if not deps), key=order.__getitem__)
+    in_flight: dict[Any, Node] = {}
+
+    def settle(keys: list[Hashable], why: str, callback: Callable[[Node, str], None]) -> None:
+        """Nodes that will not run, and everything that depends on them."""
+        while keys:
+            key = keys.pop()
+            if key in waiting:
+                del waiting[key]
+                callback(by_key[key], why)
+                keys.extend(by_key[key].dependents)
+
+    try:
+        while ready or in_flight:
+            while ready and len(in_flight) < executor.workers:
+                node = by_key[ready.pop(0)]
+                why = admit(node)
+                if why:
+                    settle([node.key], why, on_refused)
+                    continue
+                del waiting[node.key]
+                try:
+                    job = node.make({d: results[d] for d in node.deps})
+                except Exception as exc:  # building the job failed (e.g. a file could not be shared)
+                    why = f"{type(exc).__name__}: {exc}"
+                    on_failed(node, why)
+                    settle(list(node.dependents), why, on_failed)
+                    continue
+                in_flight[executor.submit(fn, job)] = node
+            if not in_flight:
+                continue
+            handle, result = executor.wait_any()
+            node = in_flight.pop(handle)
+            error = on_done(node, result)
+            if error:
+                settle(list(node.dependents), error, on_failed)
+                continue
+            results[node.key] = result
+            for key in node.dependents:
+                if key in waiting:
+                    waiting[key].discard(node.key)
+                    if not waiting[key]:
+                        ready.append(key)
+            ready.sort(key=order.__getitem__)
+    finally:
+        if in_flight:
+            executor.cancel_pending()

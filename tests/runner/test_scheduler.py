@@ -1,0 +1,58 @@
+"""The dependency scheduler: shared work first, a job built from its dependencies' results, a failure or
+a refusal passed down to what depends on it, nothing else stopped."""
+
+from __future__ import annotations
+
+from benchmark.executor import SerialExecutor
+from benchmark.scheduler import Node, schedule
+
+
+def work(job: tuple[str, int]) -> tuple[str, int]:
+    name, value = job
+    if value < 0:
+        raise ValueError(f"{name} failed")
+    return name, value
+
+
+def run(nodes, admit=lambda node: ""):
+    done, failed, refused, order = {}, {}, {}, []
+
+    def on_done(node, result):
+        order.append(node.key)
+        if isinstance(result, BaseException):
+            failed[node.key] = str(result)
+            return str(result)
+        done[node.key] = result[1]
+        return ""
+
+    schedule(SerialExecutor(), work, nodes, on_done=on_done, on_failed=lambda n, e: failed.__setitem__(n.key, e),
+             admit=admit, on_refused=lambda n, why: refused.__setitem__(n.key, why))
+    return done, failed, refused, order
+
+
+def test_dependencies_results_and_order():
+    nodes = [
+        Node("bc", lambda r: ("bc", r["data"][1] + 1), deps=("data",)),
+        Node("ccil", lambda r: ("ccil", r["data"][1] + r["model"][1]), deps=("data", "model")),
+        Node("model", lambda r: ("model", 10 * r["data"][1]), deps=("data",)),
+        Node("data", lambda r: ("data", 2)),
+    ]
+    done, failed, refused, order = run(nodes)
+    assert done == {"data": 2, "model": 20, "bc": 3, "ccil": 22} and not failed and not refused
+    assert order == ["data", "model", "bc", "ccil"]  # shared work first, then the cells in the given order
+
+
+def test_a_failure_fails_its_dependents_only_and_a_refusal_skips_them():
+    nodes = [
+        Node("data", lambda r: ("data", 1)),
+        Node("model", lambda r: ("model", -1), deps=("data",)),  # raises in the job
+        Node("ccil", lambda r: ("ccil", 1), deps=("model",)),
+        Node("ccil2", lambda r: ("ccil2", 1), deps=("ccil",)),
+        Node("bc", lambda r: ("bc", 5), deps=("data",)),
+        Node("other", lambda r: ("other", 7)),
+        Node("after_other", lambda r: ("after_other", r["other"][1]), deps=("other",)),
+    ]
+    done, failed, refused, _ = run(nodes, admit=lambda n: "claimed elsewhere" if n.key == "other" else "")
+    assert done == {"data": 1, "bc": 5}
+    assert failed == {"model": "model failed", "ccil": "model failed", "ccil2": "model failed"}
+    assert refused == {"other": "claimed elsewhere", "after_other": "claimed elsewhere"}
