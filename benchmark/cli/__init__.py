@@ -24,6 +24,8 @@ COMMANDS: dict[str, str] = {
     "train": "train",
     "diagnose": "diagnose",
     "plan": "plan",
+    "export": "export",
+    "import": "import_record",
 }
 
 

@@ -1,0 +1,29 @@
+"""`python -m benchmark export STUDY --out DIR`: a study's finished cells as plain files."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+HELP = ("write a study's finished cells (params, metrics, tags, trial rows, diagnostics) as plain files to "
+        "commit or send; `import` reads them into any MLflow store")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("study", help="the study's name (its MLflow experiment)")
+    parser.add_argument("--out", type=Path, required=True,
+                        help="the export directory (new, empty, or an earlier export, which is replaced)")
+    parser.add_argument("--tracking-uri", default=None,
+                        help="MLflow tracking URI (default: $MLFLOW_TRACKING_URI, else sqlite under --results-dir)")
+    parser.add_argument("--results-dir", type=Path, default=Path("results"),
+                        help="where the embedded MLflow store is (default: results)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from benchmark.tracking import resolve_tracking_uri
+    from benchmark.transfer import MANIFEST, export_study, read_export
+
+    out = export_study(args.study, resolve_tracking_uri(args.tracking_uri, args.results_dir), args.out)
+    print(f"exported {len(read_export(out)[0]['cells'])} finished cell(s) of {args.study} to {out} ({MANIFEST} "
+          "lists them)")
+    return 0
