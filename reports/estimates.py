@@ -122,8 +122,8 @@ class SeedSpread:
     @property
     def text(self) -> str:
         if self.dof == 0:
-            return f"seed SD {self.sd:.2f} (assumed: no config of this task has several seeds)"
-        return f"seed SD {self.sd:.2f} (estimated from the record, {self.dof} df)"
+            return f"seed SD {self.sd:.2f}, assumed: no config of this task has several seeds"
+        return f"seed SD {self.sd:.2f}, estimated from the record with {self.dof} df"
 
 
 def seed_spread(record: Record, task: str) -> SeedSpread:

@@ -214,7 +214,7 @@ def agent_table(record: Record, task: str) -> list[Figure]:
 
 METHOD_COLUMNS = ["config", "demos", "seeds", "per-seed rates", "mean (bootstrap)", "diff vs BC",
                   "diff 95% (seed t)", "p seed t", "p sign-flip", "detectable (80%)"]
-METHOD_WIDTHS = [0.19, 0.05, 0.05, 0.14, 0.12, 0.07, 0.12, 0.1, 0.07, 0.1]
+METHOD_WIDTHS = [0.17, 0.05, 0.05, 0.14, 0.12, 0.07, 0.12, 0.1, 0.07, 0.12]
 
 
 def method_table(record: Record, task: str) -> list[Figure]:

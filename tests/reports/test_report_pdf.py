@@ -129,7 +129,21 @@ def test_method_table_shows_what_each_comparison_could_detect(report: Path, synt
         base = sum(v.method.rates_b) / 3
         gain = pw.detectable_effect(pw.Design(3, 48, round(base, 4), round(spread.sd, 4)))
         assert pw.format_effect(gain, base) in text
-    assert "method-level null results" in text or "0 fall behind" in text
+
+
+def test_null_results_state_what_the_design_could_detect(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import synthetic_study
+
+    from reports.pages import findings
+
+    monkeypatch.setitem(synthetic_study.BOOST, "ccil", 0.0)  # CCIL no better than BC: method-level nulls
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    cells = [c for c in study_cells() if c["task"] == "GraspCoin"]
+    synthetic_study.write_study(uri, tmp_path / "artifacts", "null", cells=cells, diagnostics=False)
+    (line,) = findings(load_record("null", uri))
+    assert "0 of 2 method configs beat BC" in line
+    assert "Of the 2 method-level null results, the smallest gain their designs detect with power 0.8 is" in line
+    assert "estimated from the record with 8 df" in line
 
 
 def test_pdf_date_is_the_newest_run(report: Path) -> None:
