@@ -61,3 +61,27 @@ def test_ui_listens_on_loopback_with_the_embedded_store(tmp_path):
 @pytest.mark.skipif(not (PROJECT_ROOT / ".git").exists(), reason="not a git checkout")
 def test_git_commit_is_head():
     assert len(git_commit().split("+")[0]) == 40
+
+
+def test_claims_one_holder_per_cell_superseded_when_it_dies(tmp_path):
+    from benchmark import names
+    from benchmark.study import load_study
+    from benchmark.tracking import StudyRecord
+
+    study = load_study("smoke")
+    uri = default_tracking_uri(tmp_path)
+    a, b = StudyRecord(uri, "smoke"), StudyRecord(uri, "smoke")
+    a.start_invocation(study, 1, 3)
+    b.start_invocation(study, 1, 3)
+    assert a.claim("cell1") == "" and a.claim("cell1") == ""  # ours (again)
+    assert b.claim("cell1") == a.parent_run_id  # held by a live invocation
+    assert b.claim("cell2") == "" and a.claim("cell2") == b.parent_run_id
+    # a live driver's running parent is not stale to another driver
+    assert StudyRecord(uri, "smoke").close_stale_runs() == 0
+    # a dies without closing its run: once its heartbeat is older than the lease, its claims pass on
+    a.client.set_tag(a.parent_run_id, names.T_HEARTBEAT, "0")
+    assert b.claim("cell1") == ""
+    assert StudyRecord(uri, "smoke").close_stale_runs() == 1  # a's parent, closed as KILLED
+    assert a.client.get_run(a.parent_run_id).info.status == "KILLED"
+    # claims are hidden experiments: the UI lists the study only
+    assert {e.name for e in a.client.search_experiments()} == {"smoke", "Default"}
