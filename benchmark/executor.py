@@ -21,6 +21,7 @@ import os
 import tempfile
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -53,6 +54,35 @@ def scratch_dir() -> Path:
     return _SCRATCH[key]
 
 
+@dataclass(frozen=True)
+class LocalFile:
+    """A driver's file handed to jobs on the same machine: the path itself (`share` of the local pool)."""
+
+    path: Path
+
+    def local_path(self) -> Path:
+        return self.path
+
+
+def files_under(root: Path) -> dict[str, bytes]:
+    """Every file under `root`, by relative path: what a job returns instead of leaving files on its disk."""
+    root = Path(root)
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def write_files(root: Path, files: dict[str, bytes]) -> list[Path]:
+    """The driver's side of `files_under`: write them under `root` (each atomically: no half files)."""
+    written = []
+    for name, data in files.items():
+        path = Path(root) / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        partial = path.with_name(f".{path.name}.{os.getpid()}.partial")
+        partial.write_bytes(data)
+        os.replace(partial, path)
+        written.append(path)
+    return written
+
+
 class Executor(ABC):
     """Runs jobs as they are handed in: `submit(fn, job)` returns a handle, `wait_any()` blocks until a
     submitted job is done and returns `(its handle, its result or the exception that lost it)`. The runner's
@@ -76,6 +106,11 @@ class Executor(ABC):
 
     def cancel_pending(self) -> None:  # noqa: B027 (optional)
         """Drop the jobs submitted and not returned (an interrupted run)."""
+
+    def share(self, path: Path, extras: Sequence[Path] = ()) -> Any:
+        """Make a driver's file (and `extras` beside it, e.g. its digest) readable by jobs: something with
+        `local_path() -> Path` in the worker. On this machine, the path itself."""
+        return LocalFile(Path(path))
 
     def map_unordered(self, fn: Callable[[Job], Result], jobs: Sequence[Job]
                       ) -> Iterator[tuple[int, Result | BaseException]]:

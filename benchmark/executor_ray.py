@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import os
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +48,30 @@ def numeric_env() -> dict[str, str]:
     return env
 
 
+class RayFile:
+    """A driver's file in Ray's object store: written once into each worker's scratch directory, where a
+    job reads it (no disk shared with the driver)."""
+
+    def __init__(self, name: str, ref: Any, sha256: str, extras: dict[str, Any]):
+        self.name, self.ref, self.sha256, self.extras = name, ref, sha256, extras
+
+    def local_path(self) -> Path:
+        import ray
+
+        from benchmark.executor import scratch_dir
+
+        folder = scratch_dir() / "shared" / self.sha256
+        path = folder / self.name
+        if not path.exists():
+            folder.mkdir(parents=True, exist_ok=True)
+            for name, ref in self.extras.items():
+                (folder / name).write_bytes(ray.get(ref))
+            partial = folder / f".{self.name}.partial"
+            partial.write_bytes(ray.get(self.ref))
+            os.replace(partial, path)
+        return path
+
+
 def _run_in_worker(fn: Callable[[Any], Any], job: Any) -> Any:
     """Inside a Ray task: torch threads from the CPUs Ray granted this task, then the job."""
     import ray
@@ -69,6 +93,7 @@ class RayExecutor(Executor):
         self._started_ray = False
         self._task: Any = None
         self._pending: set[Any] = set()
+        self._shared: dict[str, RayFile] = {}
         self.workers = workers or 1  # the real number once connected (`connect`)
         self.cpus_per_job = cpus_per_job or 1
 
@@ -122,6 +147,19 @@ class RayExecutor(Executor):
         except ray.exceptions.RayError as exc:  # a dead worker or node: this job's loss only
             return ref, exc
 
+    def share(self, path: Path, extras: Sequence[Path] = ()) -> RayFile:
+        import hashlib
+
+        import ray
+
+        self.connect()
+        key = str(Path(path).resolve())
+        if key not in self._shared:  # one object per file and run, however many jobs read it
+            data = Path(path).read_bytes()
+            self._shared[key] = RayFile(Path(path).name, ray.put(data), hashlib.sha256(data).hexdigest(),
+                                        {Path(e).name: ray.put(Path(e).read_bytes()) for e in extras if Path(e).exists()})
+        return self._shared[key]
+
     def cancel_pending(self) -> None:
         import ray
 
@@ -136,3 +174,4 @@ class RayExecutor(Executor):
             ray.shutdown()
             self._started_ray = False
         self._task = None
+        self._shared.clear()

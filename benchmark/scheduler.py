@@ -96,3 +96,40 @@ def schedule(executor: Any, fn: Callable[[Any], Any], nodes: Sequence[Node], *,
     finally:
         if in_flight:
             executor.cancel_pending()
+
+
+def simulate(nodes: Sequence[Node], seconds: Mapping[Hashable, float], workers: int) -> tuple[float, float]:
+    """(wall seconds on `workers` workers, the critical path) if every node took `seconds[key]`: the
+    scheduler's own policy played out (shared work first, then the given order), and the longest chain of
+    dependent nodes, which no number of workers can beat."""
+    import heapq
+
+    by_key = {n.key: n for n in nodes}
+    dependents: dict[Hashable, list[Hashable]] = {n.key: [] for n in nodes}
+    for node in nodes:
+        for dep in node.deps:
+            dependents[dep].append(node.key)
+    order = {n.key: (0 if dependents[n.key] else 1, i) for i, n in enumerate(nodes)}
+    waiting = {n.key: set(n.deps) for n in nodes}
+    ready = sorted((k for k, d in waiting.items() if not d), key=order.__getitem__)
+    running: list[tuple[float, int, Hashable]] = []  # (end time, tie-breaker, key)
+    now, count = 0.0, 0
+    while ready or running:
+        while ready and len(running) < max(1, workers):
+            key = ready.pop(0)
+            count += 1
+            heapq.heappush(running, (now + seconds[key], count, key))
+        now, _, key = heapq.heappop(running)
+        for dep in dependents[key]:
+            waiting[dep].discard(key)
+            if not waiting[dep]:
+                ready.append(dep)
+        ready.sort(key=order.__getitem__)
+    longest: dict[Hashable, float] = {}
+
+    def chain(key: Hashable) -> float:
+        if key not in longest:
+            longest[key] = seconds[key] + max((chain(d) for d in by_key[key].deps), default=0.0)
+        return longest[key]
+
+    return now, max((chain(k) for k in by_key), default=0.0)

@@ -39,3 +39,9 @@ def crash_on_two(x: int) -> int:
     if x == 2:
         os._exit(3)  # a worker dying (segfault, OOM killer, node lost), not an exception
     return x
+
+
+def read_shared(shared) -> tuple[str, str, bool]:
+    """A job that reads a file the driver shared: its digest, where the job found it, its sidecar."""
+    path = shared.local_path()
+    return hashlib.sha256(path.read_bytes()).hexdigest(), str(path), path.with_name(path.name + ".sha256").exists()

@@ -3,6 +3,7 @@ directory, everything returned by value (nothing passes through a disk shared wi
 
 from __future__ import annotations
 
+import hashlib
 import os
 from pathlib import Path
 
@@ -10,7 +11,7 @@ import pytest
 
 from benchmark.executor import EXECUTORS, Executor, LocalPool, SerialExecutor, make_executor
 from tasks.errors import InputError
-from tests.runner.executor_jobs import crash_on_two, train_tiny
+from tests.runner.executor_jobs import crash_on_two, read_shared, train_tiny
 
 JOBS = list(range(6))
 
@@ -52,6 +53,17 @@ def test_same_jobs_same_results_own_scratch(name, request, reference, tmp_path, 
         if name != "serial":
             assert os.getpid() not in scratch_of and all(r["threads"] == 1 for r in results.values())
         assert dict(ex.map_unordered(train_tiny, [])) == {}
+        # a driver's file (and its digest sidecar) handed to jobs: the same bytes in every worker
+        data = tmp_path / "driver" / "data.bin"
+        data.parent.mkdir()
+        data.write_bytes(os.urandom(100_000))
+        data.with_name("data.bin.sha256").write_text("x")
+        shared = ex.share(data, [data.with_name("data.bin.sha256")])
+        read = dict(ex.map_unordered(read_shared, [shared] * 3))
+        assert {r[0] for r in read.values()} == {hashlib.sha256(data.read_bytes()).hexdigest()}
+        assert all(r[2] for r in read.values())
+        if name == "ray":  # nothing through the driver's disk: each worker reads its own copy
+            assert all(Path(r[1]).is_relative_to(tmp_path / "scratch") for r in read.values())
 
 
 def test_a_dead_ray_worker_loses_only_its_job(ray_session):  # the local pool's: tests/runner/test_executor.py

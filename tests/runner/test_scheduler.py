@@ -56,3 +56,15 @@ def test_a_failure_fails_its_dependents_only_and_a_refusal_skips_them():
     assert done == {"data": 1, "bc": 5}
     assert failed == {"model": "model failed", "ccil": "model failed", "ccil2": "model failed"}
     assert refused == {"other": "claimed elsewhere", "after_other": "claimed elsewhere"}
+
+
+def test_simulated_wall_time_and_critical_path():
+    from benchmark.scheduler import simulate
+
+    nodes = [Node("data", None), Node("model", None, deps=("data",)), Node("ccil", None, deps=("model",)),
+             Node("bc1", None, deps=("data",)), Node("bc2", None, deps=("data",))]
+    seconds = {"data": 10, "model": 30, "ccil": 20, "bc1": 25, "bc2": 25}
+    assert simulate(nodes, seconds, 1) == (110, 60)  # everything in a row; the chain data-model-ccil
+    # 2 workers: the model first (shared work), the BC cells beside it and after; no wave waits for all
+    assert simulate(nodes, seconds, 2) == (60, 60)
+    assert simulate(nodes, seconds, 8) == (60, 60)
