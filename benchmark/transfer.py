@@ -301,10 +301,13 @@ def import_record(directory: Path, tracking_uri: str) -> ImportSummary:
             if study_file:
                 record.client.log_text(parent.info.run_id, study_file, names.A_STUDY_FILE)
             for cell in todo:
+                if record.cell_finished(cell.cell_id):  # a driver on a shared server finished it meanwhile
+                    skipped.append(cell.cell_id)
+                    continue
                 _write_cell(record, parent.info.run_id, cell)
             record.client.set_terminated(parent.info.run_id, "FINISHED",
                                          end_time=max(c.run["end_time"] for c in todo))
-    return ImportSummary(study, [c.cell_id for c in todo], skipped)
+    return ImportSummary(study, [c.cell_id for c in todo if c.cell_id not in skipped], skipped)
 
 
 def _write_cell(record: Any, parent_run_id: str, cell: _Cell) -> None:
