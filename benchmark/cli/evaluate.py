@@ -65,13 +65,13 @@ def run(args: argparse.Namespace) -> int:
     seed = check_seed(args.seed)
     if args.video is not None:
         check_output(args.video, "--video", args.overwrite)
+    policy = load(task, args.policy)  # the policy's own checks first: its errors say most
     eval_file = args.eval_file
     if eval_file is not None:
         check_output(eval_file, "--eval-file", args.overwrite, create_parent=True)
     elif args.policy != "expert":  # beside the policy file: a re-evaluation replaces it
         eval_file = Path(args.policy).with_name(f"{Path(args.policy).stem}.seed{seed}.eval_info.json")
         check_output(eval_file, "--eval-file", overwrite=True)
-    policy = load(task, args.policy)
     start = time.perf_counter()
     result = evaluate(policy, task.name, seed, policy_name=args.policy)
     seconds = time.perf_counter() - start
