@@ -8,7 +8,7 @@ from pathlib import Path
 from tasks.errors import InputError
 
 HELP = ("the power of the method-level test: the smallest gain over BC each comparison of a study (or a design) "
-        "detects with power 0.8, and the seeds and trials a wanted gain needs")
+        "detects with power 0.8, and the seeds and trials a wanted gain needs; with a record, its time per phase")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -52,6 +52,14 @@ def run(args: argparse.Namespace) -> int:
 
     study = load_study(args.study)
     uri = resolve_tracking_uri(args.tracking_uri, args.results_dir)
-    finished = StudyRecord(uri, study.name, create=False).finished_cells() if store_exists(uri) else {}
+    record = StudyRecord(uri, study.name, create=False) if store_exists(uri) else None
+    finished = record.finished_cells() if record is not None else {}
     print(pw.describe_study_power(study, finished, args.trials, args.effect))
+    if finished:
+        from benchmark import names
+        from benchmark.timing import describe_times
+
+        invocations = record.client.search_runs(
+            [record.experiment_id], f"tags.`{names.RUN_KIND}` = '{names.RUN_KIND_PARENT}'", max_results=1000)
+        print(describe_times(finished, invocations))
     return 0

@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import shutil
+import statistics
 from pathlib import Path
 
 import pytest
@@ -153,3 +154,18 @@ def test_export_refuses_unknown_study_and_foreign_directory(source, tmp_path, ca
     assert main(["export", "micro", "--out", str(foreign), "--results-dir", str(source[0])]) == 2
     assert "not an export directory" in capsys.readouterr().err
     assert (foreign / "notes.txt").read_text() == "mine"
+
+
+def test_plan_reports_the_records_power_and_time_per_phase(source, imported, capsys) -> None:
+    """`plan STUDY` on a record (here the imported one): the seed SD is not estimable from one seed, and the
+    time per phase is the cells' recorded seconds."""
+    finished = _finished(imported)
+    capsys.readouterr()
+    assert main(["plan", str(source[1]), "--results-dir", str(imported)]) == 0
+    out = capsys.readouterr().out
+    assert "GraspCube: seed SD 0.10 (assumed)" in out and "ccil demos=3: 1 seed, per-agent claims only" in out
+    assert f"time in the record: {len(finished)} finished cell(s)" in out
+    train = [r.data.metrics[names.M_TRAIN_SECONDS] for r in finished.values()
+             if r.data.params[names.P_METHOD] == "ccil" and names.M_TRAIN_SECONDS in r.data.metrics]
+    assert f"GraspCube ccil train: {len(train)} cell(s), median {statistics.median(train):.1f} s" in out
+    assert "GraspCube bc eval: 1 cell(s), median" in out

@@ -1,0 +1,41 @@
+"""Where a study's time went, from its record: per task and method, the cells' training and evaluation
+seconds (measured in the worker), and the wall time of the invocations that ran them.
+
+Dataset collection and shared dynamics models are timed by the runner but printed, not recorded, so they
+are not here; a CCIL cell's training seconds exclude its shared dynamics model.
+"""
+
+from __future__ import annotations
+
+import statistics
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+from benchmark import names
+from benchmark.estimate import format_seconds
+
+PHASES = (names.M_TRAIN_SECONDS, names.M_EVAL_SECONDS)
+
+
+def phase_seconds(finished: Mapping[str, Any]) -> dict[tuple[str, str, str], list[float]]:
+    """(task, method, phase) -> the seconds of each finished cell run that recorded that phase."""
+    out: dict[tuple[str, str, str], list[float]] = {}
+    for run in finished.values():
+        params, metrics = run.data.params, run.data.metrics
+        for phase in PHASES:
+            if phase in metrics:
+                key = (params.get(names.P_TASK, "?"), params.get(names.P_METHOD, "?"), phase)
+                out.setdefault(key, []).append(float(metrics[phase]))
+    return dict(sorted(out.items()))
+
+
+def describe_times(finished: Mapping[str, Any], invocations: Iterable[Any]) -> str:
+    """Text for `plan STUDY`: the record's time per phase (cells, median, total) and per invocation."""
+    walls = [float(r.data.metrics["wall_seconds"]) for r in invocations if "wall_seconds" in r.data.metrics]
+    lines = [f"time in the record: {len(finished)} finished cell(s); {len(walls)} completed invocation(s), "
+             f"wall time {format_seconds(sum(walls))} in total"]
+    for (task, method, phase), seconds in phase_seconds(finished).items():
+        lines.append(f"  {task} {method} {phase.replace('_seconds', '')}: {len(seconds)} cell(s), median "
+                     f"{statistics.median(seconds):.1f} s, total {format_seconds(sum(seconds))}")
+    lines.append("  (dataset collection and shared dynamics models are not in the record: see the run's log)")
+    return "\n".join(lines)
