@@ -6,9 +6,10 @@
 Shared work is computed once and reused: one dataset per (task, task version, data_seed) (cells cut
 nested subsets from it), one dynamics model per (task, num_demos, seed, data_seed, dynamics
 hyperparameters), cached under `results/cache/` for every quantile, cluster and generator choice that can
-share it. Work runs in three waves on the executor: datasets; then dynamics models together with the
-cells that need none (BC, NoiseBC); then the cells that use a dynamics model. A failed dataset or model
-fails only the cells that depend on it. The parent process logs each cell as it finishes, so a killed
+share it. The jobs form a dependency graph (`job_graph`) that `benchmark.scheduler` runs on any executor:
+a job is handed in as soon as what it needs is done (a CCIL cell when its dynamics model is trained, BC
+cells at once), files travel by value (`benchmark.byvalue`), and a cell another driver on the same
+tracking server has claimed is left to it. A failed dataset or model fails only the cells that depend on it. The parent process logs each cell as it finishes, so a killed
 runner loses at most the cells in flight.
 """
 
@@ -17,17 +18,35 @@ from __future__ import annotations
 import shutil
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
 from benchmark import names
-from benchmark.cell import CellJob, CellResult, DatasetJob, DynamicsJob, JobResult, failed, run_job
+from benchmark.byvalue import ByValue, receive, run_by_value
+from benchmark.cell import (
+    CellJob,
+    CellResult,
+    DatasetJob,
+    DynamicsJob,
+    collect_dataset,
+    failed,
+    run_cell,
+    train_dynamics,
+)
 from benchmark.estimate import estimate_seconds, format_seconds
 from benchmark.executor import Executor, LocalPool
+from benchmark.scheduler import Node, schedule, simulate
 from benchmark.study import Cell, Study
-from benchmark.tracking import StoreLock, StudyRecord, resolve_tracking_uri, store_exists
+from benchmark.tracking import (
+    Heartbeat,
+    StoreLock,
+    StudyRecord,
+    resolve_tracking_uri,
+    sqlite_path,
+    store_exists,
+)
 from tasks import integrity
 
 
@@ -55,9 +74,10 @@ class Plan:
     datasets_missing: list[tuple[str, int]]  # ... and not collected yet
     dynamics: dict[str, Cell]  # dynamics id -> a cell using it, needed by `todo`
     dynamics_missing: dict[str, Cell]  # ... and not trained yet (or their cached file failed its check)
-    estimate_seconds: float
+    estimate_seconds: float  # on the planned workers, the scheduler's policy played out (benchmark.scheduler)
     damaged: dict[Path, str] = field(default_factory=dict)  # cached file -> why it cannot be used
     results_dir: Path = Path("results")
+    critical_path_seconds: float = 0.0  # the longest chain of dependent jobs: no number of workers beats it
 
     def describe(self, workers: int) -> str:
         from tasks.datasets import dataset_path
@@ -82,7 +102,9 @@ class Plan:
         for cell in study.cells:
             state = "finished" if cell.cell_id in self.finished else "todo"
             lines.append(f"  {cell.cell_id} {state:8s} {run_names[cell.cell_id]} [{','.join(cell.experiments)}]")
-        lines.append(f"estimated time left on {workers} worker(s): {format_seconds(self.estimate_seconds)}")
+        lines.append(f"estimated time left on {workers} worker(s): {format_seconds(self.estimate_seconds)} "
+                     f"(critical path {format_seconds(self.critical_path_seconds)}: the least any number of "
+                     f"workers can take)")
         return "\n".join(lines)
 
     def _damaged(self, path: Path, state: str) -> str:
@@ -115,10 +137,43 @@ def plan_study(study: Study, results_dir: Path, finished: dict[str, Any], worker
         if needs_dynamics(cell):
             dynamics.setdefault(cell.dynamics_id, cell)
     dynamics_missing = {k: c for k, c in dynamics.items() if not usable(dynamics_path(results_dir, c))}
-    seconds = estimate_seconds(todo, datasets_missing, list(dynamics_missing.values()), study.protocol,
-                               list(finished.values()), workers)
-    return Plan(study, finished, todo, datasets, datasets_missing, dynamics, dynamics_missing, seconds, damaged,
+    plan = Plan(study, finished, todo, datasets, datasets_missing, dynamics, dynamics_missing, 0.0, damaged,
                 Path(results_dir))
+    history = list(finished.values())
+    seconds = {}
+    for node in job_graph(plan):
+        kind, *key = node.key
+        if kind == "dataset":
+            seconds[node.key] = estimate_seconds([], [tuple(key)], [], study.protocol, history, 1)
+        elif kind == "dynamics":
+            seconds[node.key] = estimate_seconds([], [], [node.payload], study.protocol, history, 1)
+        else:
+            seconds[node.key] = estimate_seconds([node.payload], [], [], study.protocol, history, 1)
+    plan.estimate_seconds, plan.critical_path_seconds = simulate(job_graph(plan), seconds, workers)
+    return plan
+
+
+def job_graph(plan: Plan, make: Callable[[str, Any], Callable[[Any], Any]] | None = None) -> list[Node]:
+    """The invocation's jobs as a dependency graph: datasets to collect, dynamics models to train, cells.
+    A cell depends on the shared work it needs that is not cached; `make(kind, payload)` builds a node's
+    job once its dependencies are done (None: a graph for planning only)."""
+    def dataset_dep(cell: Cell) -> tuple:
+        return ("dataset", cell.task, cell.data_seed) if (cell.task, cell.data_seed) in plan.datasets_missing else ()
+
+    def node(key: tuple, payload: Any, deps: tuple, label: str) -> Node:
+        builder = make(key[0], payload) if make is not None else (lambda results: None)
+        return Node(key, builder, tuple(d for d in deps if d), label, payload)
+
+    nodes = [node(("dataset", task, seed), (task, seed), (), f"dataset {task} data_seed={seed}")
+             for task, seed in plan.datasets_missing]
+    nodes += [node(("dynamics", dyn_id), cell, (dataset_dep(cell),),
+                   f"dynamics {cell.task} demos={cell.num_demos} seed={cell.seed}")
+              for dyn_id, cell in plan.dynamics_missing.items()]
+    nodes += [node(("cell", cell.cell_id), cell,
+                   (dataset_dep(cell), ("dynamics", cell.dynamics_id) if cell.dynamics_id in plan.dynamics_missing
+                    else ()), cell.label())
+              for cell in plan.todo]
+    return nodes
 
 
 @dataclass
@@ -129,6 +184,7 @@ class Summary:
     failed: dict[str, str] = field(default_factory=dict)  # cell label -> error
     seconds: float = 0.0
     parent_run_id: str = ""
+    elsewhere: dict[str, str] = field(default_factory=dict)  # cell label -> the invocation running it
     cell_seconds: list[float] = field(default_factory=list)  # compute, in the worker
     log_seconds: list[float] = field(default_factory=list)  # logging, in the parent
 
@@ -141,6 +197,9 @@ class Summary:
                  f"({len(self.finished_now)} now, {self.finished_before} before), {len(self.failed)} failed, "
                  f"in {format_seconds(self.seconds)}"]
         lines += [f"  FAILED {label}: {error}" for label, error in self.failed.items()]
+        if self.elsewhere:
+            lines.append(f"  {len(self.elsewhere)} cell(s) left to another invocation on the same store: "
+                         + "; ".join(f"{label} ({why})" for label, why in self.elsewhere.items()))
         return "\n".join(lines)
 
 
@@ -165,7 +224,9 @@ def run_study(study: Study, *, workers: int | None = None, tracking_uri: str | N
     uri = resolve_tracking_uri(tracking_uri, results_dir)
     executor = executor or LocalPool(workers)
     with StoreLock(uri), executor:
-        record = StudyRecord(uri, study.name)
+        # The embedded store's lock is held: no other invocation can be alive. A server has no lock: other
+        # drivers may be running this study, and cells are claimed through the store (StudyRecord.claim).
+        record = StudyRecord(uri, study.name, exclusive=sqlite_path(uri) is not None)
         stale = record.close_stale_runs()
         plan = plan_study(study, results_dir, record.finished_cells(), executor.workers)
         record.update_experiments(list(study.cells), plan.finished)
@@ -177,8 +238,9 @@ def run_study(study: Study, *, workers: int | None = None, tracking_uri: str | N
         for path in plan.damaged:
             integrity.remove(path)  # the jobs below rebuild it
         summary.parent_run_id = record.start_invocation(study, executor.workers, len(plan.todo))
-        bar = tqdm(total=len(plan.todo), unit="cell", file=sys.stderr, dynamic_ncols=True,
-                   disable=not plan.todo)
+        shared_jobs = len(plan.datasets_missing) + len(plan.dynamics_missing)
+        bar = tqdm(total=len(plan.todo) + shared_jobs, unit="job", file=sys.stderr, dynamic_ncols=True,
+                   disable=not plan.todo, desc=f"{len(plan.todo)} cells + {shared_jobs} shared")
 
         run_names = names.run_names(study.cells)
 
@@ -197,8 +259,15 @@ def run_study(study: Study, *, workers: int | None = None, tracking_uri: str | N
             bar.write(_cell_line(run_names[cell.cell_id], cell, result), file=out)
             out.flush()  # one line per finished cell, visible at once in a log file too
 
+        def elsewhere(cell: Cell, why: str) -> None:
+            summary.elsewhere[run_names[cell.cell_id]] = why
+            bar.update(1)
+            bar.write(f"skip   {run_names[cell.cell_id]}: {why}", file=out)
+
         try:
-            _execute(plan, study, results_dir, executor, finish, out)
+            with Heartbeat(uri, summary.parent_run_id):
+                _execute(plan, study, results_dir, executor, record, finish, elsewhere, lambda label: bar.update(1),
+                         out)
         except BaseException:
             record.client.set_terminated(summary.parent_run_id, "KILLED")
             raise
@@ -210,71 +279,78 @@ def run_study(study: Study, *, workers: int | None = None, tracking_uri: str | N
     return summary
 
 
-def _execute(plan: Plan, study: Study, results_dir: Path, executor: Executor,
-             finish: Callable[[Cell, CellResult], None], out: TextIO) -> None:
-    # Wave 1: datasets.
-    dataset_jobs = [DatasetJob(task, seed, results_dir) for task, seed in plan.datasets]
-    dataset_paths: dict[tuple[str, int], Path] = {}
-    dataset_errors: dict[tuple[str, int], str] = {}
-    for job, result in _run(executor, dataset_jobs):
-        key = (job.task, job.data_seed)
-        if result.path is not None:
-            dataset_paths[key] = result.path
-            if key in plan.datasets_missing:
-                print(f"dataset {job.task} data_seed={job.data_seed}: collected in "
-                      f"{format_seconds(result.seconds)}", file=out, flush=True)
-        else:
-            dataset_errors[key] = f"dataset {job.task} data_seed={job.data_seed} failed: {result.error}"
+def _execute(plan: Plan, study: Study, results_dir: Path, executor: Executor, record: StudyRecord,
+             finish: Callable[[Cell, CellResult], None], elsewhere: Callable[[Cell, str], None],
+             step: Callable[[str], None], out: TextIO) -> None:
+    """Every job as soon as what it needs is done, on any executor; files travel by value."""
+    from tasks.datasets import dataset_path
 
-    def cell_job(cell: Cell) -> CellJob:
-        dyn = dynamics_path(results_dir, cell) if needs_dynamics(cell) else None
-        return CellJob(cell, dataset_paths[(cell.task, cell.data_seed)], dyn, artifact_dir(results_dir, cell),
-                       study.protocol.video_trials)
+    received: dict[tuple, Path] = {}  # shared work done in this invocation: node key -> its file here
 
-    ready = []
-    for cell in plan.todo:
-        error = dataset_errors.get((cell.task, cell.data_seed))
-        if error:
-            finish(cell, failed(cell, error))
-        else:
-            ready.append(cell)
+    def shared(path: Path | None) -> Any:
+        return None if path is None else executor.share(path, [integrity.digest_path(path)])
 
-    # Wave 2: dynamics models, alongside the cells that need none.
-    dynamics_jobs = [DynamicsJob(dyn_id, cell, dataset_paths[(cell.task, cell.data_seed)],
-                                 dynamics_path(results_dir, cell))
-                     for dyn_id, cell in plan.dynamics_missing.items() if (cell.task, cell.data_seed) in dataset_paths]
-    independent = [cell_job(c) for c in ready if not needs_dynamics(c)]
-    dynamics_errors: dict[str, str] = {}
-    for job, result in _run(executor, [*dynamics_jobs, *independent]):
-        if isinstance(job, DynamicsJob):
-            if result.path is None:
-                dynamics_errors[job.dynamics_id] = f"dynamics model {job.dynamics_id} failed: {result.error}"
-            else:
-                print(f"dynamics {job.cell.task} demos={job.cell.num_demos} seed={job.cell.seed}: trained in "
-                      f"{format_seconds(result.seconds)}", file=out, flush=True)
-        else:
-            finish(job.cell, result)
+    def dataset_of(cell: Cell) -> Path:
+        return received.get(("dataset", cell.task, cell.data_seed)) or dataset_path(cell.task, cell.data_seed,
+                                                                                     results_dir)
 
-    # Wave 3: the cells that use a dynamics model.
-    dependent = []
-    for cell in ready:
-        if needs_dynamics(cell):
-            if cell.dynamics_id in dynamics_errors:
-                finish(cell, failed(cell, dynamics_errors[cell.dynamics_id]))
-            else:
-                dependent.append(cell_job(cell))
-    for job, result in _run(executor, dependent):
-        finish(job.cell, result)
+    def dynamics_of(cell: Cell) -> Path | None:
+        if not needs_dynamics(cell):
+            return None
+        return received.get(("dynamics", cell.dynamics_id)) or dynamics_path(results_dir, cell)
 
+    def make(kind: str, payload: Any) -> Callable[[Any], ByValue]:
+        def build(_: Any) -> ByValue:
+            if kind == "dataset":
+                print(f"dataset {payload[0]} data_seed={payload[1]}: collecting", file=out, flush=True)
+                return ByValue(DatasetJob(payload[0], payload[1], Path(".")), collect_dataset, outputs=("results_dir",))
+            cell = payload
+            if kind == "dynamics":
+                print(f"dynamics {cell.task} demos={cell.num_demos} seed={cell.seed}: training", file=out, flush=True)
+                model = dynamics_path(Path("."), cell)
+                return ByValue(DynamicsJob(cell.dynamics_id, cell, Path("."), model), train_dynamics,
+                               inputs={"dataset_path": shared(dataset_of(cell))}, outputs=("model_path",))
+            job = CellJob(cell, Path("."), None, artifact_dir(Path("."), cell), study.protocol.video_trials)
+            return ByValue(job, run_cell, inputs={"dataset_path": shared(dataset_of(cell)),
+                                                  "dynamics_path": shared(dynamics_of(cell))}, outputs=("artifact_dir",))
+        return build
 
-def _run(executor: Executor, jobs: Sequence[Any]) -> Any:
-    """(job, result) as they finish; a lost worker becomes that job's failure."""
-    for index, result in executor.map_unordered(run_job, jobs):
-        job = jobs[index]
+    def on_done(node: Node, returned: Any) -> str:
+        kind = node.key[0]
+        result = receive(returned, results_dir)
+        if kind == "cell":
+            if isinstance(result, BaseException):
+                result = failed(node.payload, f"worker lost: {type(result).__name__}: {result}")
+            finish(node.payload, result)
+            return ""
+        step(node.label)
         if isinstance(result, BaseException):
-            error = f"worker lost: {type(result).__name__}: {result}"
-            result = failed(job.cell, error) if isinstance(job, CellJob) else JobResult(None, error)
-        yield job, result
+            return f"{node.label} failed: worker lost: {type(result).__name__}: {result}"
+        if result.path is None:
+            return f"{node.label} failed: {result.error}"
+        received[node.key] = result.path
+        verb = "collected" if kind == "dataset" else "trained"
+        print(f"{node.label}: {verb} in {format_seconds(result.seconds)}", file=out, flush=True)
+        return ""
+
+    def on_failed(node: Node, error: str) -> None:
+        if node.key[0] == "cell":
+            finish(node.payload, failed(node.payload, error))
+        else:
+            step(node.label)
+
+    def admit(node: Node) -> str:
+        if node.key[0] != "cell":
+            return ""
+        holder = record.claim(node.payload.cell_id)
+        return {"": "", "finished": "finished by another invocation meanwhile"}.get(holder, f"claimed by {holder}")
+
+    def on_refused(node: Node, why: str) -> None:
+        if node.key[0] == "cell":
+            elsewhere(node.payload, why)
+
+    schedule(executor, run_by_value, job_graph(plan, make), on_done=on_done, on_failed=on_failed, admit=admit,
+             on_refused=on_refused)
 
 
 def _cell_line(run_name: str, cell: Cell, result: CellResult) -> str:
