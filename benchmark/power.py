@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import TYPE_CHECKING, Any
@@ -90,22 +90,61 @@ def rejection_rate(design: Design, effect: float, test: str = st.SEED_T_TEST, al
     return float(reject.mean())
 
 
-@lru_cache(maxsize=4096)
-def detectable_effect(design: Design, power: float = POWER, test: str = st.SEED_T_TEST,
-                      alpha: float = ALPHA, replications: int = REPLICATIONS) -> float | None:
-    """The smallest gain over BC (a rate difference, 0..1) detected with `power`; None if even the largest
-    possible gain (BC's rate to 100%) is not. Bisection to 0.0025 on common random numbers."""
-    upper = 1.0 - design.base_rate
-    if upper <= 0 or rejection_rate(design, upper, test, alpha, replications) < power:
+def _smallest_gain(power_of: Callable[[float], float], base_rate: float, power: float) -> float | None:
+    """The smallest gain in (0, 1 - base_rate] whose power reaches `power` (bisection to 0.0025; power
+    grows with the gain), or None if even the largest possible gain does not."""
+    upper = 1.0 - base_rate
+    if upper <= 0 or power_of(upper) < power:
         return None
     low = 0.0
     while upper - low > 0.0025:
         middle = (low + upper) / 2.0
-        if rejection_rate(design, middle, test, alpha, replications) >= power:
+        if power_of(middle) >= power:
             upper = middle
         else:
             low = middle
     return upper
+
+
+@lru_cache(maxsize=4096)
+def detectable_effect(design: Design, power: float = POWER, test: str = st.SEED_T_TEST,
+                      alpha: float = ALPHA, replications: int = REPLICATIONS) -> float | None:
+    """The smallest gain over BC (a rate difference, 0..1) a method-level test detects with `power`; None if
+    even the largest possible gain (BC's rate to 100%) is not. Simulated on common random numbers."""
+    return _smallest_gain(lambda gain: rejection_rate(design, gain, test, alpha, replications), design.base_rate,
+                          power)
+
+
+# --- one agent against its BC agent (the per-agent tables) -----------------------------------------------
+
+@lru_cache(maxsize=16)
+def _fisher_rejects(n_a: int, n_b: int, alpha: float) -> np.ndarray:
+    """[n_a + 1, n_b + 1]: whether Fisher's exact test (two-sided, as scipy's) rejects at `alpha` with a's
+    rate the higher, for every table; from the hypergeometric law of each margin, all tables at once."""
+    from scipy.stats import hypergeom
+
+    p = np.ones((n_a + 1, n_b + 1))
+    for total in range(n_a + n_b + 1):
+        xs = np.arange(max(0, total - n_b), min(n_a, total) + 1)
+        pmf = hypergeom.pmf(xs, n_a + n_b, total, n_a)
+        p[xs, total - xs] = [pmf[pmf <= q * (1 + 1e-7)].sum() for q in pmf]
+    a, b = np.meshgrid(np.arange(n_a + 1) / n_a, np.arange(n_b + 1) / n_b, indexing="ij")
+    return (p < alpha) & (a > b)
+
+
+def fisher_power(n_a: int, n_b: int, base_rate: float, gain: float, alpha: float = ALPHA) -> float:
+    """Exact power of Fisher's test for a gain over `base_rate` (binomial trials, no simulation)."""
+    pmf_a = binom.pmf(np.arange(n_a + 1), n_a, min(1.0, base_rate + gain))
+    pmf_b = binom.pmf(np.arange(n_b + 1), n_b, base_rate)
+    return float(pmf_a @ _fisher_rejects(n_a, n_b, alpha) @ pmf_b)
+
+
+@lru_cache(maxsize=4096)
+def agent_detectable_effect(n_a: int, n_b: int, base_rate: float, power: float = POWER,
+                            alpha: float = ALPHA) -> float | None:
+    """The gain over a BC agent at `base_rate` that one agent's exact test surely detects with `power`: computed
+    for Fisher's test, which Boschloo's (the report's) is uniformly more powerful than, so an upper bound."""
+    return _smallest_gain(lambda gain: fisher_power(n_a, n_b, base_rate, gain, alpha), base_rate, power)
 
 
 def seeds_needed(effect: float, n_trials: int = 48, base_rate: float = DEFAULT_BASE_RATE,

@@ -179,8 +179,8 @@ def study_file_pages(record: Record) -> list[Figure]:
 # --- results tables ----------------------------------------------------------------------------------
 
 AGENT_COLUMNS = ["agent", "demos", "seed", "successes", "rate", "Wilson 95%", "p z-test", "p Boschloo",
-                 "p Boschloo (Holm)"]
-AGENT_WIDTHS = [0.3, 0.06, 0.05, 0.08, 0.06, 0.1, 0.11, 0.11, 0.13]
+                 "p Boschloo (Holm)", "detects (80%)"]
+AGENT_WIDTHS = [0.26, 0.06, 0.05, 0.08, 0.06, 0.1, 0.1, 0.1, 0.12, 0.09]
 
 
 def agent_table(record: Record, task: str) -> list[Figure]:
@@ -199,16 +199,21 @@ def agent_table(record: Record, task: str) -> list[Figure]:
     for cells, v, row in zip(rows, versus, agents.itertuples(index=False), strict=True):
         if v is None:
             reference = "reference" if getattr(row, names.P_METHOD) == "bc" else "no paired BC"
-            cells += [reference, "", ""]
+            cells += [reference, "", "", ""]
         else:
             holm_p = next(adjusted)
-            cells += [f"{_p(v.agent.p_z)} {v.agent.stars_z}", f"{_p(v.agent.p_exact)} {v.agent.stars_exact}",
-                      f"{_p(holm_p)} {st.stars(holm_p)}"]
+            a = v.agent
+            base = a.success_b / a.trials_b
+            gain = pw.agent_detectable_effect(a.trials_a, a.trials_b, base)
+            cells += [f"{_p(a.p_z)} {a.stars_z}", f"{_p(a.p_exact)} {a.stars_exact}",
+                      f"{_p(holm_p)} {st.stars(holm_p)}", pw.format_effect(gain, base)]
     notes = [f"Each row is one trained agent (one training seed): claims here are about that agent, not about its "
              f"method. p-values against the paired BC agent, two-sided: the paper's pooled two-proportion z-test, "
              f"Boschloo's exact test, and the exact test Holm-adjusted over this table's {len(present)} comparisons. "
              "**** p<0.001, *** p<0.01, ** p<0.05, * p<0.1, ns otherwise. A table of all failures (or all successes) "
-             "on both sides has p = 1."]
+             "on both sides has p = 1. Detects (80%): the gain over the BC agent's rate that the exact test detects at "
+             "p < 0.05 with power 0.8 at this many trials, at most (computed exactly for Fisher's test, which "
+             "Boschloo's is never less powerful than; before the Holm adjustment)."]
     return table_pages(f"Results: {task} (per agent)", AGENT_COLUMNS, rows, notes, AGENT_WIDTHS)
 
 

@@ -88,3 +88,27 @@ def test_planner_answers_are_deterministic_and_consistent() -> None:
     # Two seeds cannot detect even the largest gain with power 0.8.
     assert pw.detectable_effect(pw.Design(2, N_TRIALS, 0.5, SEED_SD)) is None
     assert pw.detectable_effect.__wrapped__(design) == effect  # same answer without the cache
+
+
+def test_agent_planner_is_exact_for_fisher_and_bounds_boschloo() -> None:
+    """The per-agent 'detects (80%)' column: Fisher's rejection region computed all at once equals scipy's
+    test table by table, its power equals a direct sum, and Boschloo never rejects less than Fisher."""
+    from scipy.stats import binom, boschloo_exact, fisher_exact
+
+    region = pw._fisher_rejects(N_TRIALS, N_TRIALS, pw.ALPHA)
+    rng = np.random.default_rng(1)
+    for x, y in rng.integers(0, N_TRIALS + 1, (150, 2)):
+        p = fisher_exact([[x, y], [N_TRIALS - x, N_TRIALS - y]]).pvalue
+        assert region[x, y] == (p < pw.ALPHA and x > y)
+    for x, y in ((20, 10), (12, 4), (30, 19), (5, 0)):
+        if region[x, y]:
+            assert boschloo_exact([[x, y], [N_TRIALS - x, N_TRIALS - y]]).pvalue < pw.ALPHA
+    direct = sum(binom.pmf(x, N_TRIALS, 0.45) * binom.pmf(y, N_TRIALS, 0.2)
+                 for x in range(N_TRIALS + 1) for y in range(N_TRIALS + 1) if region[x, y])
+    assert pw.fisher_power(N_TRIALS, N_TRIALS, 0.2, 0.25) == pytest.approx(direct, rel=1e-12)
+    gain = pw.agent_detectable_effect(N_TRIALS, N_TRIALS, 0.2)
+    assert pw.fisher_power(N_TRIALS, N_TRIALS, 0.2, gain) >= pw.POWER > pw.fisher_power(N_TRIALS, N_TRIALS, 0.2,
+                                                                                          gain - 0.005)
+    print(f"\none agent of {N_TRIALS} trials against BC at 20%: detects +{100 * gain:.0f} pts with power 0.8 "
+          f"(at BC 6%: +{100 * pw.agent_detectable_effect(N_TRIALS, N_TRIALS, 0.06):.0f}, at 50%: "
+          f"+{100 * pw.agent_detectable_effect(N_TRIALS, N_TRIALS, 0.5):.0f})")
