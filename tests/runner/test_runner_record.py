@@ -233,3 +233,17 @@ def test_runs_read_well_in_the_ui(two_workers, study_file):
             steps = [m.step for m in curve]
             assert steps and steps[-1] == 30 and steps == sorted(steps) and len(set(steps)) == len(steps)
             assert all(run.info.start_time <= m.timestamp <= run.info.end_time for m in curve)
+
+
+def test_serial_executor_gives_the_pools_record(two_workers, study_file, small_dataset, tmp_path):
+    """`--executor serial` (every job in the driver, for debugging) records what the process pool did."""
+    results = results_with_dataset(tmp_path / "serial", small_dataset)
+    assert run_cli(study_file, "--executor", "serial", "--results-dir", results) == 0
+
+    def outcomes(results: Path) -> dict[str, tuple]:
+        return {r.data.tags[names.T_CELL_ID]: (r.data.metrics.get(names.M_N_SUCCESS),
+                                               r.data.metrics.get(names.M_LOCAL_L_MEAN)) for r in finished_runs(results)}
+
+    assert outcomes(results) == outcomes(two_workers)
+    assert run_cli(study_file, "--executor", "serial", "--workers", "2", "--results-dir", results) == 2
+    assert run_cli(study_file, "--address", "auto", "--results-dir", results) == 2
