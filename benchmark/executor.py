@@ -14,10 +14,11 @@ and returns what it made by value.
 from __future__ import annotations
 
 import collections
-import concurrent.futures as cf
 import importlib
 import multiprocessing
+import multiprocessing.connection
 import os
+import signal
 import tempfile
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator, Sequence
@@ -167,78 +168,174 @@ class SerialExecutor(Executor):
         self._queue.clear()
 
 
+class WorkerLost(RuntimeError):
+    """A worker process died while it ran a job (a crash, the OOM killer, a signal): that job's loss only."""
+
+
 class LocalPool(Executor):
     """`workers` spawned processes on this machine, each pinned to its share of the cores.
 
     Each worker sets torch (and OpenMP/MKL) to `cores // workers` threads: the workers do not fight over
     the cores, and a cell's numbers do not depend on how many workers run beside it (the tests check
-    1 vs 2 workers). Workers are spawned, not forked (torch and MuJoCo hold threads and GL state), and die
-    with the parent, so a killed runner leaves no orphans computing for nobody.
+    1 vs 2 workers). Workers are spawned, not forked (torch and MuJoCo hold threads and GL state).
+
+    Each worker has a pipe of its own and runs one job at a time, so a worker that dies loses only the job
+    it held (`WorkerLost`); the others go on, and a fresh worker takes its place for the next job. Workers
+    die with the parent in every window, start-up included (`_worker_main`), and ignore Ctrl-C: the parent
+    decides, stopping them in `cancel_pending` and `close`.
     """
 
     def __init__(self, workers: int | None = None, cores: int | None = None):
         self.cores = cores or available_cores()
         self.workers = max(1, workers or self.cores)
         self.threads = max(1, self.cores // self.workers)
-        self._pool: cf.ProcessPoolExecutor | None = None
-        self._pending: set[cf.Future] = set()
+        self._idle: list[_Worker] = []
+        self._busy: dict[_Worker, int] = {}  # worker -> handle of the job it runs
+        self._queue: collections.deque[tuple[int, Callable[[Any], Any], Any]] = collections.deque()
+        self._next = 0
 
-    def _get_pool(self) -> cf.ProcessPoolExecutor:
-        if self._pool is None:
-            self._pool = cf.ProcessPoolExecutor(
-                max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
-                initializer=_init_worker, initargs=(self.threads,))
-        return self._pool
+    def submit(self, fn: Callable[[Job], Result], job: Job) -> int:
+        self._next += 1
+        self._queue.append((self._next, fn, job))
+        self._dispatch()
+        return self._next
 
-    def submit(self, fn: Callable[[Job], Result], job: Job) -> cf.Future:
-        future = self._get_pool().submit(fn, job)
-        self._pending.add(future)
-        return future
+    def _dispatch(self) -> None:
+        """Hand queued jobs to idle workers, starting workers up to `workers` (from the caller's thread: the
+        kernel's parent-death signal follows the thread that started a worker)."""
+        while self._queue and (self._idle or len(self._busy) < self.workers):
+            worker = self._idle.pop() if self._idle else _Worker(self.threads)
+            handle, fn, job = self._queue.popleft()
+            try:
+                worker.conn.send((fn, job))
+            except (OSError, ValueError):  # died while idle: retire it, the job goes to another worker
+                worker.stop(kill=True)
+                self._queue.appendleft((handle, fn, job))
+                continue
+            self._busy[worker] = handle
 
-    def wait_any(self) -> tuple[cf.Future, Any]:
-        done, _ = cf.wait(self._pending, return_when=cf.FIRST_COMPLETED)
-        future = next(iter(done))
-        self._pending.discard(future)
-        exc = future.exception()
-        if isinstance(exc, cf.process.BrokenProcessPool):
-            self._pool = None  # a worker died (a crash, the OOM killer): start afresh next time
-        return future, (exc if exc is not None else future.result())
+    def wait_any(self) -> tuple[int, Any]:
+        while True:
+            self._dispatch()
+            by_conn = {w.conn: w for w in self._busy}
+            by_sentinel = {w.process.sentinel: w for w in self._busy}
+            for ready in multiprocessing.connection.wait([*by_conn, *by_sentinel]):
+                worker = by_conn.get(ready) or by_sentinel.get(ready)
+                if worker not in self._busy:
+                    continue
+                try:
+                    got, result = (True, worker.conn.recv()) if worker.conn.poll() else (False, None)
+                except (EOFError, OSError):  # the pipe closed: the worker died
+                    got, result = False, None
+                alive = worker.process.is_alive()
+                if not got and alive:
+                    continue
+                handle = self._busy.pop(worker)
+                if got and alive:
+                    self._idle.append(worker)
+                    return handle, result
+                worker.stop(kill=True)
+                if got:  # its result arrived, then it died
+                    return handle, result
+                return handle, WorkerLost(f"worker process {worker.process.pid} died ({worker.how_it_died()}) "
+                                          "while running this job")
 
     def cancel_pending(self) -> None:
-        for future in self._pending:
-            future.cancel()
-        self._pending.clear()
+        """Drop queued jobs and stop the workers still running abandoned ones."""
+        self._queue.clear()
+        for worker in list(self._busy):
+            worker.stop(kill=True)
+        self._busy.clear()
 
     def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
-            self._pool = None
+        self.cancel_pending()
+        for worker in self._idle:
+            worker.stop(kill=False)
+        self._idle.clear()
+
+
+class _Worker:
+    """One spawned worker process and the parent's end of its pipe."""
+
+    def __init__(self, threads: int):
+        context = multiprocessing.get_context("spawn")
+        self.conn, child = context.Pipe()
+        self.process = context.Process(target=_worker_main, args=(child, threads, os.getpid()), daemon=True,
+                                       name="ccil-bench-worker")
+        self.process.start()
+        child.close()
+
+    def how_it_died(self) -> str:
+        self.process.join(timeout=1)
+        code = self.process.exitcode
+        if code is None:
+            return "no longer answering"
+        return f"killed by signal {-code}" if code < 0 else f"exit code {code}"
+
+    def stop(self, kill: bool) -> None:
+        """Ask an idle worker to exit (or kill a busy one), and reap it."""
+        if not kill:
+            try:
+                self.conn.send(None)
+            except (OSError, ValueError):
+                pass
+            self.process.join(timeout=5)
+        if self.process.is_alive():
+            self.process.kill()
+        self.process.join(timeout=5)
+        self.conn.close()
+
+
+def _worker_main(conn: Any, threads: int, parent_pid: int) -> None:
+    """A worker's life: die with the parent, pin threads, then run jobs one at a time until told to stop."""
+    _die_with_parent(parent_pid)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole process group; the parent decides
+    _init_worker(threads)
+    while True:
+        try:
+            item = conn.recv()
+        except (EOFError, OSError):  # the parent is gone
+            return
+        if item is None:
+            return
+        fn, job = item
+        try:
+            result = fn(job)
+        except Exception as exc:  # the job's loss, reported as its result
+            result = exc
+        try:
+            conn.send(result)
+        except (OSError, ValueError):
+            return
+        except Exception as exc:  # the result could not be pickled
+            conn.send(RuntimeError(f"the job's result could not be sent back: {type(exc).__name__}: {exc}"))
 
 
 def _init_worker(threads: int) -> None:
-    """Runs first in every worker: pin the thread pools before torch is imported, die with the parent."""
+    """Pin the thread pools before torch is imported."""
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ[var] = str(threads)
     os.environ.setdefault("MUJOCO_GL", "osmesa")  # no display in workers; rendering is offscreen
     os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
-    _die_with_parent()
     import torch
 
     torch.set_num_threads(threads)
     torch.set_num_interop_threads(1)
 
 
-def _die_with_parent() -> None:
-    """Linux: ask the kernel to SIGKILL this worker when the runner dies (even by SIGKILL)."""
+def _die_with_parent(parent_pid: int) -> None:
+    """Linux: the kernel SIGKILLs this worker when the runner dies (even by SIGKILL). A runner that died
+    before this call (during the worker's start-up) is seen by the parent pid having changed."""
     try:
         import ctypes
-        import signal
 
         libc = ctypes.CDLL("libc.so.6", use_errno=True)
         pr_set_pdeathsig = 1
         libc.prctl(pr_set_pdeathsig, signal.SIGKILL)
     except (OSError, AttributeError):
         pass
+    if os.getppid() != parent_pid:
+        os._exit(1)
 
 
 # executor name -> "module:class" (one registry line per engine; modules load only when chosen)

@@ -15,10 +15,13 @@ runner loses at most the cells in flight.
 
 from __future__ import annotations
 
+import contextlib
 import shutil
+import signal
 import sys
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -35,6 +38,7 @@ from benchmark.cell import (
     run_cell,
     train_dynamics,
 )
+from benchmark.disk import DiskFull, Reserve, free_space, is_disk_full
 from benchmark.estimate import estimate_seconds, format_seconds
 from benchmark.executor import Executor, LocalPool
 from benchmark.scheduler import Node, schedule, simulate
@@ -214,69 +218,133 @@ def dry_run(study: Study, *, workers: int, tracking_uri: str | None = None,
 def run_study(study: Study, *, workers: int | None = None, tracking_uri: str | None = None,
               results_dir: Path = Path("results"), executor: Executor | None = None,
               out: TextIO | None = None) -> Summary:
-    """Run every unfinished cell of the study and log it; returns what happened."""
-    from tqdm import tqdm
-
+    """Run every unfinished cell of the study and log it; returns what happened. However it ends (Ctrl-C,
+    SIGTERM, a full disk), no run of this invocation is left RUNNING and no worker outlives it."""
     out = out or sys.stdout
 
     start = time.perf_counter()
     results_dir = Path(results_dir).resolve()
     uri = resolve_tracking_uri(tracking_uri, results_dir)
     executor = executor or LocalPool(workers)
-    with StoreLock(uri), executor:
+    db = sqlite_path(uri)
+    with signals_as_interrupt(), StoreLock(uri), Reserve(db.parent if db else None) as reserve, executor:
         # The embedded store's lock is held: no other invocation can be alive. A server has no lock: other
         # drivers may be running this study, and cells are claimed through the store (StudyRecord.claim).
-        record = StudyRecord(uri, study.name, exclusive=sqlite_path(uri) is not None)
-        stale = record.close_stale_runs()
-        plan = plan_study(study, results_dir, record.finished_cells(), executor.workers)
-        record.update_experiments(list(study.cells), plan.finished)
-        summary = Summary(study.name, finished_before=len(plan.finished))
-        print(plan.describe(executor.workers).splitlines()[0] + f" on {executor.workers} worker(s)"
-              + (f"; closed {stale} stale run(s) of an interrupted invocation" if stale else ""), file=out)
-        for line in plan.damage_lines():
-            print(line, file=out, flush=True)
-        for path in plan.damaged:
-            integrity.remove(path)  # the jobs below rebuild it
-        summary.parent_run_id = record.start_invocation(study, executor.workers, len(plan.todo))
-        shared_jobs = len(plan.datasets_missing) + len(plan.dynamics_missing)
-        bar = tqdm(total=len(plan.todo) + shared_jobs, unit="job", file=sys.stderr, dynamic_ncols=True,
-                   disable=not plan.todo, desc=f"{len(plan.todo)} cells + {shared_jobs} shared")
-
-        run_names = names.run_names(study.cells)
-
-        def finish(cell: Cell, result: CellResult) -> None:
-            log_start = time.perf_counter()
-            record.log_cell(cell, result, run_names[cell.cell_id])
-            summary.log_seconds.append(time.perf_counter() - log_start)
-            summary.cell_seconds.append(result.seconds)
-            if result.artifact_dir is not None:
-                shutil.rmtree(result.artifact_dir, ignore_errors=True)
-            if result.status == names.STATUS_FINISHED:
-                summary.finished_now.append(cell.cell_id)
-            else:
-                summary.failed[run_names[cell.cell_id]] = result.error
-            bar.update(1)
-            bar.write(_cell_line(run_names[cell.cell_id], cell, result), file=out)
-            out.flush()  # one line per finished cell, visible at once in a log file too
-
-        def elsewhere(cell: Cell, why: str) -> None:
-            summary.elsewhere[run_names[cell.cell_id]] = why
-            bar.update(1)
-            bar.write(f"skip   {run_names[cell.cell_id]}: {why}", file=out)
-
+        record = StudyRecord(uri, study.name, exclusive=db is not None)
+        summary = Summary(study.name, finished_before=0)
         try:
-            with Heartbeat(uri, summary.parent_run_id):
-                _execute(plan, study, results_dir, executor, record, finish, elsewhere, lambda label: bar.update(1),
-                         out)
-        except BaseException:
-            record.client.set_terminated(summary.parent_run_id, "KILLED")
+            _run_invocation(study, record, summary, uri, results_dir, executor, out)
+        except BaseException as exc:
+            _close_after_failure(exc, record, summary.parent_run_id, reserve, executor, results_dir)
             raise
-        finally:
-            bar.close()
         summary.seconds = time.perf_counter() - start
         record.end_invocation(len(summary.finished_now), len(summary.failed), summary.seconds)
     print(summary.text(), file=out)
     return summary
+
+
+def _run_invocation(study: Study, record: StudyRecord, summary: Summary, uri: str, results_dir: Path,
+                    executor: Executor, out: TextIO) -> None:
+    from tqdm import tqdm
+
+    stale = record.close_stale_runs()
+    plan = plan_study(study, results_dir, record.finished_cells(), executor.workers)
+    record.update_experiments(list(study.cells), plan.finished)
+    summary.finished_before = len(plan.finished)
+    print(plan.describe(executor.workers).splitlines()[0] + f" on {executor.workers} worker(s)"
+          + (f"; closed {stale} stale run(s) of an interrupted invocation" if stale else ""), file=out)
+    for line in plan.damage_lines():
+        print(line, file=out, flush=True)
+    for path in plan.damaged:
+        integrity.remove(path)  # the jobs below rebuild it
+    summary.parent_run_id = record.start_invocation(study, executor.workers, len(plan.todo))
+    shared_jobs = len(plan.datasets_missing) + len(plan.dynamics_missing)
+    bar = tqdm(total=len(plan.todo) + shared_jobs, unit="job", file=sys.stderr, dynamic_ncols=True,
+               disable=not plan.todo, desc=f"{len(plan.todo)} cells + {shared_jobs} shared")
+
+    run_names = names.run_names(study.cells)
+
+    def finish(cell: Cell, result: CellResult) -> None:
+        if result.status != names.STATUS_FINISHED and is_disk_full(result.error):
+            raise DiskFull(f"disk full in a worker: {result.error}")  # every job after it would fail alike
+        log_start = time.perf_counter()
+        record.log_cell(cell, result, run_names[cell.cell_id])
+        summary.log_seconds.append(time.perf_counter() - log_start)
+        summary.cell_seconds.append(result.seconds)
+        if result.artifact_dir is not None:
+            shutil.rmtree(result.artifact_dir, ignore_errors=True)
+        if result.status == names.STATUS_FINISHED:
+            summary.finished_now.append(cell.cell_id)
+        else:
+            summary.failed[run_names[cell.cell_id]] = result.error
+        bar.update(1)
+        bar.write(_cell_line(run_names[cell.cell_id], cell, result), file=out)
+        out.flush()  # one line per finished cell, visible at once in a log file too
+
+    def elsewhere(cell: Cell, why: str) -> None:
+        summary.elsewhere[run_names[cell.cell_id]] = why
+        bar.update(1)
+        bar.write(f"skip   {run_names[cell.cell_id]}: {why}", file=out)
+
+    try:
+        with Heartbeat(uri, summary.parent_run_id):
+            _execute(plan, study, results_dir, executor, record, finish, elsewhere, lambda label: bar.update(1), out)
+    finally:
+        bar.close()
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, handled as Ctrl-C is: runs closed as KILLED, workers stopped."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def signals_as_interrupt() -> Iterator[None]:
+    """Within the block, SIGTERM and SIGHUP raise `Interrupted` (main thread only: where Python runs
+    signal handlers)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        raise Interrupted(signum)
+
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def _close_after_failure(exc: BaseException, record: StudyRecord, parent_run_id: str, reserve: Reserve,
+                         executor: Executor, results_dir: Path) -> None:
+    """An invocation cut short (Ctrl-C, a signal, a full disk, a bug): stop the workers, free the reserve
+    and the cells' temporary files, close this invocation's runs as KILLED (their cells rerun next time).
+    A full disk becomes one `DiskFull` line."""
+    executor.cancel_pending()
+    reserve.release()
+    shutil.rmtree(Path(results_dir) / "tmp" / "cells", ignore_errors=True)
+    disk_full = is_disk_full(exc) and not isinstance(exc, KeyboardInterrupt)
+    try:
+        record.close_invocation(parent_run_id)
+    except Exception as close_exc:
+        if disk_full or is_disk_full(close_exc):
+            raise DiskFull(f"disk full ({free_space(results_dir)}), and this invocation's runs could not be "
+                           "closed: the next run closes them; free space and run again") from None
+        raise
+    if disk_full:
+        what = exc.strerror if isinstance(exc, DiskFull) else f"disk full: {_first_line(exc)}"
+        raise DiskFull(f"{what} ({free_space(results_dir)}); this invocation's runs are closed as KILLED and "
+                       "nothing finished is lost: free space and run again") from None
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0][:300] if text else type(exc).__name__
 
 
 def _execute(plan: Plan, study: Study, results_dir: Path, executor: Executor, record: StudyRecord,

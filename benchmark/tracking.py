@@ -296,6 +296,17 @@ class StudyRecord:
                 self.client.set_tag(run.info.run_id, names.T_STATUS, names.STATUS_KILLED)
         return len(stale)
 
+    def close_invocation(self, parent_run_id: str) -> None:
+        """Close an invocation cut short (Ctrl-C, a signal, a full disk) at once, not at the next run: its
+        cell runs without a status tag and its parent run, as KILLED."""
+        for run in self.cell_runs():
+            tags = run.data.tags
+            if tags.get(names.PARENT_RUN_ID) == parent_run_id and names.T_STATUS not in tags:
+                self.client.set_terminated(run.info.run_id, "KILLED")
+                self.client.set_tag(run.info.run_id, names.T_STATUS, names.STATUS_KILLED)
+        if parent_run_id:
+            self.client.set_terminated(parent_run_id, "KILLED")
+
     def update_experiments(self, cells: list[Cell], finished: Mapping[str, Any]) -> None:
         """Keep the experiments tag of finished cells in step with the study file (an experiment added
         later may reuse a finished cell)."""

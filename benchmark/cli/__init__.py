@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 from collections.abc import Sequence
 
@@ -78,6 +79,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         # Bad input: one line, exit code 2, before any work started (see tasks.errors).
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        # Ctrl-C, or SIGTERM / SIGHUP as the runner handles them (benchmark.runner.Interrupted).
+        signum = getattr(exc, "signum", signal.SIGINT)
+        print("interrupted" if signum == signal.SIGINT else f"terminated ({signal.Signals(signum).name})",
+              file=sys.stderr)
+        return 128 + signum
+    except Exception as exc:
+        from benchmark.disk import DiskFull, is_disk_full
+
+        if not is_disk_full(exc):
+            raise
+        # A full disk: the machine's state, not a bug: one line (the record is closed, see benchmark.disk).
+        text = str(exc).strip().splitlines()[0][:300] if str(exc).strip() else type(exc).__name__
+        print(f"error: {exc if isinstance(exc, DiskFull) else f'disk full: {text}'}", file=sys.stderr)
+        return 1

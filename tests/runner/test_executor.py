@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-from benchmark.executor import LocalPool
+from benchmark.executor import LocalPool, WorkerLost
 
 
 def _threads_and_square(x: int) -> tuple[int, int, str]:
@@ -25,7 +25,8 @@ def test_pool_results_thread_pinning_and_a_crashed_worker():
         results = dict(pool.map_unordered(_threads_and_square, [1, 2, 3, 4]))
         assert {i: r[1] for i, r in results.items()} == {0: 1, 1: 4, 2: 9, 3: 16}
         assert all(r[0] == 1 and r[2] == "1" for r in results.values())  # 2 cores / 2 workers: 1 thread each
-        # A worker dying loses its job (reported as an exception), not the pool.
-        crashed = dict(pool.map_unordered(_crash_on_two, [1, 2]))
-        assert isinstance(crashed[1], BaseException)
+        # A worker dying loses its job (reported as an exception), not the job beside it, nor the pool.
+        crashed = dict(pool.map_unordered(_crash_on_two, [1, 2, 3]))
+        assert isinstance(crashed[1], WorkerLost) and "exit code 3" in str(crashed[1])
+        assert (crashed[0], crashed[2]) == (1, 3)
         assert dict(pool.map_unordered(_crash_on_two, [7])) == {0: 7}
