@@ -47,7 +47,7 @@ def spawn_workers(parent: int) -> list[int]:
                     found.append(int(entry))
             except OSError:
                 pass
-    return sorted(found, key=lambda pid: int((_stat(str(pid)) or ["0"] * 22)[18]))
+    return sorted(found, key=lambda pid: (int((_stat(str(pid)) or ["0"] * 22)[19]), pid))  # by start time
 
 
 def start_run(study: Path, results: Path, workers: int = 1) -> subprocess.Popen:
