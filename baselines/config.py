@@ -133,6 +133,9 @@ def _coerce(method: str, name: str, kind: Any, value: Any) -> Any:
     raise TypeError(f"config field {name!r}: unsupported type {kind!r}")  # a bug in a config class
 
 
+ACTION_HEADS = ("linear", "tanh")
+
+
 @dataclass
 class PolicyConfig(MethodConfig):
     """What BC, NoiseBC and CCIL share: the policy network and its training."""
@@ -145,6 +148,9 @@ class PolicyConfig(MethodConfig):
     position_weight: float = hp(10.0, "pose loss weight of squared position error (normalised coordinates)")
     rotation_weight: float = hp(1.0, "pose loss weight of the squared rotation angle (radians)")
     opening_weight: float = hp(10.0, "pose loss weight of squared opening error (normalised coordinates)")
+    action_head: str = hp("linear", "policy output: 'linear' (actions standardised, unbounded) or 'tanh' "
+                          "(actions min-max scaled to [-1, 1] from the data, tanh output: never leaves the "
+                          "demonstrated range; the CCIL reference's and d3rlpy's)")
 
     def validate(self) -> None:
         self._check("hidden_sizes", len(self.hidden_sizes) >= 1 and all(h > 0 for h in self.hidden_sizes),
@@ -155,3 +161,4 @@ class PolicyConfig(MethodConfig):
         self._check("weight_decay", 0 <= self.weight_decay < math.inf, "a finite number >= 0")
         for name in ("position_weight", "rotation_weight", "opening_weight"):
             self._check(name, 0 <= getattr(self, name) < math.inf, "a finite number >= 0")
+        self._check_choice("action_head", ACTION_HEADS)

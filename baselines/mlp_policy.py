@@ -2,7 +2,11 @@
 
 Coordinates: observations are standardised (normalization.py); the network predicts the non-quaternion
 action dims standardised and each quaternion part raw, renormalised to unit length at the output (a
-constant action dim is fixed to its mean). The loss (losses.py) is taken in these output coordinates.
+constant action dim is fixed to its mean). With `action_head = "tanh"` the non-quaternion action dims are
+instead min-max scaled to [-1, 1] over the data and the network's output there goes through tanh, so the
+policy never leaves the demonstrated range (the CCIL reference's and d3rlpy's head; on bounded actions
+such as Hopper's, which the expert often saturates, it matters: see baselines/README.md). The loss
+(losses.py) is taken in these output coordinates.
 """
 
 from __future__ import annotations
@@ -13,7 +17,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from baselines.config import PolicyConfig
+from baselines.config import ACTION_HEADS, PolicyConfig
 from baselines.files import (
     ModelFileCheck,
     mlp_from_tensors,
@@ -52,14 +56,21 @@ class MLPPolicy:
     """A deterministic, stateless policy (implements tasks.policy.Policy)."""
 
     def __init__(self, net: MLP, obs_norm: Normalizer, act_norm: Normalizer, obs_layout: Layout,
-                 act_layout: Layout, meta: dict[str, Any]):
+                 act_layout: Layout, meta: dict[str, Any], action_head: str = "linear"):
         self.net, self.obs_norm, self.act_norm = net, obs_norm, act_norm
         self.obs_layout, self.act_layout = obs_layout, act_layout
         self.meta = meta  # method, method_version, config, task, num_demos, seed, ...
+        self.action_head = action_head
+        squashed = torch.ones(act_layout.dim, dtype=torch.bool)
+        squashed[quaternion_dims(act_layout)] = False
+        self._squashed = squashed if action_head == "tanh" else None
 
     def output(self, obs_normalized: torch.Tensor) -> torch.Tensor:
         """Predictions in output coordinates (what the loss compares)."""
-        return unit_quaternions(self.net(obs_normalized) * self.act_norm.mask, self.act_layout)
+        y = self.net(obs_normalized)
+        if self._squashed is not None:
+            y = torch.where(self._squashed, torch.tanh(y), y)
+        return unit_quaternions(y * self.act_norm.mask, self.act_layout)
 
     def reset(self, num_envs: int, seed: int | None = None) -> None:
         """Stateless: nothing to reset."""
@@ -77,7 +88,7 @@ class MLPPolicy:
         tensors |= {f"net.b{i}": b for i, b in enumerate(self.net.biases)}
         tensors |= self.obs_norm.state_dict("obs_norm") | self.act_norm.state_dict("act_norm")
         meta = dict(self.meta, obs_layout=self.obs_layout.to_json(), act_layout=self.act_layout.to_json(),
-                    net_sizes=self.net.sizes)
+                    net_sizes=self.net.sizes, action_head=self.action_head)
         return write_model_file(path, KIND, tensors, meta)
 
     @classmethod
@@ -96,9 +107,12 @@ class MLPPolicy:
         check.meta(meta, "task", (str, type(None)), "a task name or null")
         check.meta(meta, "task_version", (int, type(None)), "an integer or null")
         net = mlp_from_tensors(sizes, tensors)
-        meta = {k: v for k, v in meta.items() if k not in ("obs_layout", "act_layout", "net_sizes")}
+        action_head = meta.get("action_head", "linear")  # files written before the option: linear
+        if action_head not in ACTION_HEADS:
+            raise check.error(f"metadata 'action_head' is {action_head!r}; expected one of {list(ACTION_HEADS)}")
+        meta = {k: v for k, v in meta.items() if k not in ("obs_layout", "act_layout", "net_sizes", "action_head")}
         return cls(net, Normalizer.from_state_dict(tensors, "obs_norm"),
-                   Normalizer.from_state_dict(tensors, "act_norm"), obs_layout, act_layout, meta)
+                   Normalizer.from_state_dict(tensors, "act_norm"), obs_layout, act_layout, meta, action_head)
 
 
 def fit_policy(obs: np.ndarray, actions: np.ndarray, obs_layout: Layout, act_layout: Layout,
@@ -113,11 +127,12 @@ def fit_policy(obs: np.ndarray, actions: np.ndarray, obs_layout: Layout, act_lay
     """
     n = stats_from if stats_from is not None else len(obs)
     obs_norm = Normalizer.fit(obs[:n])
-    act_norm = Normalizer.fit(actions[:n], skip=quaternion_dims(act_layout))
+    act_norm = Normalizer.fit(actions[:n], skip=quaternion_dims(act_layout),
+                              by="range" if config.action_head == "tanh" else "std")
     obs_t = obs_norm.normalize(torch.as_tensor(obs, dtype=torch.float32))
     target = unit_quaternions(act_norm.normalize(torch.as_tensor(actions, dtype=torch.float32)), act_layout)
     net = MLP([obs_layout.dim, *config.hidden_sizes, act_layout.dim], generator(seed, STREAM_POLICY_INIT))
-    policy = MLPPolicy(net, obs_norm, act_norm, obs_layout, act_layout, meta)
+    policy = MLPPolicy(net, obs_norm, act_norm, obs_layout, act_layout, meta, config.action_head)
     loss_fn = ActionLoss(act_layout, config.position_weight, config.rotation_weight, config.opening_weight)
     batches = generator(seed, STREAM_POLICY_BATCHES)
     num_noisy = round(noise_fraction * config.batch_size) if noise_std > 0 else 0

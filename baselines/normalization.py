@@ -3,6 +3,7 @@
 Convention (one for every network here): centre on the mean, scale by the standard deviation. A dim whose
 spread is (numerically) zero keeps scale 1 and is flagged in `mask` as constant: inputs are then only
 centred, and a model's output in that dim is forced to the mean (its target never varies).
+`fit(..., by="range")` instead maps the data's [min, max] to [-1, 1] (a policy's tanh head, `action_head = "tanh"`).
 """
 
 from __future__ import annotations
@@ -24,13 +25,19 @@ class Normalizer:
     mask: torch.Tensor  # float32 [d], 1 = varies, 0 = constant
 
     @classmethod
-    def fit(cls, data: np.ndarray | torch.Tensor, skip: slice | list[int] | None = None) -> Normalizer:
-        """Statistics of `data` [n, d]; dims in `skip` are left as they are (mean 0, scale 1)."""
+    def fit(cls, data: np.ndarray | torch.Tensor, skip: slice | list[int] | None = None,
+            by: str = "std") -> Normalizer:
+        """Statistics of `data` [n, d]; dims in `skip` are left as they are (mean 0, scale 1).
+        `by` = "std": centre on the mean, scale by the std; "range": centre on the midpoint of [min, max],
+        scale by half the range (the data then spans [-1, 1])."""
         x = torch.as_tensor(np.asarray(data, dtype=np.float64))
-        mean = x.mean(0)
-        std = x.std(0, correction=0)
-        varies = std > (_ABS_SPREAD + _REL_SPREAD * mean.abs())
-        scale = torch.where(varies, std, torch.ones_like(std))
+        if by == "range":
+            low, high = x.min(0).values, x.max(0).values
+            mean, spread = (high + low) / 2, (high - low) / 2
+        else:
+            mean, spread = x.mean(0), x.std(0, correction=0)
+        varies = spread > (_ABS_SPREAD + _REL_SPREAD * mean.abs())
+        scale = torch.where(varies, spread, torch.ones_like(spread))
         if skip is not None:
             mean[skip], scale[skip], varies[skip] = 0.0, 1.0, True
         return cls(mean.float(), scale.float(), varies.float())

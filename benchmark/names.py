@@ -61,6 +61,13 @@ M_LOCAL_L_MEAN = "local_lipschitz_mean"
 M_LOCAL_L_P2_5 = "local_lipschitz_p2_5"
 M_LOCAL_L_P97_5 = "local_lipschitz_p97_5"
 M_TRAIN_LOSS_PREFIX = "train_loss/"  # step metrics: one curve per training loop of a cell (loss_metric)
+# tasks scored by return (tasks.family score_kind "return")
+M_MEAN_RETURN = "mean_return"  # mean episode return over the evaluation plan
+M_RETURN_STD = "return_std"  # standard deviation over episodes
+M_RETURN_CI_LOW = "return_ci_low"  # bootstrap 95% over episodes (benchmark.returns.agent_interval)
+M_RETURN_CI_HIGH = "return_ci_high"
+M_D4RL_SCORE = "d4rl_score"  # 100 (R - random) / (expert - random), the task's reference returns (if it has any)
+RETURN_METRICS = (M_MEAN_RETURN, M_RETURN_STD, M_RETURN_CI_LOW, M_RETURN_CI_HIGH, M_D4RL_SCORE)
 EVAL_METRICS = (M_SUCCESS_RATE, M_N_SUCCESS, M_N_TRIALS, M_CI_LOW, M_CI_HIGH)
 CCIL_METRICS = (M_NUM_LABELS, M_NUM_LABELS_SELECTED, M_DYNAMICS_TRAIN_MSE, M_LOCAL_L_MEAN,
                 M_LOCAL_L_P2_5, M_LOCAL_L_P97_5)

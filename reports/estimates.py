@@ -6,6 +6,10 @@ the method; the interval is the bootstrap over seeds and initial conditions (des
 comparison is the seed t-test on per-seed paired differences, with the sign-flip test beside it
 (benchmark.statistics says why). Beside every method comparison, the smallest gain the design could
 detect with power 0.8 at the seed variance the record shows (benchmark.power).
+
+A task scored by episode return (`Record.score_kind`) gets the same structure from benchmark.returns:
+mean return with a bootstrap interval over episodes (one seed) or seeds and episodes (several), Welch's
+t-test per agent, the paired t-test over seeds (sign-flip beside it) per method.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ import numpy as np
 
 from benchmark import names
 from benchmark import power as pw
+from benchmark import returns as rs
 from benchmark import statistics as st
 
 from .record import Record
@@ -24,15 +29,17 @@ from .record import Record
 
 @dataclass(frozen=True)
 class Estimate:
-    """A group's success: the rate (mean over seeds) and its 95% interval."""
+    """A group's score: the success rate (or mean return, `kind` "return"), mean over seeds, and its 95%
+    interval."""
 
     cell_ids: tuple[str, ...]
-    n_success: int  # summed over seeds (for display only; never tested as one sample)
+    n_success: int  # summed over seeds (for display only; never tested as one sample); 0 for returns
     n_trials: int
-    rate: float
+    rate: float  # success rate, or mean return
     low: float
     high: float
-    seed_rates: tuple[float, ...]
+    seed_rates: tuple[float, ...]  # per seed: success rate, or mean return
+    kind: str = "success"
 
     @property
     def n_seeds(self) -> int:
@@ -40,6 +47,8 @@ class Estimate:
 
     @property
     def interval(self) -> str:
+        if self.kind == "return":
+            return "bootstrap 95% (episodes)" if self.n_seeds == 1 else "bootstrap 95% (seeds x episodes)"
         return "Wilson 95%" if self.n_seeds == 1 else "bootstrap 95% (seeds x ICs)"
 
 
@@ -47,31 +56,52 @@ class Estimate:
 class Versus:
     """A group against the BC agents paired with it (the same seeds, data and trial noise)."""
 
-    agent: st.AgentComparison | None  # one seed
+    agent: st.AgentComparison | rs.AgentReturnComparison | None  # one seed
     method: st.MethodComparison | None  # several seeds
-    per_seed: tuple[st.AgentComparison, ...] = ()  # several seeds: each seed's agent against its BC
+    per_seed: tuple[st.AgentComparison | rs.AgentReturnComparison, ...] = ()  # each seed's agent against its BC
+
+    @property
+    def by_return(self) -> bool:
+        first = self.agent if self.agent is not None else (self.per_seed[0] if self.per_seed else None)
+        return isinstance(first, rs.AgentReturnComparison)
 
     @property
     def p(self) -> float:
-        """The p-value used to decide significance: the exact test (one seed) or the seed t-test (seeds)."""
-        return self.agent.p_exact if self.agent is not None else self.method.p_value
+        """The p-value used to decide significance: the exact test (one seed; Welch's t for returns) or the
+        seed t-test (seeds)."""
+        if self.agent is not None:
+            return self.agent.p if self.by_return else self.agent.p_exact
+        return self.method.p_value
 
     @property
     def test(self) -> str:
-        return st.EXACT_TEST if self.agent is not None else st.SEED_T_TEST
+        if self.agent is not None:
+            return rs.WELCH_TEST if self.by_return else st.EXACT_TEST
+        return st.SEED_T_TEST
 
     def label(self, p_adjusted: float | None = None) -> str:
-        """Stars naming their test: 'z **** / B ***' (one seed); 't ns' (the seed t-test) over a line of each
-        seed's z-test stars, 'z/seed **** ***' (several seeds)."""
+        """Stars naming their test: 'z **** / B ***' (one seed; 'W ***', Welch's t, for returns); 't ns' (the
+        seed t-test) over a line of each seed's z-test (or Welch) stars, 'z/seed **** ***' (several seeds)."""
         p = self.p if p_adjusted is None else p_adjusted
         if self.agent is not None:
-            return f"z {self.agent.stars_z} / B {st.stars(p)}"
+            return f"W {st.stars(p)}" if self.by_return else f"z {self.agent.stars_z} / B {st.stars(p)}"
+        if self.by_return:
+            return f"t {st.stars(p)}\nW/seed {' '.join(c.stars for c in self.per_seed)}"
         return f"t {st.stars(p)}\nz/seed {' '.join(c.stars_z for c in self.per_seed)}"
 
 
+def _by_return(record: Record, cell_ids: Sequence[str]) -> bool:
+    return bool(cell_ids) and record.score_kind(record.cell(cell_ids[0])[names.P_TASK]) == "return"
+
+
 def estimate(record: Record, cell_ids: Sequence[str]) -> Estimate:
-    """The success estimate of agents that differ only by training seed."""
+    """The success (or return) estimate of agents that differ only by training seed."""
     cell_ids = tuple(sorted(cell_ids, key=lambda c: (record.seed_of(c), c)))
+    if _by_return(record, cell_ids):
+        returns = _stack([record.returns(c) for c in cell_ids]).reshape(len(cell_ids), -1)  # [seeds, episodes]
+        mean, low, high = rs.agent_interval(returns[0]) if len(cell_ids) == 1 else rs.seed_interval(returns)
+        return Estimate(cell_ids, 0, int(returns.size), mean, low, high, tuple(float(r) for r in returns.mean(1)),
+                        kind="return")
     outcomes = [record.outcomes(c) for c in cell_ids]
     n_success = int(sum(o.sum() for o in outcomes))
     n_trials = int(sum(o.size for o in outcomes))
@@ -103,6 +133,13 @@ def versus_bc(record: Record, cell_ids: Sequence[str]) -> Versus | None:
     pairs = [(c, b) for c, b in pairs if b is not None]
     if not pairs:
         return None
+    if _by_return(record, [c for c, _ in pairs]):
+        a = _stack([record.returns(c) for c, _ in pairs]).reshape(len(pairs), -1)  # [seeds, episodes]
+        b = _stack([record.returns(b) for _, b in pairs]).reshape(len(pairs), -1)
+        per_seed = tuple(rs.compare_agents(x, y) for x, y in zip(a, b, strict=True))
+        if len(pairs) == 1:
+            return Versus(per_seed[0], None)
+        return Versus(None, rs.compare_methods(a, b), per_seed)
     if len(pairs) == 1:
         a, b = (record.outcomes(c) for c in pairs[0])
         return Versus(st.compare_agents(int(a.sum()), a.size, int(b.sum()), b.size), None)

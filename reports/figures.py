@@ -76,6 +76,12 @@ def _tasks(frame: pd.DataFrame) -> list[str]:
     return sorted(frame[names.P_TASK].unique())
 
 
+def _by_success(record: Record, frame: pd.DataFrame) -> pd.DataFrame:
+    """The rows of tasks scored by success: the ablation figures and success grids plot success rates only
+    (a task scored by return appears in figure 1 and in its tables)."""
+    return frame[frame[names.P_TASK].map(record.score_kind) == "success"]
+
+
 def _holm_labels(versus: list[Versus | None]) -> list[str]:
     """Star labels with the exact (or sign-flip) p Holm-adjusted across the given comparisons."""
     present = [v for v in versus if v is not None]
@@ -150,11 +156,21 @@ def data_ablation(record: Record) -> Figure:
     labels = iter(_holm_labels(all_versus))
     shown = "; ".join(f"{t}: " + ", ".join(f"{c[0]}" for c in curves.values()) for t, curves, _ in panels)
     seeds = sorted({int(s) for s in record.agents[names.P_SEED]})
-    caption = (f"Success rate against the number of demonstrations, one panel per task. Agents: {shown}. "
-               f"Lines: success rate (mean over training seeds {seeds} where several); bands: Wilson 95% "
-               "interval for one seed, percentile bootstrap over seeds and initial conditions for several "
-               "(faint dots: single seeds). Stars above each size compare CCIL with its paired BC agent. "
-               + STAR_NOTE.format(m=len([v for v in all_versus if v is not None])))
+    kinds = {record.score_kind(t) for t in tasks}
+    caption = ""
+    if "success" in kinds:
+        caption += (f"Success rate against the number of demonstrations, one panel per task. Agents: {shown}. "
+                    f"Lines: success rate (mean over training seeds {seeds} where several); bands: Wilson 95% "
+                    "interval for one seed, percentile bootstrap over seeds and initial conditions for several "
+                    "(faint dots: single seeds). ")
+    if "return" in kinds:
+        caption += (("Panels of tasks scored by return: " if "success" in kinds else
+                     f"Mean episode return against the number of demonstrations, one panel per task. Agents: {shown}. ")
+                    + f"Lines: mean return (over training seeds {seeds} where several); bands: percentile bootstrap "
+                    "over episodes for one seed, over seeds and episodes for several (faint dots: single seeds); stars "
+                    "by Welch's t-test (W) for one seed, the seed t-test over seeds for several. ")
+    caption += ("Stars above each size compare CCIL with its paired BC agent. "
+                + STAR_NOTE.format(m=len([v for v in all_versus if v is not None])))
     fig, axes = _page("1. Data ablation: BC, NoiseBC and CCIL", 1, len(panels), caption)
     for ax, (task, curves, stars_for) in zip(axes[0], panels, strict=True):
         for method, (config, sizes, ests) in curves.items():
@@ -165,13 +181,18 @@ def data_ablation(record: Record) -> Figure:
             for n, e in zip(sizes, ests, strict=True):
                 if e.n_seeds > 1:
                     ax.scatter([n] * e.n_seeds, e.seed_rates, color=color, s=9, alpha=0.4)
+        by_return = record.score_kind(task) == "return"
         for n, _ in stars_for:
             text = next(labels)
             top = max(e.high for _, sizes, ests in curves.values() for m, e in zip(sizes, ests, strict=True) if m == n)
-            _annotate(ax, n, min(top, 1.0), text)
+            _annotate(ax, n, top if by_return else min(top, 1.0), text)
         all_sizes = sorted({n for _, sizes, _ in curves.values() for n in sizes})
-        ax.set(title=task, xlabel="number of demonstrations", ylabel="success rate", ylim=(-0.02, 1.12),
-               xticks=all_sizes)
+        ax.set(title=task, xlabel="number of demonstrations", xticks=all_sizes)
+        if by_return:
+            ax.set(ylabel="mean episode return")
+            ax.margins(y=0.15)
+        else:
+            ax.set(ylabel="success rate", ylim=(-0.02, 1.12))
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7.5, loc="lower right")
     return fig
@@ -355,7 +376,7 @@ SELECTION_NAMES = {"low": "low-error cluster", "high": "high-error cluster", "al
 
 
 def cluster_ablation(record: Record) -> Figure:
-    a = record.agents
+    a = _by_success(record, record.agents)
     clusters = a[a[names.P_LABEL_SELECTION].isin(CLUSTER_SELECTIONS)] if names.P_LABEL_SELECTION in a else a[:0]
     if clusters.empty:
         raise Unsupported("no CCIL agents trained with label_selection low, high or all (the cluster ablation)")
@@ -395,7 +416,7 @@ def cluster_ablation(record: Record) -> Figure:
 
 
 def _quantile_cells(record: Record) -> pd.DataFrame:
-    a = record.agents
+    a = _by_success(record, record.agents)
     if names.P_QUANTILE not in a or names.P_LABEL_SELECTION not in a:
         return a[:0]
     return a[(a[names.P_METHOD] == "ccil") & (a[names.P_LABEL_SELECTION] == "quantile") & a[names.P_QUANTILE].notna()]
@@ -610,7 +631,7 @@ GRID_ROWS = 26  # agents per page
 def ic_grids(record: Record) -> list[FigureOut]:
     """Per task, successes (of the trials) at each initial condition for each agent; pages of GRID_ROWS."""
     out = []
-    for task in _tasks(record.agents):
+    for task in _tasks(_by_success(record, record.agents)):
         agents = record.agents[record.agents[names.P_TASK] == task]
         ids = list(agents[names.T_CELL_ID])
         pages = [ids[i:i + GRID_ROWS] for i in range(0, len(ids), GRID_ROWS)]

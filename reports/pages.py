@@ -13,6 +13,7 @@ from benchmark import power as pw
 from benchmark import statistics as st
 from tasks.errors import InputError
 
+from . import return_tables
 from .estimates import detectable_gain, estimate, seed_spread, versus_bc
 from .figures import PAGE, FigureOut
 from .record import Record
@@ -130,14 +131,22 @@ def protocol_page(record: Record) -> Figure:
         a = record.agents[record.agents[names.P_TASK] == task]
         shapes = sorted({record.outcomes(c).shape for c in a[names.T_CELL_ID]})
         versions = sorted({int(v) for v in a[names.P_TASK_VERSION]})
-        protocol = ", ".join(f"{ics} initial conditions x {trials} trials = {ics * trials} per agent"
-                             for ics, trials in shapes)
+        if record.score_kind(task) == "return":
+            protocol = ", ".join(f"{ics * trials} episodes per agent, one per fixed reset seed, scored by episode "
+                                 "return" for ics, trials in shapes)
+        else:
+            protocol = ", ".join(f"{ics} initial conditions x {trials} trials = {ics * trials} per agent"
+                                 for ics, trials in shapes)
         seeds = {k: sorted({int(v) for v in a[k] if not math.isnan(v)})
                  for k in (names.P_DATA_SEED, names.P_EVAL_SEED, names.P_SEED)}
         lines.append(f"{task} (version {', '.join(map(str, versions))}): {protocol}; data seeds {seeds['data_seed']}, "
                      f"evaluation seeds {seeds['eval_seed']}, training seeds {seeds['seed']}; "
                      f"demonstrations {sorted({int(n) for n in a[names.P_NUM_DEMOS]})}.")
         lines += _task_notes(task, versions[-1])
+    returns_note = [] if all(record.score_kind(t) == "success" for t in record.agents[names.P_TASK].unique()) else [
+        "A task scored by return (an external gymnasium env) is evaluated on a fixed list of reset seeds derived from "
+        "the task and the evaluation seed, the same for every agent, and scored by the sum of the env's rewards per "
+        "episode."]
     methods = []
     for method, g in record.agents.groupby(names.P_METHOD, sort=True):
         versions = sorted({int(v) for v in g[names.P_METHOD_VERSION] if not math.isnan(v)})
@@ -148,7 +157,7 @@ def protocol_page(record: Record) -> Figure:
                         "the workspace), several trials each; a trial is a binary success by the task's success "
                         "predicate. The trial noise (actuation and sensing) is drawn from seeds derived from the "
                         "task, the initial condition, the trial and the evaluation seed, so two agents with the "
-                        "same evaluation seed meet the same noise: a paired comparison.", *lines]),
+                        "same evaluation seed meet the same noise: a paired comparison.", *returns_note, *lines]),
         ("Methods", methods),
         ("Pairing", ["Every non-BC agent is compared with the BC agent of the same task, number of demonstrations, "
                      "training seed, data seed and evaluation seed (the runner's paired_bc_cell_id tag)."]),
@@ -275,6 +284,9 @@ def findings(record: Record) -> list[str]:
     """Per task: how many agents, and how many multi-seed configs, differ from BC at p < 0.05 (and which way)."""
     lines = []
     for task in sorted(record.agents[names.P_TASK].unique()):
+        if record.score_kind(task) == "return":
+            lines.append(return_tables.findings(record, task))
+            continue
         a = record.agents[(record.agents[names.P_TASK] == task) & (record.agents[names.P_METHOD] != "bc")]
         agent_v = [(c, versus_bc(record, [c])) for c in a[names.T_CELL_ID]]
         agent_v = [(c, v) for c, v in agent_v if v is not None]
@@ -315,7 +327,8 @@ def closing_page(record: Record) -> Figure:
         ("In this record", findings(record)),
         ("What these statistics can claim", [
             "Per agent (the results tables, figures with one seed): whether this trained agent succeeds more or less "
-            "often than its paired BC agent on this task's initial conditions and trial noise. The 48 trials are "
+            "often than its paired BC agent on this task's initial conditions and trial noise (or, for a task scored "
+            "by return, has a higher mean return on the same reset seeds). Its trials (48 for a chopstick task) are "
             "the sample; the agent is fixed.",
             "Per method (the tables over seeds, figures with several seeds): whether the method at that config beats "
             f"BC over training seeds, by the seed t-test (it holds its 5% level in simulation). The most seeds of any "
@@ -342,6 +355,8 @@ def closing_page(record: Record) -> Figure:
 def section_tables(record: Record) -> list[Figure]:
     pages = []
     for task in sorted(record.agents[names.P_TASK].unique()):
-        pages += agent_table(record, task) + method_table(record, task)
+        tables = return_tables if record.score_kind(task) == "return" else None
+        pages += (tables.agent_table(record, task) + tables.method_table(record, task) if tables
+                  else agent_table(record, task) + method_table(record, task))
     return pages
 

@@ -28,7 +28,7 @@ INT_PARAMS = (names.P_TASK_VERSION, names.P_METHOD_VERSION, names.P_NUM_DEMOS, n
 FLOAT_PARAMS = (names.P_LIPSCHITZ, names.P_QUANTILE, names.P_NOISE_STD)
 # Params that identify an agent's cell but are not hyperparameters of its method.
 NON_HYPER_PARAMS = set(names.CELL_PARAMS)
-TRIAL_COLUMNS = ("ic", "trial", "success", "steps")
+TRIAL_COLUMNS = ("ic", "trial", "success", "steps", "return")  # success or return: NaN where a task has none
 
 
 def _param_value(key: str, value: str | None) -> object:
@@ -91,15 +91,39 @@ class Record:
             self._diagnostics[cell_id] = None if data is None else dict(np.load(io.BytesIO(data)))
         return self._diagnostics[cell_id]
 
-    @cached_property
-    def _outcomes(self) -> dict[str, np.ndarray]:
-        return {cell_id: rows.pivot(index="ic", columns="trial", values="success").sort_index()
+    def _pivot(self, values: str) -> dict[str, np.ndarray]:
+        return {cell_id: rows.pivot(index="ic", columns="trial", values=values).sort_index()
                 .sort_index(axis=1).to_numpy(dtype=float)
                 for cell_id, rows in self.trials.groupby(names.T_CELL_ID, sort=True)}
 
+    @cached_property
+    def _outcomes(self) -> dict[str, np.ndarray]:
+        return self._pivot("success")
+
+    @cached_property
+    def _returns(self) -> dict[str, np.ndarray]:
+        return self._pivot("return")
+
     def outcomes(self, cell_id: str) -> np.ndarray:
-        """The cell's trial outcomes as [initial conditions, trials] of 0/1, by ic then trial."""
+        """The cell's trial outcomes as [initial conditions, trials] of 0/1, by ic then trial (NaN where the
+        task's env reports no success)."""
         return self._outcomes[cell_id]
+
+    def returns(self, cell_id: str) -> np.ndarray:
+        """The cell's episode returns as [initial conditions (episodes), trials] (NaN where not recorded)."""
+        return self._returns[cell_id]
+
+    @cached_property
+    def _score_kinds(self) -> dict[str, str]:
+        scored = self.trials.groupby(names.T_CELL_ID)["return"].apply(lambda r: bool(r.notna().any()))
+        tasks = self.cells.set_index(names.T_CELL_ID)[names.P_TASK]
+        by_return = {tasks[c] for c, has in scored.items() if has}
+        return {t: "return" if t in by_return else "success" for t in self.cells[names.P_TASK].unique()}
+
+    def score_kind(self, task: str) -> str:
+        """"return" if the task's agents were scored by episode return (trial rows with a return), else
+        "success"."""
+        return self._score_kinds.get(task, "success")
 
 
 def _download(client, run_id: str, artifact: str) -> bytes | None:
@@ -208,7 +232,7 @@ def load_record(study: str, tracking_uri: str) -> Record:
         rows.append(row)
     cells = _add_config_columns(pd.DataFrame(rows), tuple(hyper))
     # Columns the figures read exist even when no cell of this study has them (e.g. no CCIL at all).
-    for column in (*names.EVAL_METRICS, *names.CCIL_METRICS, *FLOAT_PARAMS):
+    for column in (*names.EVAL_METRICS, *names.RETURN_METRICS, *names.CCIL_METRICS, *FLOAT_PARAMS):
         if column not in cells:
             cells[column] = math.nan
     for column in (names.P_LABEL_SELECTION, names.P_GENERATOR):
@@ -222,6 +246,9 @@ def load_record(study: str, tracking_uri: str) -> Record:
             raise InputError(f"cell {getattr(row, names.T_CELL_ID)} of study {study!r} is finished but "
                              f"has no {names.A_TRIALS_CSV} artifact")
         frame = pd.read_csv(io.BytesIO(data))
+        for column in ("success", "return"):  # a task scored by return may report no success, and v.v.
+            if column not in frame:
+                frame[column] = math.nan
         frame["success"] = _as_success(frame["success"])
         frame.insert(0, names.T_CELL_ID, getattr(row, names.T_CELL_ID))
         trials.append(frame[[names.T_CELL_ID, *TRIAL_COLUMNS]])
@@ -250,7 +277,10 @@ def _study_file(client, experiment_id: str) -> str:
 
 
 def _as_success(column: pd.Series) -> pd.Series:
-    """0/1 from the CSV's success column, whether written as True/False or as 1/0."""
+    """0/1 from the CSV's success column, whether written as True/False or as 1/0; NaN stays NaN (an env
+    that reports no success)."""
+    if column.isna().all():
+        return column.astype(float)
     if column.dtype == object:
         return column.astype(str).str.strip().str.lower().map({"true": 1, "false": 0, "1": 1, "0": 0}).astype(int)
     return column.astype(int)

@@ -77,3 +77,29 @@ def test_a_file_holding_objects_is_refused(tmp_path):
         load_policy(path)
     with pytest.raises(InputError, match="does not exist"):
         load_policy(tmp_path / "missing.pt")
+
+
+def test_tanh_head_stays_in_the_demonstrated_range_and_round_trips(tmp_path):
+    system = linear_system()
+    demos = linear_demos(system, num_demos=40, action_noise=0.05)
+    demos.actions = np.clip(demos.actions, -0.5, 0.5)  # a saturating expert, as Hopper's
+    config = {"train_steps": 800, "hidden_sizes": [64, 64], "action_head": "tanh"}
+    policy = get_method("bc").fit(demos, config, seed=0).policy
+    far = np.random.default_rng(1).normal(0, 50.0, (500, 4)).astype(np.float32)  # far outside the data
+    actions = policy.act(far, np.arange(500))
+    low, high = demos.actions.min(0), demos.actions.max(0)
+    assert (actions >= low - 1e-6).all() and (actions <= high + 1e-6).all()
+    linear = get_method("bc").fit(demos, config | {"action_head": "linear"}, seed=0).policy
+    assert np.abs(linear.act(far, np.arange(500))).max() > 1.0  # the linear head extrapolates
+    # it still fits the expert inside the data
+    states = demos.obs[:300]
+    error = np.abs(policy.act(states, np.arange(300)) - demos.actions[:300]).mean()
+    assert error < 0.1
+    loaded = load_policy(policy.save(tmp_path / "tanh.pt"))
+    assert loaded.action_head == "tanh"
+    np.testing.assert_array_equal(loaded.act(far, np.arange(500)), actions)
+
+
+def test_unknown_action_head_is_refused():
+    with pytest.raises(InputError, match="action_head.*'sigmoid'.*linear.*tanh"):
+        get_method("bc").config_cls.from_dict({"action_head": "sigmoid"})

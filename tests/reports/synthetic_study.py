@@ -44,6 +44,27 @@ def _trials(cell_id: str, p: float) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+MEAN_RETURN = {"bc": 1500.0, "noise_bc": 1800.0, "ccil": 2600.0}  # tasks scored by return (RETURN_TASKS)
+RETURN_TASKS = ("Hopper-v5",)
+HOPPER_REFERENCE = (-20.272305, 3234.3)
+
+
+def _return_trials(cell: dict, cell_id: str) -> pd.DataFrame:
+    """10 episodes (the gym family's plan: ic = episode, trial 0), no success column: Hopper reports none."""
+    rng = _rng(cell_id)
+    mean = MEAN_RETURN[cell["method"]] * (0.6 if cell["num_demos"] < 20 else 1.0)
+    rows = [{"ic": e, "trial": 0, "steps": int(rng.integers(200, 1001)), "return": float(rng.normal(mean, 400.0))}
+            for e in range(10)]
+    return pd.DataFrame(rows)
+
+
+def return_cells() -> list[dict]:
+    """A study on a task scored by return: BC, NoiseBC, CCIL at 10 and 25 demos, 3 seeds."""
+    return [{"task": "Hopper-v5", "method": m, "num_demos": n, "seed": seed, "cell_kind": "agent",
+             **({"lipschitz": "inf", "quantile": "0.8", "label_selection": "quantile"} if m == "ccil" else {})}
+            for m in ("bc", "noise_bc", "ccil") for n in (10, 25) for seed in (0, 1, 2)]
+
+
 def _diagnostics(cell_id: str, lipschitz: float, quantile: float) -> dict[str, np.ndarray]:
     """Labels along 5 demos of 30 steps: free motion, then contact (steps 12-20, large local L), then lift."""
     rng = _rng("diag" + cell_id)
@@ -139,7 +160,14 @@ def write_study(tracking_uri: str, artifact_root: Path, study: str = STUDY, cell
         start = START_MS + 60_000 * i
         run = client.create_run(experiment_id, start_time=start, tags=tags, run_name=cell_id)
         metrics = {}
-        if cell["cell_kind"] == "agent":
+        if cell["cell_kind"] == "agent" and cell["task"] in RETURN_TASKS:
+            trials = _return_trials(cell, cell_id)
+            mean = float(trials["return"].mean())
+            metrics.update({names.M_N_TRIALS: 10, names.M_MEAN_RETURN: mean, names.M_D4RL_SCORE:
+                            100 * (mean - HOPPER_REFERENCE[0]) / (HOPPER_REFERENCE[1] - HOPPER_REFERENCE[0])})
+            trials.to_csv(scratch / names.A_TRIALS_CSV, index=False)
+            client.log_artifact(run.info.run_id, str(scratch / names.A_TRIALS_CSV))
+        elif cell["cell_kind"] == "agent":
             trials = _trials(cell_id, _success_probability(cell))
             k = int(trials["success"].sum())
             metrics.update({names.M_N_SUCCESS: k, names.M_N_TRIALS: 48, names.M_SUCCESS_RATE: k / 48})
