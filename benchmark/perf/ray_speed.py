@@ -4,8 +4,9 @@ Prints, all measured in this one run (the machine's speed varies several-fold be
 ratios mean something), with the machine's load before and after:
 1. Ray with 2 CPUs over Ray with 1 CPU on the same study (dataset cached, everything else fresh;
    target >= 1.8x);
-2. Ray's overhead per cell over the local pool, both on 2 workers (Ray's start-up reported apart;
-   target <= 5% of a cell's compute);
+2. Ray's overhead per cell over the local pool, both on 2 workers (Ray's start-up, which also starts its
+   worker processes, reported apart; the local pool spawns its workers inside the study's wall time);
+   target <= 5% of a cell's compute;
 3. a simulated scale-up of the `paper` study: the dry run's estimate on N workers beside its critical path
    (the longest chain of dependent jobs, which no number of workers can beat).
 Every run writes to its own temporary results dir; nothing is written under `results/`.
