@@ -286,8 +286,10 @@ def _run_invocation(study: Study, record: StudyRecord, summary: Summary, uri: st
         bar.update(1)
         bar.write(f"skip   {run_names[cell.cell_id]}: {why}", file=out)
 
+    # No heartbeat needed where the store's lock says nobody else is alive (and SQLite prefers one writer).
+    heartbeat = contextlib.nullcontext() if record.exclusive else Heartbeat(uri, summary.parent_run_id)
     try:
-        with Heartbeat(uri, summary.parent_run_id):
+        with heartbeat:
             _execute(plan, study, results_dir, executor, record, finish, elsewhere, lambda label: bar.update(1), out)
     finally:
         bar.close()
