@@ -145,6 +145,13 @@ HEARTBEAT_SECONDS = 30.0  # how often a live invocation renews its heartbeat
 LEASE_SECONDS = 300.0  # an invocation whose heartbeat is older is dead (drivers' clocks must agree this well)
 
 
+def quiet_store_logs() -> None:
+    """MLflow's SQL store logs "Creating initial MLflow database tables..." (its business, not a line of the
+    study's log) and every database error with its traceback before raising it: the error raised is what
+    the command line reports, in one line."""
+    logging.getLogger("mlflow.store.db.utils").setLevel(logging.CRITICAL)
+
+
 class Heartbeat:
     """Renews the invocation's heartbeat tag from a thread of its own while the invocation runs, so other
     drivers on the same store know its claims are alive even while one cell trains for an hour."""
@@ -185,8 +192,7 @@ class StudyRecord:
     def __init__(self, uri: str, study_name: str, create: bool = True, exclusive: bool = False):
         from mlflow.tracking import MlflowClient
 
-        # "Creating initial MLflow database tables..." is MLflow's business, not a line of the study's log.
-        logging.getLogger("mlflow.store.db.utils").setLevel(logging.WARNING)
+        quiet_store_logs()
 
         self.uri = uri
         self.study_name = study_name
