@@ -69,17 +69,18 @@ def param_value(value: Any) -> str:
 
 
 def cell_params(cell: Cell) -> dict[str, str]:
-    """A cell's params: its identity and every hyperparameter (for a dynamics cell, those of the model)."""
+    """A cell's params: its identity and every hyperparameter (for a stage cell, those of its product)."""
     params = {
         names.P_TASK: cell.task, names.P_TASK_VERSION: cell.task_version, names.P_METHOD: cell.method,
         names.P_METHOD_VERSION: cell.method_version, names.P_NUM_DEMOS: cell.num_demos, names.P_SEED: cell.seed,
         names.P_DATA_SEED: cell.data_seed, names.P_EVAL_SEED: cell.eval_seed, names.P_CELL_KIND: cell.kind,
     }
     hyper = cell.config
-    if cell.kind == names.CELL_KIND_DYNAMICS:
+    if cell.kind != names.CELL_KIND_AGENT:  # a stage alone: the hyperparameters its product depends on
         from baselines.registry import get_method
 
-        hyper = get_method(cell.method).config_cls.from_dict(cell.config).dynamics_key()
+        method = get_method(cell.method)
+        hyper = method.stage(cell.kind).key(method.config_cls.from_dict(cell.config))
     return {k: param_value(v) for k, v in {**hyper, **params}.items()}
 
 
