@@ -20,10 +20,10 @@ class BCConfig(PolicyConfig):
     method = "bc"
 
 
-def fit(demos: Demos, config: BCConfig, seed: int, *, stages: dict[str, Any]) -> FitResult:
+def fit(demos: Demos, config: BCConfig, seed: int, *, dynamics: Any = None) -> FitResult:
     policy = fit_policy(demos.obs, demos.actions, demos.obs_layout, demos.act_layout, config, seed,
                         METHOD.meta(demos, config, seed))
     return FitResult(policy)
 
 
-METHOD = Method("bc", 1, BCConfig, fit, doc=__doc__)
+METHOD = Method("bc", 2, BCConfig, fit, doc=__doc__)

@@ -126,7 +126,9 @@ def fit_policy(obs: np.ndarray, actions: np.ndarray, obs_layout: Layout, act_lay
     of each minibatch (NoiseBC).
     """
     n = stats_from if stats_from is not None else len(obs)
-    obs_norm = Normalizer.fit(obs[:n])
+    # Quaternion parts are unit-norm already; standardising a nearly constant one (an upright gear: std
+    # 4e-5) turned a 1-degree tilt into -4 sigma and a tipped gear into -4000 (BC's outputs went wild).
+    obs_norm = Normalizer.fit(obs[:n], skip=quaternion_dims(obs_layout))
     act_norm = Normalizer.fit(actions[:n], skip=quaternion_dims(act_layout),
                               by="range" if config.action_head == "tanh" else "std")
     obs_t = obs_norm.normalize(torch.as_tensor(obs, dtype=torch.float32))

@@ -18,6 +18,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from baselines.numerics import single_threaded
+
 
 class MLP(nn.Module):
     """Linear layers `sizes[0] -> ... -> sizes[-1]` with ReLU between them (not after the last)."""
@@ -54,9 +56,14 @@ class MLP(nn.Module):
 
         A projection, not a reparameterisation: no gradient flows through sigma, which keeps training
         bit-for-bit independent of the thread count (the gradient of a scale factor is a parallel sum).
+        Matrix-vector products are outside MKL's strict reproducibility: one thread (baselines.numerics).
         """
         if not math.isfinite(self.layer_cap):
             return
+        with single_threaded():
+            self._project()
+
+    def _project(self) -> None:
         for i, weight in enumerate(self.weights):
             v = F.normalize(weight.t() @ self._u[i], dim=0)
             self._u[i] = F.normalize(weight @ v, dim=0)
@@ -76,7 +83,8 @@ class MLP(nn.Module):
         """Apply the cap with the exact spectral norm and drop it: plain weights from now on."""
         if math.isfinite(self.layer_cap):
             for weight in self.weights:
-                sigma = torch.linalg.matrix_norm(weight.double(), ord=2).item()
+                with single_threaded():  # an SVD: MKL reproducible at a fixed thread count only
+                    sigma = torch.linalg.matrix_norm(weight.double(), ord=2).item()
                 if sigma > self.layer_cap:
                     # computed in float64 and nudged down so that float32 rounding cannot exceed the cap
                     weight.copy_((weight.double() * (self.layer_cap / sigma) * (1 - 1e-6)).float())
@@ -86,7 +94,8 @@ class MLP(nn.Module):
 
     @torch.no_grad()
     def layer_spectral_norms(self) -> list[float]:
-        return [torch.linalg.matrix_norm(w.double(), ord=2).item() for w in self.weights]
+        with single_threaded():
+            return [torch.linalg.matrix_norm(w.double(), ord=2).item() for w in self.weights]
 
 
 @torch.no_grad()
@@ -121,7 +130,8 @@ def forward_and_jacobian_norm(mlp: MLP, x: torch.Tensor, out_mask: torch.Tensor 
             for weight, mask in zip(weights[1:], masks, strict=True):
                 jac = torch.matmul(weight, jac * mask[:, :, None])
         gram = jac @ jac.transpose(1, 2) if jac.shape[1] <= jac.shape[2] else jac.transpose(1, 2) @ jac
-        norms.append(torch.linalg.eigvalsh(gram.double())[:, -1].clamp(min=0).sqrt().float())
+        with single_threaded():  # LAPACK: reproducible at a fixed thread count only
+            norms.append(torch.linalg.eigvalsh(gram.double())[:, -1].clamp(min=0).sqrt().float())
     if not outputs:
         return torch.zeros(0, weights[-1].shape[0]), torch.zeros(0)
     return torch.cat(outputs), torch.cat(norms)

@@ -30,11 +30,11 @@ class NoiseBCConfig(PolicyConfig):
         self._check("noise_fraction", 0 <= self.noise_fraction <= 1, "a number in [0, 1]")
 
 
-def fit(demos: Demos, config: NoiseBCConfig, seed: int, *, stages: dict[str, Any]) -> FitResult:
+def fit(demos: Demos, config: NoiseBCConfig, seed: int, *, dynamics: Any = None) -> FitResult:
     policy = fit_policy(demos.obs, demos.actions, demos.obs_layout, demos.act_layout, config, seed,
                         METHOD.meta(demos, config, seed), noise_std=config.noise_std,
                         noise_fraction=config.noise_fraction)
     return FitResult(policy)
 
 
-METHOD = Method("noise_bc", 1, NoiseBCConfig, fit, doc=__doc__)
+METHOD = Method("noise_bc", 2, NoiseBCConfig, fit, doc=__doc__)

@@ -18,6 +18,11 @@ STREAM_DYNAMICS_INIT = 3
 STREAM_DYNAMICS_BATCHES = 4
 STREAM_LABELS = 5
 
+# Magnitudes below this are set to zero after every step: far below anything that changes a float32 result
+# of the standardised networks, and far enough above float32's smallest normal (1.2e-38) that products of
+# such numbers with O(1) activations do not become subnormal either.
+FLUSH_BELOW = 1e-30
+
 
 # (what, step, steps, loss): called after every optimizer step of every `train` inside `observe(...)`
 Observer = Callable[[str, int, int, float], None]
@@ -51,12 +56,14 @@ def train(parameters: Iterable[torch.nn.Parameter], loss_of_batch: Callable[[tor
           batches: torch.Generator, what: str, after_step: Callable[[], None] | None = None) -> float:
     """Run `steps` Adam steps on `loss_of_batch(indices)`; returns the last loss.
 
-    `after_step` runs after every optimizer step (the Lipschitz projection), then the observers (see
+    `after_step` runs after every optimizer step (the Lipschitz projection); near-subnormal weights,
+    gradients and Adam moments are set to zero (see `flush_subnormals`); then the observers run (see
     `observe`). Raises TrainingError as soon as the loss is not finite (a NaN policy is never returned).
     """
     if num_examples < 1:
         raise ValueError(f"{what}: nothing to train on")
-    optimizer = torch.optim.Adam(list(parameters), lr=lr, weight_decay=weight_decay)
+    parameters = list(parameters)
+    optimizer = torch.optim.Adam(parameters, lr=lr, weight_decay=weight_decay)
     observers = _OBSERVERS.get()
     loss_value = math.nan
     for step in range(steps):
@@ -68,9 +75,27 @@ def train(parameters: Iterable[torch.nn.Parameter], loss_of_batch: Callable[[tor
                                 f" (lr {lr}); no model was produced")
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
+        flush_subnormals([p.grad for p in parameters if p.grad is not None])
         optimizer.step()
         if after_step is not None:
             after_step()
+        flush_subnormals(parameters, optimizer)
         for observer in observers:
             observer(what, step + 1, steps, loss_value)
     return loss_value
+
+
+@torch.no_grad()
+def flush_subnormals(tensors: list[torch.Tensor], optimizer: torch.optim.Optimizer | None = None) -> None:
+    """Zero the near-subnormal floats (< FLUSH_BELOW) among `tensors` and the optimiser's moments.
+
+    A tight Lipschitz cap shrinks weights, and Adam's squared moments of small gradients, below float32's
+    smallest normal number; x86 CPUs compute on subnormals about 15x slower (measured: K = 0.5 fitted in
+    79.7 s instead of 5.2 s). Flushing them here, rather than by the CPU's FTZ/DAZ modes, keeps every other
+    computation of the process (MuJoCo's among them) IEEE-exact and the result independent of threads.
+    """
+    tensors = list(tensors)
+    for state in optimizer.state.values() if optimizer is not None else ():
+        tensors += [v for v in state.values() if isinstance(v, torch.Tensor) and v.is_floating_point() and v.dim()]
+    for t in tensors:
+        t.masked_fill_(t.abs() < FLUSH_BELOW, 0.0)

@@ -1,4 +1,4 @@
-"""The runner's jobs, as they run inside a worker process: a dataset, a method stage's product, a cell.
+"""The runner's jobs, as they run inside a worker process: a dataset, a dynamics model, a cell.
 
 Workers never touch MLflow (SQLite handles concurrent writers poorly): a cell job writes its artifact
 files into a directory of its own and returns a `CellResult` that the parent process logs. Every job
@@ -8,8 +8,8 @@ catches its own failure and returns it as a value, so one bad cell never stops t
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
-import os
 import shutil
 import time
 import traceback
@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from benchmark import names
-from benchmark.study import Cell
+from benchmark.study import CCIL, Cell
 from tasks import integrity
 
 
@@ -29,24 +29,22 @@ class DatasetJob:
     task: str
     data_seed: int
     results_dir: Path
+    num_demos: int | None = None  # at least this many (None: the task's default size)
 
 
 @dataclass(frozen=True)
-class StageJob:
-    """Compute one shared product of a method stage (`baselines.method.Stage`)."""
-
-    stage: str  # the stage's name
-    stage_id: str
-    cell: Cell  # any cell that uses the product: its task, method, demos, seeds and config
+class DynamicsJob:
+    dynamics_id: str
+    cell: Cell  # any cell that uses the model: its task, demos, seeds and CCIL config
     dataset_path: Path
-    product_path: Path
+    model_path: Path
 
 
 @dataclass(frozen=True)
 class CellJob:
     cell: Cell
     dataset_path: Path
-    stage_paths: dict[str, Path]  # stage name -> its cached product, for every stage id of the cell
+    dynamics_path: Path | None
     artifact_dir: Path
     video_trials: int
 
@@ -91,51 +89,51 @@ def collect_dataset(job: DatasetJob) -> JobResult:
 
     start = time.perf_counter()
     try:
-        return JobResult(ensure_dataset(job.task, job.data_seed, job.results_dir), seconds=time.perf_counter() - start)
+        return JobResult(ensure_dataset(job.task, job.data_seed, job.results_dir,
+                                        num_demos=job.num_demos), seconds=time.perf_counter() - start)
     except Exception as exc:
         return JobResult(None, describe(exc), time.perf_counter() - start)
 
 
-def run_stage(job: StageJob) -> JobResult:
-    """Compute and cache the product many cells share (written atomically: no half files)."""
+def train_dynamics(job: DynamicsJob) -> JobResult:
+    """Train and cache the dynamics model many CCIL cells share (written atomically: no half files)."""
+    from baselines.ccil import train_dynamics as fit_dynamics
     from baselines.registry import get_method
     from tasks.datasets import load_demos
 
     start = time.perf_counter()
     try:
         demos = load_demos(job.dataset_path, job.cell.num_demos)
-        method = get_method(job.cell.method)
-        stage = method.stage(job.stage)
-        product = stage.run(demos, method.config_cls.from_dict(job.cell.config), job.cell.seed)
-        job.product_path.parent.mkdir(parents=True, exist_ok=True)
-        partial = job.product_path.with_name(f"{job.product_path.name}.{os.getpid()}.partial")
-        stage.save(product, partial)
-        os.replace(partial, job.product_path)
-        integrity.write_digest(job.product_path)
-        return JobResult(job.product_path, seconds=time.perf_counter() - start)
+        config = get_method(CCIL).config_cls.from_dict(job.cell.config)
+        model = fit_dynamics(demos, config, job.cell.seed)
+        model.save(job.model_path)  # atomic, and the same model gives the same bytes
+        integrity.write_digest(job.model_path)
+        return JobResult(job.model_path, seconds=time.perf_counter() - start)
     except Exception as exc:
         return JobResult(None, describe(exc), time.perf_counter() - start)
 
 
-def load_stage_product(stage: Any, path: Path) -> Any:
-    """A cached stage product, only if it still matches the digest written when it was computed."""
+def load_cached_dynamics(path: Path) -> Any:
+    """The cached dynamics model, only if it still matches the digest written when it was trained."""
+    from baselines.ccil import DynamicsModel
+
     if problem := integrity.problem(path):
-        raise RuntimeError(f"cached {stage.name} product {path}: {problem}; the next run computes it again")
-    return stage.load(path)
+        raise RuntimeError(f"cached dynamics model {path}: {problem}; the next run trains it again")
+    return DynamicsModel.load(path)
 
 
-def run_job(job: DatasetJob | StageJob | CellJob) -> JobResult | CellResult:
+def run_job(job: DatasetJob | DynamicsJob | CellJob) -> JobResult | CellResult:
     """The one function the executor runs: a job of any kind."""
     if isinstance(job, DatasetJob):
         return collect_dataset(job)
-    if isinstance(job, StageJob):
-        return run_stage(job)
+    if isinstance(job, DynamicsJob):
+        return train_dynamics(job)
     return run_cell(job)
 
 
 # --- one cell ----------------------------------------------------------------------------------------
 def run_cell(job: CellJob) -> CellResult:
-    """Train and evaluate one agent (or analyse one stage product); never raises."""
+    """Train and evaluate one agent (or analyse one dynamics model); never raises."""
     from baselines.training import observe
     from benchmark.progress import LossCurves
 
@@ -147,13 +145,22 @@ def run_cell(job: CellJob) -> CellResult:
             shutil.rmtree(job.artifact_dir)
         job.artifact_dir.mkdir(parents=True)
         with observe(curves):
-            result = _agent_cell(job) if cell.kind == names.CELL_KIND_AGENT else _stage_cell(job)
+            result = _dynamics_cell(job) if cell.kind == names.CELL_KIND_DYNAMICS else _agent_cell(job)
     except Exception as exc:
         result = failed(cell, describe(exc))
         result.artifact_dir = job.artifact_dir if job.artifact_dir.exists() else None
     result.seconds = time.perf_counter() - start
     result.started_at, result.ended_at, result.curves = started_at, time.time(), curves.curves
+    result.tags |= numerics_tags()
     return result
+
+
+def numerics_tags() -> dict[str, str]:
+    """This worker's numeric settings and hardware (they, not the parent's, made the cell's numbers)."""
+    from baselines import numerics
+
+    described = numerics.describe()
+    return {names.T_NUMERICS: json.dumps(described, sort_keys=True), names.T_PLATFORM: described["platform"]}
 
 
 def _agent_cell(job: CellJob) -> CellResult:
@@ -167,8 +174,8 @@ def _agent_cell(job: CellJob) -> CellResult:
     demos = load_demos(job.dataset_path, cell.num_demos)
     method = get_method(cell.method)
     config = method.config_cls.from_dict(cell.config)
-    stages = {name: load_stage_product(method.stage(name), path) for name, path in job.stage_paths.items()}
-    fit = method.fit(demos, config, cell.seed, stages=stages)
+    dynamics = load_cached_dynamics(job.dynamics_path) if job.dynamics_path is not None else None
+    fit = method.fit(demos, config, cell.seed, dynamics=dynamics)
     fit.policy.save(out / names.A_POLICY)
     if fit.diagnostics:
         np.savez_compressed(out / names.A_DIAGNOSTICS, **fit.diagnostics)
@@ -191,20 +198,25 @@ def _agent_cell(job: CellJob) -> CellResult:
     return CellResult(cell.cell_id, names.STATUS_FINISHED, metrics=metrics, tags=tags, artifact_dir=out)
 
 
-def _stage_cell(job: CellJob) -> CellResult:
-    """A stage's product analysed alone (CCIL's dynamics: the local-coefficient figure's data)."""
-    from baselines.registry import get_method
+def _dynamics_cell(job: CellJob) -> CellResult:
+    """The local-coefficient figure's data: local Lipschitz coefficients of one dynamics model."""
+    from baselines.ccil import dynamics_diagnostics
     from tasks.datasets import load_demos
 
     cell, out = job.cell, job.artifact_dir
     _write_config(cell, out)
     demos = load_demos(job.dataset_path, cell.num_demos)
-    stage = get_method(cell.method).stage(cell.kind)
-    if stage.analyse is None:
-        raise ValueError(f"stage {stage.name!r} of {cell.method} has no analysis for a stage-only cell")
-    analysis = stage.analyse(load_stage_product(stage, job.stage_paths[cell.kind]), demos)
-    np.savez_compressed(out / names.A_DIAGNOSTICS, **analysis.diagnostics)
-    return CellResult(cell.cell_id, names.STATUS_FINISHED, metrics=dict(analysis.metrics),
+    model = load_cached_dynamics(job.dynamics_path)
+    diagnostics = dynamics_diagnostics(model, demos)
+    np.savez_compressed(out / names.A_DIAGNOSTICS, **diagnostics)
+    local = np.asarray(diagnostics["local_lipschitz"], dtype=np.float64)
+    metrics = {
+        names.M_DYNAMICS_TRAIN_MSE: float(np.asarray(diagnostics["dynamics_train_mse"])),
+        names.M_LOCAL_L_MEAN: float(local.mean()),
+        names.M_LOCAL_L_P2_5: float(np.percentile(local, 2.5)),
+        names.M_LOCAL_L_P97_5: float(np.percentile(local, 97.5)),
+    }
+    return CellResult(cell.cell_id, names.STATUS_FINISHED, metrics=metrics,
                       tags={names.T_DATASET_SHA256: demos.sha256}, artifact_dir=out)
 
 
@@ -214,7 +226,7 @@ def _write_config(cell: Cell, out: Path) -> None:
 
 def _write_trials(trials: Any, path: Path) -> None:
     """The protocol's trial rows (ic, trial, success, steps) as CSV."""
-    rows = [t.row() for t in trials]
+    rows = [dataclasses.asdict(t) for t in trials]
     with path.open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
@@ -227,9 +239,10 @@ def _record_video(policy: Any, cell: Cell, num_trials: int, path: Path) -> str:
     if num_trials <= 0:
         return ""
     try:
-        from benchmark.protocol import record_rollout, video_trials
+        from benchmark.protocol import NUM_ICS, record_rollout
 
-        record_rollout(policy, cell.task, cell.eval_seed, video_trials(cell.task, cell.eval_seed, num_trials), path)
+        trials = sorted({(i * NUM_ICS // num_trials, 0) for i in range(num_trials)})
+        record_rollout(policy, cell.task, cell.eval_seed, trials, path)
         return ""
     except Exception as exc:  # no OpenGL, no ffmpeg: the cell's numbers stand without a video
         path.unlink(missing_ok=True)

@@ -1,7 +1,6 @@
-"""Tasks (one folder per family, `tasks.registry`), the generic rollout loop, datasets and layouts.
+"""Simulated fine-manipulation tasks (MuJoCo, chopstick end effector), scripted experts and datasets.
 
-Importing the package imports no family: `tasks.registry` loads them on first use and registers their
-tasks with gymnasium.
+Importing the package registers every task with gymnasium as `ccil_bench/<Name>-v<version>`.
 """
 
 import os
@@ -9,3 +8,7 @@ import os
 # Offscreen rendering on a CPU: MuJoCo picks its OpenGL backend when it is first imported, so the
 # headless default (Debian's libosmesa6) is set before that; a user's own MUJOCO_GL wins.
 os.environ.setdefault("MUJOCO_GL", "osmesa")
+
+from tasks.registry import register_gymnasium_envs  # noqa: E402
+
+register_gymnasium_envs()

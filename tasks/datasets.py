@@ -16,6 +16,7 @@ beside it (`tasks.integrity`): a cached file is used only while it matches, and 
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import sys
@@ -29,11 +30,11 @@ import numpy as np
 
 from tasks import integrity
 from tasks.errors import InputError
-from tasks.family import TaskSpec
 from tasks.layout import Layout
 from tasks.registry import get_task
 from tasks.rollout import Episode, run_episodes
 from tasks.seeding import derive_seed
+from tasks.task import Task
 
 BATCH = 16  # attempts stepped together
 ARRAYS = ("obs", "next_obs", "actions", "states", "rewards", "dones")
@@ -90,7 +91,12 @@ def collect_demos(task_name: str, num: int, seed: int,
     return kept, attempts
 
 
-def write_dataset(path: Path, task: TaskSpec, episodes: list[Episode], expert: str, seed: int,
+def env_args(task: Task) -> dict:
+    return {"gym_id": task.gym_id, "control_hz": task.control_hz, "max_steps": task.max_steps,
+            "noise": task.noise.to_dict()}
+
+
+def write_dataset(path: Path, task: Task, episodes: list[Episode], expert: str, seed: int,
                   attempts: int) -> None:
     """Write the demos atomically (temporary file in the same directory, then rename)."""
     path = Path(path)
@@ -103,12 +109,12 @@ def write_dataset(path: Path, task: TaskSpec, episodes: list[Episode], expert: s
             for i, episode in enumerate(episodes):
                 group = data.create_group(f"demo_{i}")
                 group.attrs["num_samples"] = episode.steps
-                for name in (a for a in ARRAYS if a in episode.arrays):  # states: where the env has them
+                for name in ARRAYS:
                     group.create_dataset(name, data=episode.arrays[name], track_times=False)
             attrs = {"task": task.name, "task_version": task.version, "obs_layout": task.obs_layout.to_json(),
                      "act_layout": task.act_layout.to_json(), "expert": expert, "seed": seed,
                      "attempts": attempts, "kept": len(episodes), "total": sum(e.steps for e in episodes),
-                     "env_args": json.dumps(task.env_args(), sort_keys=True)}
+                     "env_args": json.dumps(env_args(task), sort_keys=True)}
             for key, value in attrs.items():
                 data.attrs[key] = value
         umask = os.umask(0)
@@ -137,18 +143,55 @@ def dataset_path(task: str, seed: int, results_dir: str | Path = "results") -> P
 
 
 def ensure_dataset(task: str, seed: int, results_dir: str | Path = "results",
-                   progress: Callable[[int], None] | None = None) -> Path:
-    """The cached dataset of the task's default size, collected the first time it is asked for, and again
-    whenever the cached file no longer matches its digest (one line on stderr says why)."""
+                   progress: Callable[[int], None] | None = None, num_demos: int | None = None) -> Path:
+    """The cached dataset of (task, seed) with at least `num_demos` demos (default: the task's default size).
+
+    Collected the first time it is asked for, again when a larger size is asked for (collection is
+    sequential, so the first N demos of any size are the same bits: nested subsets survive a regrowth),
+    and again whenever the cached file no longer matches its digest (one line on stderr says why).
+    """
     path = dataset_path(task, seed, results_dir)
+    needed = int(num_demos) if num_demos is not None else get_task(task).default_num_demos
     problem = integrity.problem(path)
+    if not problem and cached_num_demos(path) < needed:
+        problem = "too few demos"
     if problem:
-        if problem != "missing":
+        if problem not in ("missing", "too few demos"):
             print(f"cached dataset {path}: {problem}; collecting it again", file=sys.stderr, flush=True)
         integrity.remove(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        make_dataset(task, get_task(task).default_num_demos, seed, path, progress)
+        make_dataset(task, needed, seed, path, progress)
     return path
+
+
+def cached_num_demos(path: str | Path) -> int:
+    """How many demos a dataset file holds (0 if it cannot be read)."""
+    try:
+        with h5py.File(path, "r") as f:
+            return int(f["data"].attrs["kept"])
+    except (OSError, KeyError):
+        return 0
+
+
+CONTENT_DIGEST_VERSION = 1  # bump if what content_digest hashes changes (not when the file layout does)
+
+
+def content_digest(path: str | Path, num_demos: int | None = None) -> str:
+    """SHA-256 of what the first `num_demos` demos contain: each array's name, dtype, shape and bytes, in
+    demo order, plus the layouts. Independent of the file's layout and bytes (HDF5 version, attributes,
+    how many more demos the file holds), so it names the data a cell trained on."""
+    h = hashlib.sha256(f"ccil-bench demos v{CONTENT_DIGEST_VERSION}".encode())
+    with h5py.File(path, "r") as f:
+        data = f["data"]
+        n = int(data.attrs["kept"]) if num_demos is None else int(num_demos)
+        h.update(str(data.attrs["obs_layout"]).encode() + str(data.attrs["act_layout"]).encode())
+        for i in range(n):
+            group = data[f"demo_{i}"]
+            for name in ARRAYS:
+                array = np.ascontiguousarray(group[name][()])
+                h.update(f"{i}/{name}/{array.dtype.str}/{array.shape}".encode())
+                h.update(array.tobytes())
+    return h.hexdigest()
 
 
 def load_demos(path: str | Path, num_demos: int | None = None) -> Demos:

@@ -39,4 +39,4 @@ def check_num_demos(task: str, num_demos: int) -> None:
 
 def task_demos(task: str, num_demos: int, data_seed: int, results_dir: Path) -> Demos:
     """The first `num_demos` demos of the task's cached dataset (collected on first use)."""
-    return load_demos(ensure_dataset(task, data_seed, results_dir), num_demos)
+    return load_demos(ensure_dataset(task, data_seed, results_dir, num_demos=num_demos), num_demos)

@@ -1,0 +1,172 @@
+"""Pinned numerics: the library settings under which training, labelling and evaluation give the same bits
+on every x86-64 machine with AVX2, whatever its vector units or the number of torch threads.
+
+Why each setting (the libraries' own contracts):
+- torch's matrix products go to Intel oneMKL (the torch CPU wheel links it), which picks its kernels by CPU
+  unless its Conditional Numerical Reproducibility mode fixes a code branch. `MKL_CBWR=AVX2,STRICT`: the
+  AVX2 branch gives the same results on every CPU that has AVX2 (Intel and compatible), and *strict* CNR
+  makes ?gemm/?symm/?trsm bitwise reproducible when the number of threads changes (oneMKL developer
+  guide, "Reproducibility Conditions"). Every other MKL routine is reproducible only at a fixed thread
+  count: the few this project calls outside gemm (the power iteration's matrix-vector products, the
+  exact spectral norm, the batched eigenvalues of label bounds) run inside `single_threaded()`.
+- torch's own vectorised kernels are chosen by CPU too (DEFAULT / AVX2 / AVX512): `ATEN_CPU_CAPABILITY=avx2`
+  caps them at AVX2, so an AVX-512 machine runs the same kernels as an AVX2 one.
+- `MKL_DYNAMIC` / `OMP_DYNAMIC` FALSE: MKL and OpenMP may not change the thread count behind our back
+  (a precondition of CNR).
+- Subnormal floats are not flushed by the CPU (no FTZ/DAZ: that would change MuJoCo's arithmetic in the
+  same process); the training loop flushes subnormal weights and optimiser moments itself
+  (`baselines.training`), deterministically.
+
+`pin()` runs when `baselines` is imported (before any torch operation), so every process that trains,
+labels or evaluates is pinned, spawned workers and Ray workers included (they also get `environment()`
+before Python starts). `CCIL_BENCH_NUMERICS=native` leaves the libraries' defaults (for speed comparisons
+only; the mode is recorded in every run). MuJoCo and numpy need no setting: the tests show dataset bytes
+identical under numpy's CPU-dispatch switches (MuJoCo's wheel is built for one instruction set, AVX).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import platform
+import sys
+from collections.abc import Iterator
+from functools import cache
+
+MODE_VARIABLE = "CCIL_BENCH_NUMERICS"  # "pinned" (default) or "native"
+PINNED = {"MKL_CBWR": "AVX2,STRICT", "ATEN_CPU_CAPABILITY": "avx2", "MKL_DYNAMIC": "FALSE",
+          "OMP_DYNAMIC": "FALSE"}
+# oneMKL's mkl_cbwr_get codes (mkl_service.h), for the record
+_CBWR_BRANCHES = {1: "OFF", 2: "AUTO", 3: "COMPATIBLE", 4: "SSE2", 6: "SSSE3", 7: "SSE4_1", 8: "SSE4_2",
+                  9: "AVX", 10: "AVX2", 11: "AVX512_MIC", 12: "AVX512", 13: "AVX512_MIC_E1", 14: "AVX512_E1"}
+_CBWR_STRICT = 0x10000
+# CPU flags that decide which kernels a library would pick by itself
+_FLAGS = ("sse4_2", "avx", "fma", "avx2", "avx512f", "avx512_bf16", "avx512_vnni", "amx_tile", "neon", "asimd")
+
+
+def mode() -> str:
+    value = os.environ.get(MODE_VARIABLE, "pinned")
+    if value not in ("pinned", "native"):
+        raise ValueError(f"{MODE_VARIABLE}={value!r}: allowed values are 'pinned' (default) and 'native'")
+    return value
+
+
+def environment() -> dict[str, str]:
+    """The variables a new process needs before Python starts (subprocesses, Ray's runtime_env)."""
+    return {MODE_VARIABLE: mode(), **(PINNED if mode() == "pinned" else {})}
+
+
+def pin() -> None:
+    """Set the pinned settings in this process; refuse to go on if torch already computed with others."""
+    if mode() != "pinned":
+        return
+    os.environ.update(PINNED)
+    if "torch" in sys.modules:  # imported first: the settings still apply if no kernel has run yet
+        problems = [f"{name} is {got}, not {want}" for name, got, want in _active_mismatches()]
+        if problems:
+            raise RuntimeError("numerics could not be pinned (" + "; ".join(problems) + "): torch ran before "
+                               "baselines was imported; import baselines first, or set "
+                               + " ".join(f"{k}={v}" for k, v in PINNED.items()) + " in the environment")
+
+
+def _active_mismatches() -> list[tuple[str, str, str]]:
+    import torch
+
+    found = []
+    if "avx2" in cpu_flags():
+        capability = torch.backends.cpu.get_cpu_capability()
+        if capability != "AVX2":
+            found.append(("torch's CPU capability", capability, "AVX2"))
+    branch = mkl_branch()
+    if branch not in ("", "AVX2,STRICT") and "avx2" in cpu_flags():
+        found.append(("MKL's CNR branch", branch, "AVX2,STRICT"))
+    return found
+
+
+@contextlib.contextmanager
+def single_threaded() -> Iterator[None]:
+    """Run torch on one thread inside the block: for library routines reproducible only at a fixed count."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
+
+
+@cache
+def cpu_flags() -> frozenset[str]:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith(("flags", "Features")):
+                    return frozenset(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return frozenset()
+
+
+@cache
+def cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def mkl_branch() -> str:
+    """oneMKL's active CNR branch, e.g. 'AVX2,STRICT' ('' where torch has no MKL)."""
+    import torch
+
+    try:
+        lib = ctypes.CDLL(os.path.join(os.path.dirname(torch.__file__), "lib", "libtorch_cpu.so"))
+        get = lib.mkl_serv_cbwr_get
+    except (OSError, AttributeError):
+        return ""
+    get.restype, get.argtypes = ctypes.c_int, [ctypes.c_int]
+    code = get(-1)  # MKL_CBWR_ALL
+    name = _CBWR_BRANCHES.get(code & ~_CBWR_STRICT, str(code & ~_CBWR_STRICT))
+    return name + (",STRICT" if code & _CBWR_STRICT else "")
+
+
+def platform_fingerprint() -> str:
+    """What the identity contract is keyed by: architecture, pinned or not, and whether AVX2 is there."""
+    arch = platform.machine()
+    simd = "avx2" if "avx2" in cpu_flags() and "fma" in cpu_flags() else "no-avx2"
+    return f"{platform.system().lower()}-{arch}-{simd}-{mode()}" if arch in ("x86_64", "AMD64") else \
+        f"{platform.system().lower()}-{arch}-{mode()}"
+
+
+def identity_promised() -> bool:
+    """True where the README promises bit-identical numbers with the pinned packages."""
+    return platform_fingerprint() == "linux-x86_64-avx2-pinned"
+
+
+def describe() -> dict[str, str]:
+    """Everything that could change this process's numbers, for every run's record."""
+    import torch
+
+    flags = cpu_flags()
+    blas = "MKL" if torch.backends.mkl.is_available() else "none"
+    if blas == "MKL":
+        blas += " " + torch.__config__.show().split("Math Kernel Library Version ")[-1].split("-")[0].strip()
+    return {
+        "mode": mode(),
+        "platform": platform_fingerprint(),
+        "cpu": cpu_model(),
+        "cpu_flags": " ".join(f for f in _FLAGS if f in flags) or "unknown",
+        "cores": str(os.cpu_count()),
+        "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "blas": blas,
+        "mkl_cbwr": mkl_branch() or "n/a",
+        "torch_threads": str(torch.get_num_threads()),
+        "torch_interop_threads": str(torch.get_num_interop_threads()),
+        "settings": " ".join(f"{k}={os.environ.get(k, '')}" for k in (MODE_VARIABLE, *PINNED)),
+    }

@@ -1,0 +1,69 @@
+"""The golden record (benchmark/golden.json): this code must compute what the record says.
+
+Fails where the README promises identity (the reference platform, pinned packages) and the numbers moved;
+skips, saying why, where the record does not apply (another CPU kind, other packages).
+"""
+
+import re
+from pathlib import Path
+
+import pytest
+
+from baselines import numerics
+from benchmark import golden
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _expected(part: str):
+    want, why = golden.expected(part)
+    if why:
+        if numerics.identity_promised() and "no values" in why:
+            pytest.fail(f"{why}, which the README promises identity on: write it (python -m benchmark.golden write)")
+        pytest.skip(why)
+    assert want is not None, f"the golden record has no '{part}' part: python -m benchmark.golden write --parts {part}"
+    return want
+
+
+@pytest.fixture(scope="module")
+def scratch(tmp_path_factory):
+    return tmp_path_factory.mktemp("golden")
+
+
+def _check(part: str, got: dict, want: dict) -> None:
+    for key in sorted(set(got) | set(want)):
+        assert got.get(key) == want.get(key), golden.mismatch_message(part, key, got.get(key), want.get(key))
+
+
+def test_dataset_content_digests(scratch):
+    want = _expected("datasets")
+    _check("datasets", golden.compute_datasets(scratch), want)
+
+
+def test_short_training_weight_digests(scratch):
+    want = _expected("weights")
+    _check("weights", golden.compute_weights(scratch), want)
+
+
+def test_expert_evaluation_trial_rows(scratch):
+    want = _expected("evaluation")
+    _check("evaluation", golden.compute_evaluation(scratch), want)
+
+
+def test_readme_table_is_the_record():
+    want = _expected("quick")
+    readme = (ROOT / "README.md").read_text()
+    assert golden.quick_table(want) in readme, (
+        "README's quick-study table differs from the golden record: paste `python -m benchmark.golden table`")
+
+
+@pytest.mark.slow
+def test_quick_study_counts(scratch):
+    want = _expected("quick")
+    _check("quick", golden.compute_quick(scratch), want)
+
+
+def test_mismatch_message_says_what_to_do():
+    message = golden.mismatch_message("datasets", "GraspCube-v3", "a", "b")
+    assert re.search(r"bump the task's or method's version and rewrite the record", message)
+    assert "python -m benchmark.golden write --parts datasets" in message
