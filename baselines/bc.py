@@ -20,7 +20,7 @@ class BCConfig(PolicyConfig):
     method = "bc"
 
 
-def fit(demos: Demos, config: BCConfig, seed: int, *, dynamics: Any = None) -> FitResult:
+def fit(demos: Demos, config: BCConfig, seed: int, *, stages: dict[str, Any]) -> FitResult:
     policy = fit_policy(demos.obs, demos.actions, demos.obs_layout, demos.act_layout, config, seed,
                         METHOD.meta(demos, config, seed))
     return FitResult(policy)

@@ -1,9 +1,10 @@
 """CCIL (Algorithm 1 of the paper): learn a locally Lipschitz dynamics model, generate corrective labels,
 keep those with a small error bound, and train the BC policy on expert transitions plus kept labels.
 
-Sharing: the dynamics model depends only on `config.dynamics_key()` (plus the data and the seed), so a
-runner trains it once (`train_dynamics`) and passes it to `fit(..., dynamics=model)` for every quantile /
-selection / generator cell.
+Sharing: the dynamics model is CCIL's one stage (`DYNAMICS_STAGE`, see `baselines.method.Stage`): it
+depends only on `config.dynamics_key()` (plus the data and the seed), so a runner trains it once
+(`train_dynamics`) and passes it to `fit(..., stages={"dynamics": model})` for every quantile / selection /
+generator cell.
 
 Diagnostics (`FitResult.diagnostics`, saved as ccil_diagnostics.npz), one row per generated label:
 `local_lipschitz` (||J_f|| at the expert point), `label_distance`, `label_bound`, `label_cluster`
@@ -25,7 +26,7 @@ import torch
 from baselines.config import PolicyConfig, hp
 from baselines.dynamics import DynamicsModel, fit_dynamics
 from baselines.labels import GENERATORS, Labels, backtrack, disturbed_action
-from baselines.method import FitResult, Method, check_demos
+from baselines.method import FitResult, Method, Stage, StageAnalysis, check_demos
 from baselines.mlp_policy import fit_policy
 from baselines.selection import SELECTIONS, select
 from baselines.training import STREAM_LABELS, generator
@@ -118,13 +119,21 @@ def dynamics_diagnostics(model: DynamicsModel, demos: Demos) -> dict[str, np.nda
             "lipschitz_constraint": np.asarray(model.lipschitz)}
 
 
+def analyse_dynamics(model: DynamicsModel, demos: Demos) -> StageAnalysis:
+    """A dynamics-only cell's record: `dynamics_diagnostics` and their summary metrics."""
+    diagnostics = dynamics_diagnostics(model, demos)
+    local = np.asarray(diagnostics["local_lipschitz"], dtype=np.float64)
+    return StageAnalysis(summary_metrics(local, float(np.asarray(diagnostics["dynamics_train_mse"]))), diagnostics)
+
+
 def summary_metrics(local_lipschitz: np.ndarray, train_mse: float) -> dict[str, float]:
     return {M_DYNAMICS_TRAIN_MSE: float(train_mse), M_LOCAL_L_MEAN: float(np.mean(local_lipschitz)),
             M_LOCAL_L_P2_5: float(np.percentile(local_lipschitz, 2.5)),
             M_LOCAL_L_P97_5: float(np.percentile(local_lipschitz, 97.5))}
 
 
-def fit(demos: Demos, config: CCILConfig, seed: int, *, dynamics: DynamicsModel | None = None) -> FitResult:
+def fit(demos: Demos, config: CCILConfig, seed: int, *, stages: dict[str, Any]) -> FitResult:
+    dynamics = stages.get(DYNAMICS)
     if dynamics is None:
         dynamics = train_dynamics(demos, config, seed)
     elif dynamics.meta.get("key") != config.dynamics_key():
@@ -149,4 +158,11 @@ def fit(demos: Demos, config: CCILConfig, seed: int, *, dynamics: DynamicsModel 
     return FitResult(policy, metrics, diagnostics)
 
 
-METHOD = Method("ccil", 2, CCILConfig, fit, doc=__doc__.splitlines()[0])
+DYNAMICS = "dynamics"
+DYNAMICS_STAGE = Stage(
+    name=DYNAMICS, key=lambda config: config.dynamics_key(), run=train_dynamics,
+    save=lambda model, path: model.save(path), load=DynamicsModel.load,
+    cost_steps=lambda config: config.dynamics_steps, analyse=analyse_dynamics)
+LABEL_SECONDS_PER_DEMO = 0.05  # labels, Jacobian bounds, selection (measured on the project's 2-core machine)
+METHOD = Method("ccil", 2, CCILConfig, fit, doc=__doc__.splitlines()[0], stages=(DYNAMICS_STAGE,),
+                seconds_per_demo=LABEL_SECONDS_PER_DEMO, needs_next_obs=True)

@@ -1,10 +1,19 @@
-"""What a method is to the rest of the benchmark: a name, a version, a config class and `fit`."""
+"""What a method is to the rest of the benchmark: a name, a version, a config class, its stages and `fit`.
+
+Stages are the shared work a method's cells need before they fit (CCIL: its dynamics model). A stage's
+product depends only on the demos, the seed and `stage.key(config)`, so the runner computes it once per
+key, caches it as a file (`stage.save`/`stage.load`), and passes the loaded products to every cell that
+shares it: `method.fit(demos, config, seed, stages={"dynamics": model})`. A method called without a
+product computes it itself. The runner, the tracking and the estimates plan any method's stages from
+this declaration alone (they never name a method).
+"""
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -24,6 +33,28 @@ class FitResult:
     train_seconds: float = 0.0
 
 
+@dataclass
+class StageAnalysis:
+    """What a stage-only cell (a study experiment of kind = the stage's name) records about one product."""
+
+    metrics: dict[str, float]
+    diagnostics: dict[str, np.ndarray]
+
+
+@dataclass(frozen=True)
+class Stage:
+    """Shared work a method's cells need: computed once per (task, demos, seeds, key), cached as a file."""
+
+    name: str  # also the study's experiment kind that analyses it alone, and the cache folder
+    key: Callable[[Any], dict[str, Any]]  # config -> the hyperparameters the product depends on (JSON-able)
+    run: Callable[[Demos, Any, int], Any]  # (demos, config, seed) -> the product
+    save: Callable[[Any, Path], None]  # (product, path): written whole (the runner renames it into place)
+    load: Callable[[Path], Any]
+    cost_steps: Callable[[Any], int]  # config -> gradient steps (the runner's time estimate)
+    analyse: Callable[[Any, Demos], StageAnalysis] | None = None  # for stage-only cells
+    suffix: str = ".pt"
+
+
 FitFn = Callable[..., FitResult]
 
 
@@ -32,17 +63,32 @@ class Method:
     name: str
     version: int  # bump whenever the method's behaviour changes
     config_cls: type[MethodConfig]
-    fit_fn: FitFn
+    fit_fn: FitFn  # fit_fn(demos, config, seed, stages=...) -> FitResult
     doc: str = ""
+    stages: tuple[Stage, ...] = ()
+    seconds_per_demo: float = 0.0  # work beyond training and stages (CCIL's labels), for the time estimate
+    needs_next_obs: bool = False  # whether the method uses `Demos.next_obs`
+
+    def stage(self, name: str) -> Stage:
+        for stage in self.stages:
+            if stage.name == name:
+                return stage
+        raise InputError(f"method {self.name!r} has no stage {name!r}; its stages: "
+                         f"{[s.name for s in self.stages] or 'none'}")
 
     def fit(self, demos: Demos, config: MethodConfig | dict[str, Any] | None, seed: int, *,
-            dynamics: Any = None) -> FitResult:
-        """Train on `demos` with `config` (an instance, a dict for from_dict, or None for the defaults)."""
+            stages: Mapping[str, Any] | None = None) -> FitResult:
+        """Train on `demos` with `config` (an instance, a dict for from_dict, or None for the defaults);
+        `stages` maps stage name -> a product computed beforehand (missing ones are computed here)."""
         if not isinstance(config, self.config_cls):
             config = self.config_cls.from_dict(config if isinstance(config, dict) else None)
-        check_demos(demos)
+        unknown = sorted(set(stages or {}) - {s.name for s in self.stages})
+        if unknown:
+            raise InputError(f"method {self.name!r}: unknown stage(s) {unknown}; its stages: "
+                             f"{[s.name for s in self.stages] or 'none'}")
+        check_demos(demos, next_obs=self.needs_next_obs)
         start = time.perf_counter()
-        result = self.fit_fn(demos, config, int(seed), dynamics=dynamics)
+        result = self.fit_fn(demos, config, int(seed), stages=dict(stages or {}))
         result.train_seconds = time.perf_counter() - start
         return result
 
@@ -54,13 +100,16 @@ class Method:
                 "dataset_sha256": getattr(demos, "sha256", None)}
 
 
-def check_demos(demos: Demos) -> None:
-    """InputError for a dataset nothing can be trained on."""
+def check_demos(demos: Demos, *, next_obs: bool = True) -> None:
+    """InputError for a dataset nothing can be trained on (`next_obs`: the method uses next observations)."""
     name = f"dataset of task {getattr(demos, 'task', '?')!r}"
     if len(demos.obs) == 0 or demos.num_demos == 0:
         raise InputError(f"{name}: it holds no transitions (num_demos={demos.num_demos}); need at least 1 demo")
-    for field_name in ("obs", "next_obs", "actions"):
-        array = getattr(demos, field_name)
+    needed = ("obs", "next_obs", "actions") if next_obs else ("obs", "actions")
+    for field_name in needed:
+        array = getattr(demos, field_name, None)
+        if array is None:
+            raise InputError(f"{name}: no `{field_name}`; this method needs {', '.join(needed)}")
         if not np.isfinite(array).all():
             bad = int((~np.isfinite(array)).any(axis=1).sum())
             raise InputError(f"{name}: `{field_name}` holds NaN or infinite values in {bad} row(s)")

@@ -30,7 +30,7 @@ class NoiseBCConfig(PolicyConfig):
         self._check("noise_fraction", 0 <= self.noise_fraction <= 1, "a number in [0, 1]")
 
 
-def fit(demos: Demos, config: NoiseBCConfig, seed: int, *, dynamics: Any = None) -> FitResult:
+def fit(demos: Demos, config: NoiseBCConfig, seed: int, *, stages: dict[str, Any]) -> FitResult:
     policy = fit_policy(demos.obs, demos.actions, demos.obs_layout, demos.act_layout, config, seed,
                         METHOD.meta(demos, config, seed), noise_std=config.noise_std,
                         noise_fraction=config.noise_fraction)

@@ -1,4 +1,4 @@
-"""The runner's jobs, as they run inside a worker process: a dataset, a dynamics model, a cell.
+"""The runner's jobs, as they run inside a worker process: a dataset, a method stage's product, a cell.
 
 Workers never touch MLflow (SQLite handles concurrent writers poorly): a cell job writes its artifact
 files into a directory of its own and returns a `CellResult` that the parent process logs. Every job
@@ -8,8 +8,8 @@ catches its own failure and returns it as a value, so one bad cell never stops t
 from __future__ import annotations
 
 import csv
-import dataclasses
 import json
+import os
 import shutil
 import time
 import traceback
@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from benchmark import names
-from benchmark.study import CCIL, Cell
+from benchmark.study import Cell
 from tasks import integrity
 
 
@@ -33,18 +33,21 @@ class DatasetJob:
 
 
 @dataclass(frozen=True)
-class DynamicsJob:
-    dynamics_id: str
-    cell: Cell  # any cell that uses the model: its task, demos, seeds and CCIL config
+class StageJob:
+    """Compute one shared product of a method stage (`baselines.method.Stage`)."""
+
+    stage: str  # the stage's name
+    stage_id: str
+    cell: Cell  # any cell that uses the product: its task, method, demos, seeds and config
     dataset_path: Path
-    model_path: Path
+    product_path: Path
 
 
 @dataclass(frozen=True)
 class CellJob:
     cell: Cell
     dataset_path: Path
-    dynamics_path: Path | None
+    stage_paths: dict[str, Path]  # stage name -> its cached product, for every stage id of the cell
     artifact_dir: Path
     video_trials: int
 
@@ -95,45 +98,46 @@ def collect_dataset(job: DatasetJob) -> JobResult:
         return JobResult(None, describe(exc), time.perf_counter() - start)
 
 
-def train_dynamics(job: DynamicsJob) -> JobResult:
-    """Train and cache the dynamics model many CCIL cells share (written atomically: no half files)."""
-    from baselines.ccil import train_dynamics as fit_dynamics
+def run_stage(job: StageJob) -> JobResult:
+    """Compute and cache the product many cells share (written atomically: no half files)."""
     from baselines.registry import get_method
     from tasks.datasets import load_demos
 
     start = time.perf_counter()
     try:
         demos = load_demos(job.dataset_path, job.cell.num_demos)
-        config = get_method(CCIL).config_cls.from_dict(job.cell.config)
-        model = fit_dynamics(demos, config, job.cell.seed)
-        model.save(job.model_path)  # atomic, and the same model gives the same bytes
-        integrity.write_digest(job.model_path)
-        return JobResult(job.model_path, seconds=time.perf_counter() - start)
+        method = get_method(job.cell.method)
+        stage = method.stage(job.stage)
+        product = stage.run(demos, method.config_cls.from_dict(job.cell.config), job.cell.seed)
+        job.product_path.parent.mkdir(parents=True, exist_ok=True)
+        partial = job.product_path.with_name(f"{job.product_path.name}.{os.getpid()}.partial")
+        stage.save(product, partial)
+        os.replace(partial, job.product_path)
+        integrity.write_digest(job.product_path)
+        return JobResult(job.product_path, seconds=time.perf_counter() - start)
     except Exception as exc:
         return JobResult(None, describe(exc), time.perf_counter() - start)
 
 
-def load_cached_dynamics(path: Path) -> Any:
-    """The cached dynamics model, only if it still matches the digest written when it was trained."""
-    from baselines.ccil import DynamicsModel
-
+def load_stage_product(stage: Any, path: Path) -> Any:
+    """A cached stage product, only if it still matches the digest written when it was computed."""
     if problem := integrity.problem(path):
-        raise RuntimeError(f"cached dynamics model {path}: {problem}; the next run trains it again")
-    return DynamicsModel.load(path)
+        raise RuntimeError(f"cached {stage.name} product {path}: {problem}; the next run computes it again")
+    return stage.load(path)
 
 
-def run_job(job: DatasetJob | DynamicsJob | CellJob) -> JobResult | CellResult:
+def run_job(job: DatasetJob | StageJob | CellJob) -> JobResult | CellResult:
     """The one function the executor runs: a job of any kind."""
     if isinstance(job, DatasetJob):
         return collect_dataset(job)
-    if isinstance(job, DynamicsJob):
-        return train_dynamics(job)
+    if isinstance(job, StageJob):
+        return run_stage(job)
     return run_cell(job)
 
 
 # --- one cell ----------------------------------------------------------------------------------------
 def run_cell(job: CellJob) -> CellResult:
-    """Train and evaluate one agent (or analyse one dynamics model); never raises."""
+    """Train and evaluate one agent (or analyse one stage product); never raises."""
     from baselines.training import observe
     from benchmark.progress import LossCurves
 
@@ -145,7 +149,7 @@ def run_cell(job: CellJob) -> CellResult:
             shutil.rmtree(job.artifact_dir)
         job.artifact_dir.mkdir(parents=True)
         with observe(curves):
-            result = _dynamics_cell(job) if cell.kind == names.CELL_KIND_DYNAMICS else _agent_cell(job)
+            result = _agent_cell(job) if cell.kind == names.CELL_KIND_AGENT else _stage_cell(job)
     except Exception as exc:
         result = failed(cell, describe(exc))
         result.artifact_dir = job.artifact_dir if job.artifact_dir.exists() else None
@@ -174,8 +178,8 @@ def _agent_cell(job: CellJob) -> CellResult:
     demos = load_demos(job.dataset_path, cell.num_demos)
     method = get_method(cell.method)
     config = method.config_cls.from_dict(cell.config)
-    dynamics = load_cached_dynamics(job.dynamics_path) if job.dynamics_path is not None else None
-    fit = method.fit(demos, config, cell.seed, dynamics=dynamics)
+    stages = {name: load_stage_product(method.stage(name), path) for name, path in job.stage_paths.items()}
+    fit = method.fit(demos, config, cell.seed, stages=stages)
     fit.policy.save(out / names.A_POLICY)
     if fit.diagnostics:
         np.savez_compressed(out / names.A_DIAGNOSTICS, **fit.diagnostics)
@@ -198,25 +202,20 @@ def _agent_cell(job: CellJob) -> CellResult:
     return CellResult(cell.cell_id, names.STATUS_FINISHED, metrics=metrics, tags=tags, artifact_dir=out)
 
 
-def _dynamics_cell(job: CellJob) -> CellResult:
-    """The local-coefficient figure's data: local Lipschitz coefficients of one dynamics model."""
-    from baselines.ccil import dynamics_diagnostics
+def _stage_cell(job: CellJob) -> CellResult:
+    """A stage's product analysed alone (CCIL's dynamics: the local-coefficient figure's data)."""
+    from baselines.registry import get_method
     from tasks.datasets import load_demos
 
     cell, out = job.cell, job.artifact_dir
     _write_config(cell, out)
     demos = load_demos(job.dataset_path, cell.num_demos)
-    model = load_cached_dynamics(job.dynamics_path)
-    diagnostics = dynamics_diagnostics(model, demos)
-    np.savez_compressed(out / names.A_DIAGNOSTICS, **diagnostics)
-    local = np.asarray(diagnostics["local_lipschitz"], dtype=np.float64)
-    metrics = {
-        names.M_DYNAMICS_TRAIN_MSE: float(np.asarray(diagnostics["dynamics_train_mse"])),
-        names.M_LOCAL_L_MEAN: float(local.mean()),
-        names.M_LOCAL_L_P2_5: float(np.percentile(local, 2.5)),
-        names.M_LOCAL_L_P97_5: float(np.percentile(local, 97.5)),
-    }
-    return CellResult(cell.cell_id, names.STATUS_FINISHED, metrics=metrics,
+    stage = get_method(cell.method).stage(cell.kind)
+    if stage.analyse is None:
+        raise ValueError(f"stage {stage.name!r} of {cell.method} has no analysis for a stage-only cell")
+    analysis = stage.analyse(load_stage_product(stage, job.stage_paths[cell.kind]), demos)
+    np.savez_compressed(out / names.A_DIAGNOSTICS, **analysis.diagnostics)
+    return CellResult(cell.cell_id, names.STATUS_FINISHED, metrics=dict(analysis.metrics),
                       tags={names.T_DATASET_SHA256: demos.sha256}, artifact_dir=out)
 
 
@@ -226,7 +225,7 @@ def _write_config(cell: Cell, out: Path) -> None:
 
 def _write_trials(trials: Any, path: Path) -> None:
     """The protocol's trial rows (ic, trial, success, steps) as CSV."""
-    rows = [dataclasses.asdict(t) for t in trials]
+    rows = [t.row() for t in trials]
     with path.open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
@@ -239,10 +238,9 @@ def _record_video(policy: Any, cell: Cell, num_trials: int, path: Path) -> str:
     if num_trials <= 0:
         return ""
     try:
-        from benchmark.protocol import NUM_ICS, record_rollout
+        from benchmark.protocol import record_rollout, video_trials
 
-        trials = sorted({(i * NUM_ICS // num_trials, 0) for i in range(num_trials)})
-        record_rollout(policy, cell.task, cell.eval_seed, trials, path)
+        record_rollout(policy, cell.task, cell.eval_seed, video_trials(cell.task, cell.eval_seed, num_trials), path)
         return ""
     except Exception as exc:  # no OpenGL, no ffmpeg: the cell's numbers stand without a video
         path.unlink(missing_ok=True)

@@ -1,7 +1,8 @@
 """How long the rest of a study will take: a cost model, calibrated on the study's finished cells.
 
 Without finished cells the model uses rates measured on this project's 2-core machine (one thread per
-worker, policy 256x256, dynamics 2x512); with finished cells, each (task, method)'s measured seconds per
+worker, policy 256x256, a stage's network 2x512; a method's own `seconds_per_demo` for its extra work);
+with finished cells, each (task, method)'s measured seconds per
 training step and evaluation seconds replace them. Parallel work is assumed to split evenly over the
 workers. An estimate, not a promise: the machine's speed varies several-fold from run to run.
 """
@@ -16,32 +17,38 @@ from benchmark import names
 from benchmark.study import Cell, Protocol
 
 POLICY_STEPS_PER_SECOND = 200.0  # BC/NoiseBC/CCIL policy, 256x256 at batch 512
-DYNAMICS_STEPS_PER_SECOND = 100.0  # CCIL dynamics model, 2x512 at batch 512
-CCIL_LABEL_SECONDS_PER_DEMO = 0.05  # labels, Jacobian bounds, selection
+STAGE_STEPS_PER_SECOND = 100.0  # a stage's network (CCIL's dynamics model, 2x512 at batch 512)
 EVAL_SECONDS = 20.0  # 48 trials stepped together
 VIDEO_SECONDS_PER_TRIAL = 8.0  # offscreen rendering (OSMesa, ~17 frames/s)
 DATASET_SECONDS_PER_DEMO = 0.2  # scripted expert, including discarded failures
 DEFAULT_TRAIN_STEPS = 3000
 
 
-def estimate_seconds(todo: Sequence[Cell], datasets: Sequence[tuple[str, int]], dynamics: Sequence[Cell],
-                     protocol: Protocol, history: Sequence[Any], workers: int) -> float:
-    """Seconds of wall time for `todo` cells, `datasets` to collect and `dynamics` models to train."""
+def estimate_seconds(todo: Sequence[Cell], datasets: Sequence[tuple[str, int]],
+                     stages: Sequence[tuple[Cell, str]], protocol: Protocol, history: Sequence[Any],
+                     workers: int) -> float:
+    """Seconds of wall time for `todo` cells, `datasets` to collect and `stages` products (a cell using
+    it, the stage's name) to compute."""
+    from baselines.registry import get_method
     from tasks.registry import get_task
+
+    def config(cell: Cell) -> Any:
+        return get_method(cell.method).config_cls.from_dict(cell.config)
 
     rates, evals = _calibration(history)
     total = sum(get_task(task).default_num_demos * DATASET_SECONDS_PER_DEMO for task, _ in datasets)
-    total += sum(c.config.get("dynamics_steps", DEFAULT_TRAIN_STEPS) / DYNAMICS_STEPS_PER_SECOND for c in dynamics)
+    total += sum(get_method(c.method).stage(stage).cost_steps(config(c)) / STAGE_STEPS_PER_SECOND
+                 for c, stage in stages)
     for cell in todo:
-        if cell.kind == names.CELL_KIND_DYNAMICS:
+        if cell.kind != names.CELL_KIND_AGENT:
             total += 5.0  # load the model, one batched Jacobian pass
             continue
         steps = cell.config.get("train_steps", DEFAULT_TRAIN_STEPS)
         per_step = rates.get((cell.task, cell.method), 1.0 / POLICY_STEPS_PER_SECOND)
         total += steps * per_step + evals.get(cell.task, EVAL_SECONDS)
         total += protocol.video_trials * VIDEO_SECONDS_PER_TRIAL
-        if cell.method == "ccil" and (cell.task, cell.method) not in rates:
-            total += cell.num_demos * CCIL_LABEL_SECONDS_PER_DEMO
+        if (cell.task, cell.method) not in rates:
+            total += cell.num_demos * get_method(cell.method).seconds_per_demo
     return total / max(1, workers)
 
 

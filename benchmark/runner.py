@@ -1,16 +1,17 @@
 """Run a study: plan the shared work, run what is not finished yet, log every cell to MLflow.
 
     plan   = plan_study(study, results_dir, finished)   # what is done, what is cached, what is left
-    summary = run_study(study, workers=2)              # datasets -> dynamics models -> cells
+    summary = run_study(study, workers=2)              # datasets -> stage products -> cells
 
 Shared work is computed once and reused: one dataset per (task, task version, data_seed) (cells cut
-nested subsets from it), one dynamics model per (task, num_demos, seed, data_seed, dynamics
-hyperparameters), cached under `results/cache/` for every quantile, cluster and generator choice that can
-share it. The jobs form a dependency graph (`job_graph`) that `benchmark.scheduler` runs on any executor:
-a job is handed in as soon as what it needs is done (a CCIL cell when its dynamics model is trained, BC
-cells at once), files travel by value (`benchmark.byvalue`), and a cell another driver on the same
-tracking server has claimed is left to it. A failed dataset or model fails only the cells that depend on it. The parent process logs each cell as it finishes, so a killed
-runner loses at most the cells in flight.
+nested subsets from it), one product per method stage id (`baselines.method.Stage`; CCIL's dynamics
+model per task, num_demos, seed, data_seed and dynamics hyperparameters), cached under
+`results/cache/<stage>/` for every cell that shares it. The jobs form a dependency graph (`job_graph`)
+that `benchmark.scheduler` runs on any executor: a job is handed in as soon as what it needs is done (a
+CCIL cell when its dynamics model is trained, BC cells at once), files travel by value
+(`benchmark.byvalue`), and a cell another driver on the same tracking server has claimed is left to it. A
+failed dataset or product fails only the cells that depend on it. The parent process logs each cell as it
+finishes, so a killed runner loses at most the cells in flight.
 """
 
 from __future__ import annotations
@@ -32,11 +33,11 @@ from benchmark.cell import (
     CellJob,
     CellResult,
     DatasetJob,
-    DynamicsJob,
+    StageJob,
     collect_dataset,
     failed,
     run_cell,
-    train_dynamics,
+    run_stage,
 )
 from benchmark.disk import DiskFull, Reserve, free_space, is_disk_full
 from benchmark.estimate import estimate_seconds, format_seconds
@@ -54,8 +55,12 @@ from benchmark.tracking import (
 from tasks import integrity
 
 
-def dynamics_path(results_dir: Path, cell: Cell) -> Path:
-    return Path(results_dir) / "cache" / "dynamics" / cell.task / f"{cell.dynamics_id}.pt"
+def stage_path(results_dir: Path, cell: Cell, stage: str) -> Path:
+    """The cached product of one of the cell's stages: results/cache/<stage>/<task>/<stage id><suffix>."""
+    from baselines.registry import get_method
+
+    suffix = get_method(cell.method).stage(stage).suffix
+    return Path(results_dir) / "cache" / stage / cell.task / f"{cell.stage_ids[stage]}{suffix}"
 
 
 def artifact_dir(results_dir: Path, cell: Cell) -> Path:
@@ -63,8 +68,17 @@ def artifact_dir(results_dir: Path, cell: Cell) -> Path:
     return Path(results_dir) / "tmp" / "cells" / cell.cell_id
 
 
-def needs_dynamics(cell: Cell) -> bool:
-    return bool(cell.dynamics_id)
+@dataclass(frozen=True)
+class StageWork:
+    """One shared product: the stage, its id, and a cell that uses it (its task, demos, seeds, config)."""
+
+    stage: str
+    stage_id: str
+    cell: Cell
+
+    @property
+    def label(self) -> str:
+        return f"{self.stage} {self.cell.task} {self.cell.method} demos={self.cell.num_demos} seed={self.cell.seed}"
 
 
 @dataclass
@@ -76,8 +90,8 @@ class Plan:
     todo: list[Cell]
     datasets: list[tuple[str, int]]  # needed by `todo`
     datasets_missing: list[tuple[str, int]]  # ... and not collected yet
-    dynamics: dict[str, Cell]  # dynamics id -> a cell using it, needed by `todo`
-    dynamics_missing: dict[str, Cell]  # ... and not trained yet (or their cached file failed its check)
+    stages: dict[str, StageWork]  # stage id -> its work, needed by `todo`
+    stages_missing: dict[str, StageWork]  # ... and not computed yet (or their cached file failed its check)
     estimate_seconds: float  # on the planned workers, the scheduler's policy played out (benchmark.scheduler)
     damaged: dict[Path, str] = field(default_factory=dict)  # cached file -> why it cannot be used
     results_dir: Path = Path("results")
@@ -89,18 +103,24 @@ class Plan:
         study = self.study
         lines = [f"study {study.name} ({study.path}): {len(study.cells)} cells, {len(self.finished)} finished, "
                  f"{len(self.todo)} to run"]
-        lines.append(f"shared work: {len(self.datasets)} dataset(s) ({len(self.datasets_missing)} to collect), "
-                     f"{len(self.dynamics)} dynamics model(s) ({len(self.dynamics_missing)} to train)")
+        counts: dict[str, tuple[int, int]] = {}
+        for work in self.stages.values():
+            total, missing = counts.get(work.stage, (0, 0))
+            counts[work.stage] = (total + 1, missing + (work.stage_id in self.stages_missing))
+        stage_text = "".join(f", {n} {stage} product(s) ({m} to compute)" for stage, (n, m) in counts.items())
+        lines.append(f"shared work: {len(self.datasets)} dataset(s) ({len(self.datasets_missing)} to collect)"
+                     f"{stage_text}")
         for task, seed in self.datasets:
             state = "to collect" if (task, seed) in self.datasets_missing else "cached"
             state = self._damaged(dataset_path(task, seed, self.results_dir), state)
             lines.append(f"  dataset {task} data_seed={seed}: {state}")
-        for dyn_id, cell in self.dynamics.items():
-            state = "to train" if dyn_id in self.dynamics_missing else "cached"
-            state = self._damaged(dynamics_path(self.results_dir, cell), state)
-            users = sum(1 for c in self.todo if c.dynamics_id == dyn_id)
-            lines.append(f"  dynamics {dyn_id} {cell.task} demos={cell.num_demos} seed={cell.seed} "
-                         f"lipschitz={cell.config.get('lipschitz')}: {state}, used by {users} cell(s)")
+        for stage_id, work in self.stages.items():
+            state = "to compute" if stage_id in self.stages_missing else "cached"
+            state = self._damaged(stage_path(self.results_dir, work.cell, work.stage), state)
+            users = sum(1 for c in self.todo if c.stage_ids.get(work.stage) == stage_id)
+            cell = work.cell
+            lines.append(f"  {work.stage} {stage_id} {cell.task} {cell.method} demos={cell.num_demos} "
+                         f"seed={cell.seed} {_stage_summary(cell, work.stage)}: {state}, used by {users} cell(s)")
         lines.append("cells (as named in MLflow):")
         run_names = names.run_names(study.cells)
         for cell in study.cells:
@@ -121,7 +141,7 @@ class Plan:
 
 
 def plan_study(study: Study, results_dir: Path, finished: dict[str, Any], workers: int = 1) -> Plan:
-    """What is left to do. A cached dataset or dynamics model counts only if it matches the digest
+    """What is left to do. A cached dataset or stage product counts only if it matches the digest
     written beside it when it was made (`tasks.integrity`); one that does not is listed in `damaged`."""
     from tasks.datasets import cached_num_demos, dataset_path
 
@@ -141,12 +161,12 @@ def plan_study(study: Study, results_dir: Path, finished: dict[str, Any], worker
         return usable(path) and cached_num_demos(path) >= sizes[(task, seed)]
 
     datasets_missing = [(t, s) for t, s in datasets if not big_enough(t, s)]
-    dynamics: dict[str, Cell] = {}
+    stages: dict[str, StageWork] = {}
     for cell in todo:
-        if needs_dynamics(cell):
-            dynamics.setdefault(cell.dynamics_id, cell)
-    dynamics_missing = {k: c for k, c in dynamics.items() if not usable(dynamics_path(results_dir, c))}
-    plan = Plan(study, finished, todo, datasets, datasets_missing, dynamics, dynamics_missing, 0.0, damaged,
+        for stage, stage_id in cell.stage_ids.items():
+            stages.setdefault(stage_id, StageWork(stage, stage_id, cell))
+    stages_missing = {k: w for k, w in stages.items() if not usable(stage_path(results_dir, w.cell, w.stage))}
+    plan = Plan(study, finished, todo, datasets, datasets_missing, stages, stages_missing, 0.0, damaged,
                 Path(results_dir))
     history = list(finished.values())
     seconds = {}
@@ -154,8 +174,9 @@ def plan_study(study: Study, results_dir: Path, finished: dict[str, Any], worker
         kind, *key = node.key
         if kind == "dataset":
             seconds[node.key] = estimate_seconds([], [tuple(key)], [], study.protocol, history, 1)
-        elif kind == "dynamics":
-            seconds[node.key] = estimate_seconds([], [], [node.payload], study.protocol, history, 1)
+        elif kind == "stage":
+            work = node.payload
+            seconds[node.key] = estimate_seconds([], [], [(work.cell, work.stage)], study.protocol, history, 1)
         else:
             seconds[node.key] = estimate_seconds([node.payload], [], [], study.protocol, history, 1)
     plan.estimate_seconds, plan.critical_path_seconds = simulate(job_graph(plan), seconds, workers)
@@ -163,7 +184,7 @@ def plan_study(study: Study, results_dir: Path, finished: dict[str, Any], worker
 
 
 def job_graph(plan: Plan, make: Callable[[str, Any], Callable[[Any], Any]] | None = None) -> list[Node]:
-    """The invocation's jobs as a dependency graph: datasets to collect, dynamics models to train, cells.
+    """The invocation's jobs as a dependency graph: datasets to collect, stage products to compute, cells.
     A cell depends on the shared work it needs that is not cached; `make(kind, payload)` builds a node's
     job once its dependencies are done (None: a graph for planning only)."""
     def dataset_dep(cell: Cell) -> tuple:
@@ -177,12 +198,11 @@ def job_graph(plan: Plan, make: Callable[[str, Any], Callable[[Any], Any]] | Non
     nodes = [node(("dataset", task, seed), (task, seed, sizes[(task, seed)]), (),
                   f"dataset {task} data_seed={seed} demos={sizes[(task, seed)]}")
              for task, seed in plan.datasets_missing]
-    nodes += [node(("dynamics", dyn_id), cell, (dataset_dep(cell),),
-                   f"dynamics {cell.task} demos={cell.num_demos} seed={cell.seed}")
-              for dyn_id, cell in plan.dynamics_missing.items()]
+    nodes += [node(("stage", stage_id), work, (dataset_dep(work.cell),), work.label)
+              for stage_id, work in plan.stages_missing.items()]
     nodes += [node(("cell", cell.cell_id), cell,
-                   (dataset_dep(cell), ("dynamics", cell.dynamics_id) if cell.dynamics_id in plan.dynamics_missing
-                    else ()), cell.label())
+                   (dataset_dep(cell), *(("stage", i) for i in cell.stage_ids.values() if i in plan.stages_missing)),
+                   cell.label())
               for cell in plan.todo]
     return nodes
 
@@ -265,7 +285,7 @@ def _run_invocation(study: Study, record: StudyRecord, summary: Summary, uri: st
     for path in plan.damaged:
         integrity.remove(path)  # the jobs below rebuild it
     summary.parent_run_id = record.start_invocation(study, executor.workers, len(plan.todo))
-    shared_jobs = len(plan.datasets_missing) + len(plan.dynamics_missing)
+    shared_jobs = len(plan.datasets_missing) + len(plan.stages_missing)
     bar = tqdm(total=len(plan.todo) + shared_jobs, unit="job", file=sys.stderr, dynamic_ncols=True,
                disable=not plan.todo, desc=f"{len(plan.todo)} cells + {shared_jobs} shared")
 
@@ -371,10 +391,10 @@ def _execute(plan: Plan, study: Study, results_dir: Path, executor: Executor, re
         return received.get(("dataset", cell.task, cell.data_seed)) or dataset_path(cell.task, cell.data_seed,
                                                                                      results_dir)
 
-    def dynamics_of(cell: Cell) -> Path | None:
-        if not needs_dynamics(cell):
-            return None
-        return received.get(("dynamics", cell.dynamics_id)) or dynamics_path(results_dir, cell)
+    def stages_of(cell: Cell) -> dict[str, Any]:
+        """The cell's stage products (computed in this invocation, or cached), shared with its worker."""
+        return {stage: shared(received.get(("stage", stage_id)) or stage_path(results_dir, cell, stage))
+                for stage, stage_id in cell.stage_ids.items()}
 
     def make(kind: str, payload: Any) -> Callable[[Any], ByValue]:
         def build(_: Any) -> ByValue:
@@ -382,15 +402,16 @@ def _execute(plan: Plan, study: Study, results_dir: Path, executor: Executor, re
                 print(f"dataset {payload[0]} data_seed={payload[1]}: collecting {payload[2]} demos", file=out, flush=True)
                 return ByValue(DatasetJob(payload[0], payload[1], Path("."), payload[2]), collect_dataset,
                                outputs=("results_dir",))
+            if kind == "stage":
+                work = payload
+                print(f"{work.label}: computing", file=out, flush=True)
+                product = stage_path(Path("."), work.cell, work.stage)
+                return ByValue(StageJob(work.stage, work.stage_id, work.cell, Path("."), product), run_stage,
+                               inputs={"dataset_path": shared(dataset_of(work.cell))}, outputs=("product_path",))
             cell = payload
-            if kind == "dynamics":
-                print(f"dynamics {cell.task} demos={cell.num_demos} seed={cell.seed}: training", file=out, flush=True)
-                model = dynamics_path(Path("."), cell)
-                return ByValue(DynamicsJob(cell.dynamics_id, cell, Path("."), model), train_dynamics,
-                               inputs={"dataset_path": shared(dataset_of(cell))}, outputs=("model_path",))
-            job = CellJob(cell, Path("."), None, artifact_dir(Path("."), cell), study.protocol.video_trials)
+            job = CellJob(cell, Path("."), {}, artifact_dir(Path("."), cell), study.protocol.video_trials)
             return ByValue(job, run_cell, inputs={"dataset_path": shared(dataset_of(cell)),
-                                                  "dynamics_path": shared(dynamics_of(cell))}, outputs=("artifact_dir",))
+                                                  "stage_paths": stages_of(cell)}, outputs=("artifact_dir",))
         return build
 
     def on_done(node: Node, returned: Any) -> str:
@@ -407,7 +428,7 @@ def _execute(plan: Plan, study: Study, results_dir: Path, executor: Executor, re
         if result.path is None:
             return f"{node.label} failed: {result.error}"
         received[node.key] = result.path
-        verb = "collected" if kind == "dataset" else "trained"
+        verb = "collected" if kind == "dataset" else "computed"
         print(f"{node.label}: {verb} in {format_seconds(result.seconds)}", file=out, flush=True)
         return ""
 
@@ -435,10 +456,22 @@ def _cell_line(run_name: str, cell: Cell, result: CellResult) -> str:
     m = result.metrics
     if result.status != names.STATUS_FINISHED:
         return f"FAILED {run_name}: {result.error}"
-    if cell.kind == names.CELL_KIND_DYNAMICS:
-        return (f"done   {run_name}: local L mean {m.get(names.M_LOCAL_L_MEAN, float('nan')):.3g}, "
-                f"train mse {m.get(names.M_DYNAMICS_TRAIN_MSE, float('nan')):.3g} ({result.seconds:.0f}s)")
+    if cell.kind != names.CELL_KIND_AGENT:
+        values = ", ".join(f"{k} {v:.3g}" for k, v in m.items())
+        return f"done   {run_name}: {values} ({result.seconds:.0f}s)"
     return (f"done   {run_name}: success "
             f"{int(m[names.M_N_SUCCESS])}/{int(m[names.M_N_TRIALS])} = {m[names.M_SUCCESS_RATE]:.2f} "
             f"[{m[names.M_CI_LOW]:.2f}, {m[names.M_CI_HIGH]:.2f}] (train {m[names.M_TRAIN_SECONDS]:.0f}s, "
             f"eval {m[names.M_EVAL_SECONDS]:.0f}s)")
+
+
+_SUMMARY_KEYS = ("noise_std", "lipschitz", "quantile", "label_selection", "generator")
+
+
+def _stage_summary(cell: Cell, stage: str) -> str:
+    """The usual distinguishing hyperparameters that a stage's product depends on."""
+    from baselines.registry import get_method
+
+    method = get_method(cell.method)
+    key = method.stage(stage).key(method.config_cls.from_dict(cell.config))
+    return " ".join(f"{k}={cell.config[k]}" for k in _SUMMARY_KEYS if k in key)

@@ -13,7 +13,8 @@ A study is one TOML file (see `benchmark/studies/quick.toml` for a commented exa
     quantile = [0.2, 0.8]
     [[experiment]]                 # one or more blocks; each expands to a product of cells
     name = "data_ablation"
-    kind = "agent"                 # "agent" (train + evaluate) or "dynamics" (CCIL's dynamics model only)
+    kind = "agent"                 # "agent" (train + evaluate) or a method stage's name (that stage alone,
+                                   # e.g. "dynamics": CCIL's dynamics model; `methods` default to those with it)
     tasks = ["GraspCube"]
     methods = ["bc", "noise_bc", "ccil"]
     num_demos = [20, 50, 100]
@@ -49,7 +50,6 @@ from tasks.errors import InputError
 STUDIES_DIR = Path(__file__).resolve().parent / "studies"
 CELL_ID_SCHEMA = 1  # bump when the meaning of a cell's identity changes
 BC = "bc"
-CCIL = "ccil"
 
 _STUDY_KEYS = {
     "name": "the study's name (the MLflow experiment), letters, digits, '_', '-'",
@@ -63,16 +63,15 @@ _STUDY_KEYS = {
 }
 _EXPERIMENT_KEYS = {
     "name": "the experiment's name (unique in the study)",
-    "kind": "'agent' or 'dynamics'",
+    "kind": "'agent' or the name of a method stage (e.g. 'dynamics')",
     "tasks": "non-empty list of task names",
-    "methods": "non-empty list of method names (agent experiments only)",
+    "methods": "non-empty list of method names (a stage experiment: default every method with that stage)",
     "num_demos": "non-empty list of ints >= 1",
     "seeds": "non-empty list of training seeds (ints >= 0)",
     "hyperparameters": "table of method -> table of fixed hyperparameters",
     "grid": "table of method -> table of hyperparameter -> non-empty list",
 }
 _PROTOCOL_KEYS = {"video_trials": "int in 0..48: trials in each cell's rollout video"}
-_KINDS = (names.CELL_KIND_AGENT, names.CELL_KIND_DYNAMICS)
 _NAME_RE = re.compile(r"^[A-Za-z0-9_-]+$")
 
 
@@ -85,7 +84,8 @@ class Protocol:
 
 @dataclass(frozen=True)
 class Cell:
-    """One trained and evaluated agent, or one dynamics model (kind "dynamics")."""
+    """One trained and evaluated agent (kind "agent"), or one product of a method stage analysed alone
+    (kind = the stage's name, e.g. "dynamics")."""
 
     kind: str
     task: str
@@ -98,7 +98,7 @@ class Cell:
     eval_seed: int
     config: Mapping[str, Any]  # the full resolved hyperparameters (JSON-able)
     cell_id: str
-    dynamics_id: str  # the shared dynamics model this cell uses ("" if none)
+    stage_ids: Mapping[str, str]  # stage name -> id of the shared product this cell uses (see make_cell)
     experiments: tuple[str, ...] = ()
     paired_bc_cell_id: str = ""
 
@@ -107,11 +107,12 @@ class Cell:
         out = dataclasses.asdict(self)
         out["config"] = dict(self.config)
         out["experiments"] = list(self.experiments)
+        out["stage_ids"] = dict(self.stage_ids)
         return out
 
     def label(self) -> str:
         base = f"{self.task} {self.method} demos={self.num_demos} seed={self.seed}"
-        return base if self.kind == names.CELL_KIND_AGENT else f"{base} (dynamics)"
+        return base if self.kind == names.CELL_KIND_AGENT else f"{base} ({self.kind})"
 
 
 @dataclass(frozen=True)
@@ -293,17 +294,17 @@ class _Parser:
     def experiment(self, exp: dict[str, Any], where: str, methods: Mapping[str, Any], tasks: Mapping[str, Any],
                    study_fixed: dict, study_grid: dict, data_seed: int, eval_seed: int) -> list[Cell]:
         kind = exp.get("kind", names.CELL_KIND_AGENT)
-        if kind not in _KINDS:
-            raise self.error(f"{where}.kind", f"got {kind!r}; allowed: {', '.join(_KINDS)}")
+        with_stage = {m: spec for m, spec in methods.items() if kind in {s.name for s in spec.stages}}
+        kinds = [names.CELL_KIND_AGENT, *sorted({s.name for spec in methods.values() for s in spec.stages})]
+        if kind not in kinds:
+            raise self.error(f"{where}.kind", f"got {kind!r}; allowed: {', '.join(map(str, kinds))}")
         for key in ("tasks", "num_demos", "seeds"):
             if key not in exp:
                 raise self.error(f"{where}.{key}", f"missing; {_EXPERIMENT_KEYS[key]}")
         task_list = self.choice_list(exp["tasks"], f"{where}.tasks", list(tasks))
-        if kind == names.CELL_KIND_DYNAMICS:
-            if "methods" in exp:
-                raise self.error(f"{where}.methods", "a dynamics experiment trains CCIL's dynamics model only; "
-                                 "remove `methods` (its hyperparameters go under [experiment.*.ccil])")
-            method_list = [CCIL]
+        if kind != names.CELL_KIND_AGENT:  # a stage alone: the methods that have it
+            method_list = self.choice_list(exp.get("methods", list(with_stage)), f"{where}.methods",
+                                           list(with_stage))
         else:
             if "methods" not in exp:
                 raise self.error(f"{where}.methods", f"missing; {_EXPERIMENT_KEYS['methods']}")
@@ -355,23 +356,25 @@ class _Parser:
 
 def make_cell(kind: str, task: Any, method: Any, num_demos: int, seed: int, data_seed: int, eval_seed: int,
               config: Any) -> Cell:
-    """One cell, with its id derived from everything that determines its results."""
+    """One cell, with its id derived from everything that determines its results. A stage's id hashes the
+    cell's identity (task, method, demos, seeds) with `stage.key(config)` under the stage's name: every cell
+    with the same stage id shares one product."""
     resolved = config.to_dict()
     identity: dict[str, Any] = {
         "schema": CELL_ID_SCHEMA, "task": task.name, "task_version": task.version, "method": method.name,
         "method_version": method.version, "num_demos": num_demos, "seed": seed, "data_seed": data_seed,
     }
-    dynamics_id = ""
-    if method.name == CCIL:
-        dynamics_id = stable_hash({**identity, "dynamics": to_jsonable(config.dynamics_key())})
-    if kind == names.CELL_KIND_DYNAMICS:
-        # Only what the dynamics model depends on: a quantile in the file must not make a new cell.
-        cell_id = stable_hash({**identity, "kind": kind, "dynamics": to_jsonable(config.dynamics_key())})
-    else:
+    stage_keys = {stage.name: to_jsonable(stage.key(config)) for stage in method.stages}
+    stage_ids = {name: stable_hash({**identity, name: key}) for name, key in stage_keys.items()}
+    if kind == names.CELL_KIND_AGENT:
         cell_id = stable_hash({**identity, "kind": kind, "eval_seed": eval_seed, "config": resolved})
+    else:
+        # Only what the stage's product depends on: a quantile in the file must not make a new cell.
+        stage_ids = {kind: stage_ids[kind]}
+        cell_id = stable_hash({**identity, "kind": kind, kind: stage_keys[kind]})
     return Cell(kind=kind, task=task.name, task_version=task.version, method=method.name,
                 method_version=method.version, num_demos=num_demos, seed=seed, data_seed=data_seed,
-                eval_seed=eval_seed, config=resolved, cell_id=cell_id, dynamics_id=dynamics_id)
+                eval_seed=eval_seed, config=resolved, cell_id=cell_id, stage_ids=stage_ids)
 
 
 def pair_with_bc(cells: list[Cell]) -> list[Cell]:

@@ -69,17 +69,18 @@ def param_value(value: Any) -> str:
 
 
 def cell_params(cell: Cell) -> dict[str, str]:
-    """A cell's params: its identity and every hyperparameter (for a dynamics cell, those of the model)."""
+    """A cell's params: its identity and every hyperparameter (for a stage cell, those of its product)."""
     params = {
         names.P_TASK: cell.task, names.P_TASK_VERSION: cell.task_version, names.P_METHOD: cell.method,
         names.P_METHOD_VERSION: cell.method_version, names.P_NUM_DEMOS: cell.num_demos, names.P_SEED: cell.seed,
         names.P_DATA_SEED: cell.data_seed, names.P_EVAL_SEED: cell.eval_seed, names.P_CELL_KIND: cell.kind,
     }
     hyper = cell.config
-    if cell.kind == names.CELL_KIND_DYNAMICS:
+    if cell.kind != names.CELL_KIND_AGENT:  # a stage alone: the hyperparameters its product depends on
         from baselines.registry import get_method
 
-        hyper = get_method(cell.method).config_cls.from_dict(cell.config).dynamics_key()
+        method = get_method(cell.method)
+        hyper = method.stage(cell.kind).key(method.config_cls.from_dict(cell.config))
     return {k: param_value(v) for k, v in {**hyper, **params}.items()}
 
 
@@ -145,6 +146,13 @@ HEARTBEAT_SECONDS = 30.0  # how often a live invocation renews its heartbeat
 LEASE_SECONDS = 300.0  # an invocation whose heartbeat is older is dead (drivers' clocks must agree this well)
 
 
+def quiet_store_logs() -> None:
+    """MLflow's SQL store logs "Creating initial MLflow database tables..." (its business, not a line of the
+    study's log) and every database error with its traceback before raising it: the error raised is what
+    the command line reports, in one line."""
+    logging.getLogger("mlflow.store.db.utils").setLevel(logging.CRITICAL)
+
+
 class Heartbeat:
     """Renews the invocation's heartbeat tag from a thread of its own while the invocation runs, so other
     drivers on the same store know its claims are alive even while one cell trains for an hour."""
@@ -185,8 +193,7 @@ class StudyRecord:
     def __init__(self, uri: str, study_name: str, create: bool = True, exclusive: bool = False):
         from mlflow.tracking import MlflowClient
 
-        # "Creating initial MLflow database tables..." is MLflow's business, not a line of the study's log.
-        logging.getLogger("mlflow.store.db.utils").setLevel(logging.WARNING)
+        quiet_store_logs()
 
         self.uri = uri
         self.study_name = study_name

@@ -6,6 +6,7 @@ import os
 import shutil
 import tempfile
 from pathlib import Path
+from urllib.parse import unquote, urlparse
 
 from benchmark import names
 
@@ -90,21 +91,40 @@ def _contents(figures: list[FigureOut], grids: list[FigureOut], study_file: int,
 
 
 def log_report(record: Record, pdf: Path, figure_files: list[Path]) -> str:
-    """Log the PDF and figures to the experiment's one report run (the previous one is deleted)."""
+    """Log the PDF and figures to the experiment's one report run. The previous report runs are deleted
+    only once the new one is complete; a new one that fails (a full disk) is discarded, never left RUNNING."""
     from mlflow.tracking import MlflowClient
 
     client = MlflowClient(tracking_uri=record.tracking_uri)
     old = client.search_runs([record.experiment_id],
                              filter_string=f"tags.`{names.RUN_KIND}` = '{names.RUN_KIND_REPORT}'")
-    for run in old:  # soft delete: the experiment keeps exactly one active report run
-        client.delete_run(run.info.run_id)
     run = client.create_run(record.experiment_id, run_name=f"report-{record.study}",
                             tags={names.RUN_KIND: names.RUN_KIND_REPORT, names.T_STUDY: record.study})
-    with tempfile.TemporaryDirectory() as tmp:
-        named = Path(tmp) / names.A_REPORT_PDF
-        shutil.copyfile(pdf, named)
-        client.log_artifact(run.info.run_id, str(named))
-    for path in figure_files:
-        client.log_artifact(run.info.run_id, str(path), artifact_path=names.A_FIGURES_DIR)
-    client.set_terminated(run.info.run_id)
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            named = Path(tmp) / names.A_REPORT_PDF
+            shutil.copyfile(pdf, named)
+            client.log_artifact(run.info.run_id, str(named))
+        for path in figure_files:
+            client.log_artifact(run.info.run_id, str(path), artifact_path=names.A_FIGURES_DIR)
+        client.set_terminated(run.info.run_id)
+    except BaseException:
+        _discard(client, run)
+        raise
+    for previous in old:  # soft delete: the experiment keeps exactly one active report run
+        client.delete_run(previous.info.run_id)
     return run.info.run_id
+
+
+def _discard(client, run) -> None:
+    """Remove a report run that could not be completed: its local artifact files first (on a full disk
+    that frees the room the closing writes need), then the run itself. If even that fails, the next
+    report deletes it with the other old report runs."""
+    parsed = urlparse(run.info.artifact_uri or "")
+    if parsed.scheme == "file":
+        shutil.rmtree(unquote(parsed.path), ignore_errors=True)
+    try:
+        client.set_terminated(run.info.run_id, "FAILED")
+        client.delete_run(run.info.run_id)
+    except Exception:  # noqa: S110 (the error that matters is the one being raised)
+        pass

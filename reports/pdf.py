@@ -34,9 +34,14 @@ def _metadata(title: str, date: datetime) -> dict:
 def write_pdf(pages: list[Figure], path: Path, title: str, date: datetime) -> Path:
     """All pages, in order, into one PDF at path (its folder is created)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    with rc_context(RC), PdfPages(path, metadata=_metadata(title, date)) as pdf:
-        for page in pages:
-            pdf.savefig(page)
+    tmp = path.with_name(f".{path.name}.tmp")  # renamed when complete: a failed write leaves no half PDF
+    try:
+        with rc_context(RC), PdfPages(tmp, metadata=_metadata(title, date)) as pdf:
+            for page in pages:
+                pdf.savefig(page)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
     return path
 
 

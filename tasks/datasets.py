@@ -30,11 +30,11 @@ import numpy as np
 
 from tasks import integrity
 from tasks.errors import InputError
+from tasks.family import TaskSpec
 from tasks.layout import Layout
 from tasks.registry import get_task
 from tasks.rollout import Episode, run_episodes
 from tasks.seeding import derive_seed
-from tasks.task import Task
 
 BATCH = 16  # attempts stepped together
 ARRAYS = ("obs", "next_obs", "actions", "states", "rewards", "dones")
@@ -91,12 +91,7 @@ def collect_demos(task_name: str, num: int, seed: int,
     return kept, attempts
 
 
-def env_args(task: Task) -> dict:
-    return {"gym_id": task.gym_id, "control_hz": task.control_hz, "max_steps": task.max_steps,
-            "noise": task.noise.to_dict()}
-
-
-def write_dataset(path: Path, task: Task, episodes: list[Episode], expert: str, seed: int,
+def write_dataset(path: Path, task: TaskSpec, episodes: list[Episode], expert: str, seed: int,
                   attempts: int) -> None:
     """Write the demos atomically (temporary file in the same directory, then rename)."""
     path = Path(path)
@@ -109,12 +104,12 @@ def write_dataset(path: Path, task: Task, episodes: list[Episode], expert: str, 
             for i, episode in enumerate(episodes):
                 group = data.create_group(f"demo_{i}")
                 group.attrs["num_samples"] = episode.steps
-                for name in ARRAYS:
+                for name in (a for a in ARRAYS if a in episode.arrays):  # states: where the env has them
                     group.create_dataset(name, data=episode.arrays[name], track_times=False)
             attrs = {"task": task.name, "task_version": task.version, "obs_layout": task.obs_layout.to_json(),
                      "act_layout": task.act_layout.to_json(), "expert": expert, "seed": seed,
                      "attempts": attempts, "kept": len(episodes), "total": sum(e.steps for e in episodes),
-                     "env_args": json.dumps(env_args(task), sort_keys=True)}
+                     "env_args": json.dumps(task.env_args(), sort_keys=True)}
             for key, value in attrs.items():
                 data.attrs[key] = value
         umask = os.umask(0)

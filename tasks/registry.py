@@ -1,44 +1,69 @@
-"""The task registry: name -> task class (one line per task), gymnasium registration, experts."""
+"""The task registry: family name -> the package that lists its tasks (one line per family).
+
+Families are imported on first use, so importing `tasks` (or `tasks.datasets`) imports no family's code.
+Importing this module registers every listed task with gymnasium (`gymnasium.make(spec.gym_id)`; in a
+fresh process `gymnasium.make("tasks.registry:ccil_bench/GraspCube-v3")` imports it first), with
+`max_episode_steps` set to the task's time limit; the entry points are "module:class" strings, so an env
+made from its gymnasium spec needs no import first.
+"""
 
 from __future__ import annotations
+
+import functools
+import importlib
+from typing import Any
 
 import gymnasium
 
 from tasks.errors import InputError
-from tasks.gear_insertion import GearInsertion
-from tasks.grasp_coin import GraspCoin
-from tasks.grasp_cube import GraspCube
+from tasks.family import Family, TaskSpec
 from tasks.policy import Policy
-from tasks.task import Task
 
-TASKS: dict[str, type[Task]] = {
-    "GraspCube": GraspCube,
-    "GraspCoin": GraspCoin,
-    "GearInsertion": GearInsertion,
+FAMILIES: dict[str, str] = {
+    "chopsticks": "tasks.chopsticks",
 }
 
-_INSTANCES: dict[str, Task] = {}
+_INSTANCES: dict[str, TaskSpec] = {}
+
+
+@functools.cache
+def family(name: str) -> Family:
+    if name not in FAMILIES:
+        raise InputError(f"unknown task family {name!r}; known families: {', '.join(FAMILIES)}")
+    return importlib.import_module(FAMILIES[name]).FAMILY
+
+
+def families() -> list[Family]:
+    return [family(name) for name in FAMILIES]
 
 
 def task_names() -> list[str]:
-    return list(TASKS)
+    """The listed tasks of every family (a family may resolve other names too, e.g. gym ids)."""
+    return [name for fam in families() for name in fam.tasks]
 
 
-def get_task(name: str) -> Task:
-    """The task spec (a `Task` instance): name, version, layouts, control_hz, max_steps,
-    default_num_demos, initial_conditions."""
-    if name not in TASKS:
-        raise InputError(f"unknown task {name!r}; known tasks: {', '.join(TASKS)}")
-    if name not in _INSTANCES:
-        _INSTANCES[name] = TASKS[name]()
-    return _INSTANCES[name]
+def get_task(name: str) -> TaskSpec:
+    """The task's spec (see `tasks.family.TaskSpec`), made once per process."""
+    if name in _INSTANCES:
+        return _INSTANCES[name]
+    spec = None
+    for fam in families():
+        if name in fam.tasks:
+            spec = fam.tasks[name]()
+            break
+    else:
+        for fam in families():
+            if fam.resolve is not None and (spec := fam.resolve(name)) is not None:
+                break
+    if spec is None:
+        raise InputError(f"unknown task {name!r}; known tasks: {', '.join(task_names())}")
+    _INSTANCES[name] = spec
+    return spec
 
 
-def make_env(name: str, **kwargs) -> gymnasium.Env:
-    """A new environment of the task (kwargs: render_mode, width, height, camera)."""
-    from tasks.env import ChopstickEnv
-
-    return ChopstickEnv(get_task(name), **kwargs)
+def make_env(name: str, **kwargs: Any) -> gymnasium.Env:
+    """A new environment of the task (kwargs as the family's env takes, e.g. render_mode)."""
+    return get_task(name).make_env(**kwargs)
 
 
 def make_expert(name: str) -> Policy:
@@ -46,9 +71,15 @@ def make_expert(name: str) -> Policy:
 
 
 def register_gymnasium_envs() -> None:
-    """Register every task as `ccil_bench/<Name>-v<version>` (idempotent)."""
-    for name, cls in TASKS.items():
-        env_id = f"ccil_bench/{name}-v{cls.version}"
-        if env_id not in gymnasium.registry:
-            gymnasium.register(id=env_id, entry_point="tasks.env:ChopstickEnv", kwargs={"task": name},
-                               disable_env_checker=False)
+    """Register every listed task of every family with an entry point (idempotent)."""
+    for fam in families():
+        if not fam.entry_point:
+            continue
+        for name in fam.tasks:
+            spec = get_task(name)
+            if spec.gym_id not in gymnasium.registry:
+                gymnasium.register(id=spec.gym_id, entry_point=fam.entry_point, kwargs=fam.entry_kwargs(spec),
+                                   max_episode_steps=spec.max_steps, disable_env_checker=False)
+
+
+register_gymnasium_envs()

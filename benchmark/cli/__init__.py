@@ -73,6 +73,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from benchmark.tracking import quiet_store_logs
+
+    quiet_store_logs()
     try:
         return int(args._run(args) or 0)
     except InputError as exc:

@@ -1,4 +1,4 @@
-"""`python -m benchmark evaluate TASK --policy expert|PATH [--seed S] [--json]`: the 16 x 3 protocol.
+"""`python -m benchmark evaluate TASK --policy expert|PATH [--seed S] [--json]`: the task's evaluation plan.
 
 Besides what it prints, it writes an eval file in LeRobot's `eval_info.json` layout (`per_episode`,
 `aggregated` with `pc_success`, `video_paths`) with what makes it a record: the Wilson interval, the
@@ -17,14 +17,15 @@ from pathlib import Path
 
 from benchmark import names
 from benchmark.cli._checks import check_output, check_seed
-from benchmark.protocol import Evaluation, evaluate, record_rollout
+from benchmark.protocol import Evaluation, evaluate, record_rollout, video_trials
 from tasks.errors import InputError
+from tasks.family import TaskSpec
 from tasks.policy import Policy
 from tasks.registry import get_task
-from tasks.task import Task
 
-HELP = "evaluate a policy (the task's scripted expert or a trained policy file) on 16 initial conditions x 3 trials"
-VIDEO_TRIALS = ((0, 0), (5, 0), (10, 0), (15, 0))
+HELP = ("evaluate a policy (the task's scripted expert or a trained policy file) on the task's evaluation plan "
+        "(chopstick tasks: 16 initial conditions x 3 trials)")
+VIDEO_TRIALS = 4
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -33,14 +34,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="evaluation seed (default 0)")
     parser.add_argument("--json", action="store_true", help="print one JSON object with every trial")
     parser.add_argument("--video", type=Path, default=None,
-                        help=f"also write an mp4 of trials (ic, trial) {list(VIDEO_TRIALS)}")
+                        help=f"also write an mp4 of {VIDEO_TRIALS} trials (trial 0 of conditions spread over the plan)")
     parser.add_argument("--eval-file", type=Path, default=None,
                         help="where to write the eval file (eval_info.json layout; default: beside a policy "
                              "file as <stem>.seed<S>.eval_info.json, none for the expert)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --video or --eval-file")
 
 
-def load(task: Task, policy: str) -> Policy:
+def load(task: TaskSpec, policy: str) -> Policy:
     if policy == "expert":
         return task.make_expert()
     path = Path(policy)
@@ -80,9 +81,11 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(f"{task.name} v{task.version} policy={args.policy} seed={seed}: "
               f"{result.n_success}/{result.n_trials} = {result.success_rate:.1%}")
+        if result.score_kind == "return":
+            print(f"mean return {result.to_dict()['mean_return']:.1f} over {result.n_trials} episodes")
         print("per initial condition:", " ".join(str(r["n_success"]) for r in result.per_ic))
     if args.video is not None:
-        record_rollout(policy, task.name, seed, VIDEO_TRIALS, args.video)
+        record_rollout(policy, task.name, seed, video_trials(task.name, seed, VIDEO_TRIALS), args.video)
         if not args.json:
             print(f"wrote {args.video}")
     if eval_file is not None:
@@ -93,20 +96,19 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def eval_info(result: Evaluation, task: Task, policy: str, meta: dict, seconds: float,
+def eval_info(result: Evaluation, task: TaskSpec, policy: str, meta: dict, seconds: float,
               video: Path | None) -> dict:
     """The eval file: LeRobot's eval_info.json keys, and what this benchmark's record needs beside them."""
     from benchmark.statistics import wilson_interval
     from benchmark.tracking import environment_tags
-    from tasks.seeding import trial_seed
 
     low, high = wilson_interval(result.n_success, result.n_trials)
     path = None if policy == "expert" else Path(policy).resolve()
     env = environment_tags()
     return {
         "per_episode": [{"episode_ix": i, "ic": t.ic, "trial": t.trial, "success": bool(t.success),
-                         "steps": t.steps, "seed": trial_seed(task.name, t.ic, t.trial, result.seed)}
-                        for i, t in enumerate(result.trials)],
+                         "steps": t.steps, "seed": plan.reset_seed}
+                        for i, (t, plan) in enumerate(zip(result.trials, task.eval_plan(result.seed), strict=True))],
         "aggregated": {"pc_success": 100.0 * result.success_rate, "n_success": result.n_success,
                        "n_episodes": result.n_trials, "success_ci_low": low, "success_ci_high": high,
                        "ci": "Wilson 95%", "eval_s": seconds, "eval_ep_s": seconds / result.n_trials},

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-HELP = "list the tasks, the methods and the shipped studies"
+HELP = "list the tasks, the methods with every hyperparameter, and the shipped studies"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -19,13 +19,16 @@ def run(args: argparse.Namespace) -> int:
     print("tasks:")
     for name in task_names():
         task = get_task(name)
-        print(f"  {name:16s} v{task.version}  {task.default_num_demos} demos, {task.max_steps} steps at "
-              f"{task.control_hz} Hz")
+        print(f"  {name:16s} v{task.version}  {task.family}, scored by {task.score_kind}, "
+              f"{task.default_num_demos} demos, {task.max_steps} steps at {task.control_hz} Hz")
     print("methods:")
     for name in METHODS:
         method = get_method(name)
         doc = (method.config_cls.__doc__ or "").strip().splitlines()[0]
-        print(f"  {name:16s} v{method.version}  {doc}")
+        stages = f" (shared stages: {', '.join(s.name for s in method.stages)})" if method.stages else ""
+        print(f"  {name:16s} v{method.version}  {doc}{stages}")
+        for field, text in method.config_cls.help().items():
+            print(f"      {field:24s} {text}")
     print("studies (benchmark/studies/):")
     for name in shipped_studies():
         study = load_study(name)

@@ -26,15 +26,14 @@ import gymnasium
 import mujoco
 import numpy as np
 
-from benchmark.protocol import evaluate, policy_seed, trial_keys
-from tasks import chopsticks
-from tasks.env import ChopstickEnv
+from benchmark.protocol import evaluate, policy_seed
+from tasks.chopsticks import scene
+from tasks.chopsticks.env import ChopstickEnv
 from tasks.registry import get_task, task_names
 from tasks.rollout import run_episodes
-from tasks.seeding import trial_seed
 
 SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
-NSTEP = chopsticks.PHYSICS_STEPS_PER_ACTION
+NSTEP = scene.PHYSICS_STEPS_PER_ACTION
 # This process's CPU time: on a shared machine, wall time mostly measures the other processes. The work
 # is single-threaded, so on an idle machine the two agree.
 CLOCK = time.process_time
@@ -75,10 +74,10 @@ class _TimedPolicy:
 
 def record(task_name: str, eval_seed: int) -> list[_RecordingEnv]:
     task = get_task(task_name)
-    keys = trial_keys()
-    envs = [_RecordingEnv(task) for _ in keys]
-    run_episodes(task, task.make_expert(), [trial_seed(task.name, ic, t, eval_seed) for ic, t in keys],
-                 [{"initial_condition": ic} for ic, _ in keys], policy_seed(task.name, eval_seed), envs=envs)
+    plan = task.eval_plan(eval_seed)
+    envs = [_RecordingEnv(task) for _ in plan]
+    run_episodes(task, task.make_expert(), [t.reset_seed for t in plan], [dict(t.options) for t in plan],
+                 policy_seed(task.name, eval_seed), envs=envs)
     return envs
 
 
@@ -113,15 +112,15 @@ def gym_steps(task_name: str, env: _RecordingEnv, seed: int, ic: int) -> tuple[f
 
 def measure(task_name: str, repeats: int, eval_seed: int = 0) -> dict[str, float]:
     envs = record(task_name, eval_seed)
-    keys = trial_keys()
+    plan = get_task(task_name).eval_plan(eval_seed)
     best: dict[str, float] = {}
     for _ in range(repeats):
         raw_s, raw_steps, identical = replay(envs)
         if not identical:
             raise RuntimeError(f"{task_name}: the raw replay did not reproduce the protocol's trajectories")
         gym_s, gym_n = 0.0, 0
-        for (ic, t), env in zip(keys, envs, strict=True):
-            s, n = gym_steps(task_name, env, trial_seed(task_name, ic, t, eval_seed), ic)
+        for trial, env in zip(plan, envs, strict=True):
+            s, n = gym_steps(task_name, env, trial.reset_seed, trial.ic)
             gym_s, gym_n = gym_s + s, gym_n + n
         policy = _TimedPolicy(get_task(task_name).make_expert())  # its act() time is the policy's, not ours
         start = CLOCK()

@@ -94,7 +94,7 @@ def test_two_means_separates_two_blobs_and_names_the_low_bound_one_0():
 def test_fit_diagnostics_and_metrics(system_and_model):
     _, demos, model = system_and_model
     config = ccil.CCILConfig.from_dict(SMALL | {"quantile": 0.5})
-    result = ccil.METHOD.fit(demos, config, seed=0, dynamics=model)
+    result = ccil.METHOD.fit(demos, config, seed=0, stages={"dynamics": model})
     n = len(demos.obs)
     assert set(result.metrics) == set(ccil.METRICS)
     assert result.metrics["num_labels"] == n and result.metrics["num_labels_selected"] == n // 2
@@ -106,7 +106,7 @@ def test_fit_diagnostics_and_metrics(system_and_model):
     assert d["label_selected"].dtype == bool and set(np.unique(d["label_cluster"])) <= {0, 1}
     assert float(d["dynamics_train_mse"]) == model.train_mse
     assert math.isinf(float(d["lipschitz_constraint"]))
-    low = ccil.METHOD.fit(demos, config.from_dict(SMALL | {"label_selection": "low"}), seed=0, dynamics=model)
+    low = ccil.METHOD.fit(demos, config.from_dict(SMALL | {"label_selection": "low"}), seed=0, stages={"dynamics": model})
     np.testing.assert_array_equal(low.diagnostics["label_selected"], low.diagnostics["label_cluster"] == 0)
 
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from benchmark.cli import main
-from benchmark.runner import dynamics_path
+from benchmark.runner import stage_path
 from benchmark.study import load_study
 from tasks import integrity
 from tasks.datasets import dataset_path, load_demos
@@ -68,8 +68,8 @@ def test_damaged_caches_reported_and_rebuilt(tmp_path, small_dataset, capsys):
 
     # Train the shared dynamics model once, and keep its bytes.
     assert main(["run", str(study_file), "--workers", "1", "--results-dir", str(results)]) == 0
-    cell = next(c for c in load_study(study_file).cells if c.dynamics_id)
-    model = dynamics_path(results, cell)
+    cell = next(c for c in load_study(study_file).cells if c.stage_ids)
+    model = stage_path(results, cell, "dynamics")
     first = model.read_bytes()
     assert integrity.problem(model) == ""
 
@@ -79,10 +79,10 @@ def test_damaged_caches_reported_and_rebuilt(tmp_path, small_dataset, capsys):
     capsys.readouterr()
     assert main(["run", str(more), "--dry-run", "--results-dir", str(results)]) == 0
     out = capsys.readouterr().out
-    assert "cached file unusable (SHA-256" in out and "to train again, used by 1 cell(s)" in out, out
+    assert "cached file unusable (SHA-256" in out and "to compute again, used by 1 cell(s)" in out, out
     assert main(["run", str(more), "--workers", "1", "--results-dir", str(results)]) == 0
     out = capsys.readouterr().out
     assert f"cached {model}: SHA-256" in out and "rebuilding it" in out, out
-    assert "dynamics GraspCube demos=3 seed=0: trained" in out
+    assert "dynamics GraspCube ccil demos=3 seed=0: computed" in out
     assert model.read_bytes() == first  # the same model gives the same bytes
     assert integrity.problem(model) == ""

@@ -208,7 +208,7 @@ def test_paper_dry_run_lists_cells_shared_work_and_time_without_writing(tmp_path
     out = capsys.readouterr().out
     study = load_study("paper")
     assert f"{len(study.cells)} cells, 0 finished, {len(study.cells)} to run" in out
-    assert "dataset GearInsertion data_seed=0: to collect" in out and "to train" in out
+    assert "dataset GearInsertion data_seed=0: to collect" in out and "to compute" in out
     assert "estimated time left on 2 worker(s):" in out
     assert "power of the method-level test" in out and "GraspCube: seed SD 0.10 (assumed)" in out
     assert sum(line.startswith("  ") and " todo " in line for line in out.splitlines()) == len(study.cells)

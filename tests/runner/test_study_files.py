@@ -55,7 +55,7 @@ def test_quantile_sweep_shares_one_dynamics_model_per_data_and_seed(tmp_path):
     ccil = [c for c in study.cells if c.method == "ccil"]
     models = {(c.num_demos, c.seed): set() for c in ccil}
     for c in ccil:
-        models[(c.num_demos, c.seed)].add(c.dynamics_id)
+        models[(c.num_demos, c.seed)].add(c.stage_ids["dynamics"])
     assert all(len(ids) == 1 for ids in models.values())  # every quantile shares the model
     assert len({next(iter(ids)) for ids in models.values()}) == len(models)  # data or seed: a new model
 
@@ -80,7 +80,7 @@ def test_dynamics_cells_ignore_what_the_model_does_not_depend_on(tmp_path):
     dyn_b = [c for c in b.cells if c.kind == names.CELL_KIND_DYNAMICS]
     assert len(dyn_a) == 1 and dyn_a[0].cell_id == dyn_b[0].cell_id
     ccil = next(c for c in a.cells if c.method == "ccil" and c.kind == names.CELL_KIND_AGENT)
-    assert dyn_a[0].dynamics_id == ccil.dynamics_id  # the dynamics cell reuses the CCIL cell's model
+    assert dyn_a[0].stage_ids == {"dynamics": ccil.stage_ids["dynamics"]}  # the dynamics cell reuses the CCIL cell's model
 
 
 def test_shipped_studies_load_and_quick_is_a_data_ablation():

@@ -85,3 +85,18 @@ def test_claims_one_holder_per_cell_superseded_when_it_dies(tmp_path):
     assert a.client.get_run(a.parent_run_id).info.status == "KILLED"
     # claims are hidden experiments: the UI lists the study only
     assert {e.name for e in a.client.search_experiments()} == {"smoke", "Default"}
+
+
+def test_run_names_are_unique_in_every_shipped_study_and_show_varied_hyperparameters():
+    from benchmark import names
+    from benchmark.study import load_study, shipped_studies
+
+    for study_name in shipped_studies():
+        cells = load_study(study_name).cells
+        run_names = names.run_names(cells)
+        assert len(set(run_names.values())) == len(cells), study_name
+        assert not any(n.endswith("]") for n in run_names.values())  # told apart by hyperparameters alone
+    paper = load_study("paper").cells
+    paper_names = names.run_names(paper)
+    ccil = [paper_names[c.cell_id] for c in paper if c.method == "ccil" and c.kind == names.CELL_KIND_AGENT]
+    assert all("quantile=" in n and "lipschitz=" in n for n in ccil)

@@ -4,10 +4,11 @@ import mujoco
 import numpy as np
 
 from benchmark.protocol import evaluate
-from tasks import chopsticks, quat
-from tasks import gear_insertion as gi
+from tasks import quat
+from tasks.chopsticks import gear_insertion as gi
+from tasks.chopsticks import scene
+from tasks.chopsticks.env import STATE_SPEC, ChopstickEnv
 from tasks.datasets import attempt_seed
-from tasks.env import STATE_SPEC, ChopstickEnv
 from tasks.registry import get_task, make_env
 
 NAME = "GearInsertion"
@@ -77,10 +78,10 @@ def _grasp(depth: float, close: bool = True, push: float = 0.0, steps: int = 150
     disc = mouth + np.array([0.0, 0.0, gi.AXLE_LENGTH + gi.DISC_HALF - depth])
     tcp = disc - np.array([0.0, 0.0, gi.DISC_HALF - 0.0005])
     # The sticks start just touching the rim (they lean, so the gap at the contact is below the tip gap).
-    theta_touch = float(chopsticks.opening_to_angle(2 * gi.DISC_RADIUS + 0.0002))
-    theta = float(chopsticks.opening_to_angle(gi.SQUEEZE if close else gi.WIDE))
-    ee = [m.joint(j).qposadr[0] for j in chopsticks.EE_JOINTS]
-    sticks = [m.joint(j).qposadr[0] for j in chopsticks.STICK_JOINTS]
+    theta_touch = float(scene.opening_to_angle(2 * gi.DISC_RADIUS + 0.0002))
+    theta = float(scene.opening_to_angle(gi.SQUEEZE if close else gi.WIDE))
+    ee = [m.joint(j).qposadr[0] for j in scene.EE_JOINTS]
+    sticks = [m.joint(j).qposadr[0] for j in scene.STICK_JOINTS]
     adr = m.joint("gear").qposadr[0]
     d.qpos[adr:adr + 7] = (*disc, 1.0, 0.0, 0.0, 0.0)
     d.qpos[ee] = (*tcp, 0.0, 0.0, 0.0)

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
+from tasks.chopsticks.env import ChopstickEnv
 from tasks.datasets import attempt_seed
-from tasks.env import ChopstickEnv
 from tasks.registry import get_task
 
 TASKS = ["GraspCube", "GraspCoin"]

@@ -4,8 +4,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from tasks import chopsticks
-from tasks.env import ChopstickEnv
+from tasks.chopsticks import scene
+from tasks.chopsticks.env import ChopstickEnv
 from tasks.registry import get_task
 
 TASKS = ["GraspCube", "GraspCoin"]
@@ -18,9 +18,9 @@ def _hold_at(env, z_lift, close=True):
     rest_z = float(d.xpos[env._object][2])
     x, y = d.xpos[env._object][:2]
     width = env.task.make_expert().params.width
-    tcp_z = rest_z + z_lift - chopsticks.STICK_RADIUS
-    theta_open = float(chopsticks.opening_to_angle(width + 0.002))
-    theta_grip = float(chopsticks.opening_to_angle(width - 0.006 if close else width + 0.01))
+    tcp_z = rest_z + z_lift - scene.STICK_RADIUS
+    theta_open = float(scene.opening_to_angle(width + 0.002))
+    theta_grip = float(scene.opening_to_angle(width - 0.006 if close else width + 0.01))
     setpoint = np.array([x, y, tcp_z, 0, 0, 0, theta_open, theta_open])
     d.qpos[env._ee_qpos] = setpoint[:6]
     d.qpos[env._stick_qpos] = theta_open

@@ -1,9 +1,10 @@
-"""What a task file provides on top of the shared chopstick scene (`tasks.chopsticks`).
+"""What a task file provides on top of the shared chopstick scene (`tasks.chopsticks.scene`).
 
-A task is one file with one `Task` subclass (plus its scripted expert) and one line in `tasks.registry`.
+A task is one file with one `Task` subclass (plus its scripted expert) and one line in
+`tasks.chopsticks.TASKS`; a `Task` instance is the task's `tasks.family.TaskSpec`.
 It states, in one place: its name and version, its object bodies (an MJCF fragment), its placement
 distribution and 16 fixed initial conditions, its noise magnitudes, its time limit and its success
-predicate. The environment (`tasks.env.ChopstickEnv`) does everything else: observation and action
+predicate. The environment (`tasks.chopsticks.env.ChopstickEnv`) does everything else: observation and action
 vectors, noise, servo targets, stepping, rendering.
 
 A placement is a small float vector the task defines (for the grasp tasks: x, y, heading of the object);
@@ -13,15 +14,17 @@ A placement is a small float vector the task defines (for the grasp tasks: x, y,
 from __future__ import annotations
 
 from functools import cached_property
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import mujoco
 import numpy as np
 
-from tasks import chopsticks
+from tasks.chopsticks import scene
+from tasks.chopsticks.noise import NoiseModel
+from tasks.family import ScoreKind, TrialSpec
 from tasks.layout import Kind, Layout
-from tasks.noise import NoiseModel
 from tasks.policy import Policy
+from tasks.seeding import trial_seed
 
 BASE_OBS: tuple[tuple[str, int, Kind], ...] = (
     ("ee_pos", 3, "position"), ("ee_quat", 4, "quaternion"), ("opening", 1, "opening"),
@@ -30,12 +33,16 @@ ACTION: tuple[tuple[str, int, Kind], ...] = (
     ("target_pos", 3, "position"), ("target_quat", 4, "quaternion"), ("target_opening", 1, "opening"))
 
 _MODELS: dict[str, mujoco.MjModel] = {}
+NUM_ICS = 16  # the protocol's fixed initial conditions ...
+TRIALS_PER_IC = 3  # ... and trials at each
 
 
 class Task:
     """Base class of a task. Subclasses set the class attributes and implement the four methods marked
     'task-specific'."""
 
+    family: ClassVar[str] = "chopsticks"
+    score_kind: ClassVar[ScoreKind] = "success"
     name: ClassVar[str]
     version: ClassVar[int]  # bump whenever the task's behaviour changes (scene, noise, ICs, predicate)
     max_steps: ClassVar[int]  # time limit in control steps (20 Hz)
@@ -48,7 +55,7 @@ class Task:
     # Demo placements closer than this (in the placement's x, y) to an initial condition are redrawn, so
     # that no demonstration starts at an evaluation condition.
     ic_exclusion_radius: ClassVar[float] = 0.004
-    control_hz: ClassVar[int] = chopsticks.CONTROL_HZ
+    control_hz: ClassVar[int] = scene.CONTROL_HZ
 
     # ---- task-specific ------------------------------------------------------------------------
     def worldbody_xml(self) -> str:
@@ -81,8 +88,8 @@ class Task:
     def start_setpoint(self, placement: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, float]:
         """Where the end effector starts, at rest: (TCP position, intrinsic x-y-z Euler angles, opening).
         Default: home, sticks vertical, jittered by `noise.start_pos`."""
-        start = chopsticks.HOME_POS + self.noise.start_pos * rng.uniform(-1, 1, 3)
-        return start, np.zeros(3), chopsticks.HOME_OPENING
+        start = scene.HOME_POS + self.noise.start_pos * rng.uniform(-1, 1, 3)
+        return start, np.zeros(3), scene.HOME_OPENING
 
     def extra_observation(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
         """True values of `extra_obs` (noise is added by kind: positions and quaternions get sensor noise)."""
@@ -92,6 +99,23 @@ class Task:
         """True value of `object_quat` (w, x, y, z): the object body's orientation. A task whose object is
         symmetric overrides it to drop the rotation that is not observable (sensor noise comes on top)."""
         return data.xquat[self.body_id(self.object_body)]
+
+    # ---- the TaskSpec interface (tasks.family) ------------------------------------------------------
+    def eval_plan(self, eval_seed: int) -> tuple[TrialSpec, ...]:
+        """16 initial conditions x 3 trials, in env-id order (`3 * ic + trial`); each trial's seed comes from
+        (task, ic, trial, eval_seed): placement jitter, sensor and actuation noise."""
+        return tuple(TrialSpec(ic, t, trial_seed(self.name, ic, t, eval_seed), {"initial_condition": ic})
+                     for ic in range(NUM_ICS) for t in range(TRIALS_PER_IC))
+
+    def make_env(self, **kwargs: Any) -> Any:
+        """A `ChopstickEnv` (kwargs: render_mode, width, height, camera)."""
+        from tasks.chopsticks.env import ChopstickEnv  # the env imports this module
+
+        return ChopstickEnv(self, **kwargs)
+
+    def env_args(self) -> dict[str, Any]:
+        return {"gym_id": self.gym_id, "control_hz": self.control_hz, "max_steps": self.max_steps,
+                "noise": self.noise.to_dict()}
 
     # ---- derived --------------------------------------------------------------------------------
     @property
@@ -107,7 +131,7 @@ class Task:
         return Layout.build(*ACTION)
 
     def mjcf(self) -> str:
-        return chopsticks.scene_xml(self.name, self.worldbody_xml(), self.assets_xml(), self.contact_xml())
+        return scene.scene_xml(self.name, self.worldbody_xml(), self.assets_xml(), self.contact_xml())
 
     def model(self) -> mujoco.MjModel:
         """The compiled model, shared (read-only) by every environment of this task in the process."""

@@ -21,8 +21,9 @@ import gymnasium
 import mujoco
 import numpy as np
 
-from tasks import chopsticks, quat
-from tasks.task import Task
+from tasks import quat
+from tasks.chopsticks import scene
+from tasks.chopsticks.task import Task
 
 # MuJoCo's full physics state plus the poses of mocap bodies: fixtures a task places per trial (GearInsertion's
 # board and feeder) live in data.mocap_pos, not in qpos. Restore with mujoco.mj_setState(m, d, state, STATE_SPEC).
@@ -31,7 +32,7 @@ STATE_SPEC = (mujoco.mjtState.mjSTATE_FULLPHYSICS | mujoco.mjtState.mjSTATE_MOCA
 
 
 class ChopstickEnv(gymnasium.Env):
-    metadata = {"render_modes": ["rgb_array"], "render_fps": chopsticks.CONTROL_HZ}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": scene.CONTROL_HZ}
 
     def __init__(self, task: str | Task, render_mode: str | None = None, width: int = 320,
                  height: int = 240, camera: str = "front"):
@@ -44,16 +45,16 @@ class ChopstickEnv(gymnasium.Env):
         self.render_mode = render_mode
         self.model = task.model()
         self.data = mujoco.MjData(self.model)
-        self._ee_qpos = np.array([self.model.joint(j).qposadr[0] for j in chopsticks.EE_JOINTS])
-        self._stick_qpos = np.array([self.model.joint(j).qposadr[0] for j in chopsticks.STICK_JOINTS])
+        self._ee_qpos = np.array([self.model.joint(j).qposadr[0] for j in scene.EE_JOINTS])
+        self._stick_qpos = np.array([self.model.joint(j).qposadr[0] for j in scene.STICK_JOINTS])
         self._ee_body = self.model.body("ee").id
         self._tcp = self.model.site("tcp").id
         self._object = self.model.body(task.object_body).id
         self._width, self._height, self._camera = width, height, camera
         self._renderer: mujoco.Renderer | None = None
         self._noise_layout()
-        self._pos_low, self._pos_high = chopsticks.POS_LOW.tolist(), chopsticks.POS_HIGH.tolist()
-        self._euler_low, self._euler_high = chopsticks.EULER_LOW.tolist(), chopsticks.EULER_HIGH.tolist()
+        self._pos_low, self._pos_high = scene.POS_LOW.tolist(), scene.POS_HIGH.tolist()
+        self._euler_low, self._euler_high = scene.EULER_LOW.tolist(), scene.EULER_HIGH.tolist()
 
         self.action_space, self.observation_space = _spaces(task)
         self._act_dim = task.act_layout.dim
@@ -79,7 +80,7 @@ class ChopstickEnv(gymnasium.Env):
         mujoco.mj_resetData(m, d)
         task.place(m, d, self._placement, rng)
         start, euler, opening = task.start_setpoint(self._placement, rng)
-        theta = float(chopsticks.opening_to_angle(opening))
+        theta = float(scene.opening_to_angle(opening))
         setpoint = np.concatenate([start, euler, [theta, theta]])
         d.qpos[self._ee_qpos] = setpoint[:6]
         d.qpos[self._stick_qpos] = theta
@@ -98,7 +99,7 @@ class ChopstickEnv(gymnasium.Env):
         if len(a) != self._act_dim or not all(map(math.isfinite, a)):
             raise ValueError(f"action must be {self._act_dim} finite floats, got {action!r}")
         self.data.ctrl[:] = self._servo_setpoints(a)
-        mujoco.mj_step(self.model, self.data, nstep=chopsticks.PHYSICS_STEPS_PER_ACTION)
+        mujoco.mj_step(self.model, self.data, nstep=scene.PHYSICS_STEPS_PER_ACTION)
         self._steps += 1
         success = self.task.is_success(self.model, self.data)
         truncated = not success and self._steps >= self.task.max_steps
@@ -136,8 +137,8 @@ class ChopstickEnv(gymnasium.Env):
         euler = quat.to_euler_xyz(q)
         lo, hi = self._euler_low, self._euler_high
         euler = [min(max(euler[i], lo[i]), hi[i]) for i in range(3)]
-        opening = min(max(a[7], chopsticks.OPENING_LOW), chopsticks.OPENING_HIGH) + e[6]
-        theta = math.asin(min(max(opening / (2 * chopsticks.TIP_ARM), -1.0), 1.0))
+        opening = min(max(a[7], scene.OPENING_LOW), scene.OPENING_HIGH) + e[6]
+        theta = math.asin(min(max(opening / (2 * scene.TIP_ARM), -1.0), 1.0))
         return [*pos, *euler, theta, theta]
 
     def _observe(self) -> np.ndarray:
@@ -146,7 +147,7 @@ class ChopstickEnv(gymnasium.Env):
         d = self.data
         left, right = d.qpos[self._stick_qpos].tolist()
         parts = [d.site_xpos[self._tcp], d.xquat[self._ee_body],
-                 [chopsticks.TIP_ARM * (math.sin(left) + math.sin(right))],
+                 [scene.TIP_ARM * (math.sin(left) + math.sin(right))],
                  d.xpos[self._object], self.task.observed_object_quat(self.model, d)]
         if self.task.extra_obs:
             parts.append(self.task.extra_observation(self.model, d))
@@ -190,8 +191,8 @@ _SPACES: dict[str, tuple[gymnasium.spaces.Box, gymnasium.spaces.Box]] = {}
 def _spaces(task: Task) -> tuple[gymnasium.spaces.Box, gymnasium.spaces.Box]:
     """(action space, observation space) of a task, built once (a Box costs a millisecond)."""
     if task.gym_id not in _SPACES:
-        low = np.concatenate([chopsticks.POS_LOW, -np.ones(4), [chopsticks.OPENING_LOW]]).astype(np.float32)
-        high = np.concatenate([chopsticks.POS_HIGH, np.ones(4), [chopsticks.OPENING_HIGH]]).astype(np.float32)
+        low = np.concatenate([scene.POS_LOW, -np.ones(4), [scene.OPENING_LOW]]).astype(np.float32)
+        high = np.concatenate([scene.POS_HIGH, np.ones(4), [scene.OPENING_HIGH]]).astype(np.float32)
         _SPACES[task.gym_id] = (
             gymnasium.spaces.Box(low, high, dtype=np.float32),
             gymnasium.spaces.Box(-np.inf, np.inf, shape=(task.obs_layout.dim,), dtype=np.float32))
