@@ -20,9 +20,9 @@ def test_disk_full_during_a_run(tmp_path, small_dataset):
         deadline, lines = time.monotonic() + 300, []
         for line in proc.stdout:  # once the shared model is cached, the next cells fill the disk
             lines.append(line)
-            if "dynamics GraspCube demos=3 seed=0: trained" in line or time.monotonic() > deadline:
+            if "dynamics GraspCube ccil demos=3 seed=0: computed" in line or time.monotonic() > deadline:
                 break
-        assert any("trained" in line for line in lines), "".join(lines)
+        assert any(": computed" in line for line in lines), "".join(lines)
         filler = fill(disk)
         out, err = proc.communicate(timeout=300)
         assert proc.returncode == 1, "".join(lines) + out + err
