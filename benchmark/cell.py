@@ -170,8 +170,10 @@ def numerics_tags() -> dict[str, str]:
 def _agent_cell(job: CellJob) -> CellResult:
     from baselines.registry import get_method
     from benchmark.protocol import evaluate
+    from benchmark.returns import cell_metrics
     from benchmark.statistics import wilson_interval
     from tasks.datasets import load_demos
+    from tasks.registry import get_task
 
     cell, out = job.cell, job.artifact_dir
     _write_config(cell, out)
@@ -188,13 +190,14 @@ def _agent_cell(job: CellJob) -> CellResult:
     evaluation = evaluate(fit.policy, cell.task, cell.eval_seed)
     eval_seconds = time.perf_counter() - eval_start
     _write_trials(evaluation.trials, out / names.A_TRIALS_CSV)
-    low, high = wilson_interval(evaluation.n_success, evaluation.n_trials)
-    metrics = {
-        names.M_SUCCESS_RATE: evaluation.success_rate, names.M_N_SUCCESS: evaluation.n_success,
-        names.M_N_TRIALS: evaluation.n_trials, names.M_CI_LOW: low, names.M_CI_HIGH: high,
-        names.M_TRAIN_SECONDS: fit.train_seconds, names.M_EVAL_SECONDS: eval_seconds,
-        **{k: float(v) for k, v in fit.metrics.items()},
-    }
+    metrics = {names.M_N_TRIALS: evaluation.n_trials, names.M_TRAIN_SECONDS: fit.train_seconds,
+               names.M_EVAL_SECONDS: eval_seconds, **{k: float(v) for k, v in fit.metrics.items()}}
+    if any(t.success is not None for t in evaluation.trials):  # the env reports success
+        low, high = wilson_interval(evaluation.n_success, evaluation.n_trials)
+        metrics |= {names.M_SUCCESS_RATE: evaluation.success_rate, names.M_N_SUCCESS: evaluation.n_success,
+                    names.M_CI_LOW: low, names.M_CI_HIGH: high}
+    if evaluation.score_kind == "return":
+        metrics |= cell_metrics(evaluation.returns, getattr(get_task(cell.task), "reference_returns", None))
     tags = {names.T_DATASET_SHA256: demos.sha256}
     video_error = _record_video(fit.policy, cell, job.video_trials, out / names.A_VIDEO)
     if video_error:

@@ -139,3 +139,16 @@ def compare_methods(a: np.ndarray | Sequence, b: np.ndarray | Sequence, n_boot: 
     comparison = st.compare_methods(x, y, n_boot, seed)  # the sign-flip test and the paired bootstrap
     p, low, high = seed_t(comparison.rates_a, comparison.rates_b)
     return dataclasses.replace(comparison, p_value=p, ci_low=low, ci_high=high)
+
+
+def cell_metrics(returns: Sequence[float], reference: tuple[float, float] | None) -> dict[str, float]:
+    """A return-scored cell's metrics (names.RETURN_METRICS; the D4RL score only with reference returns)."""
+    from benchmark import names
+
+    values = _returns(returns)
+    mean, low, high = agent_interval(values)
+    out = {names.M_MEAN_RETURN: mean, names.M_RETURN_STD: float(values.std()), names.M_RETURN_CI_LOW: low,
+           names.M_RETURN_CI_HIGH: high}
+    if reference is not None:
+        out[names.M_D4RL_SCORE] = float(normalized(mean, reference))
+    return out

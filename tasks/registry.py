@@ -21,6 +21,7 @@ from tasks.policy import Policy
 
 FAMILIES: dict[str, str] = {
     "chopsticks": "tasks.chopsticks",
+    "gym": "tasks.gym",
 }
 
 _INSTANCES: dict[str, TaskSpec] = {}

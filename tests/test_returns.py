@@ -92,3 +92,15 @@ def test_d4rl_normalisation() -> None:
     assert rs.normalized(np.array([1607.0]), hopper) == pytest.approx([50.0], abs=0.01)
     with pytest.raises(ValueError):
         rs.normalized(1.0, (1.0, 1.0))
+
+
+def test_cell_metrics() -> None:
+    from benchmark import names
+
+    returns = [3000.0, 3100.0, 2900.0, 3200.0]
+    metrics = rs.cell_metrics(returns, (-20.272305, 3234.3))
+    assert metrics[names.M_MEAN_RETURN] == pytest.approx(3050.0)
+    assert metrics[names.M_RETURN_STD] == pytest.approx(np.std(returns))
+    assert metrics[names.M_RETURN_CI_LOW] < 3050.0 < metrics[names.M_RETURN_CI_HIGH]
+    assert metrics[names.M_D4RL_SCORE] == pytest.approx(rs.normalized(3050.0, (-20.272305, 3234.3)))
+    assert names.M_D4RL_SCORE not in rs.cell_metrics(returns, None)

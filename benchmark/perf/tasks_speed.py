@@ -142,7 +142,8 @@ def measure(task_name: str, repeats: int, eval_seed: int = 0) -> dict[str, float
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--tasks", nargs="+", default=task_names(), choices=task_names())
+    chopsticks = [name for name in task_names() if get_task(name).family == "chopsticks"]  # a ChopstickEnv script
+    parser.add_argument("--tasks", nargs="+", default=chopsticks, choices=chopsticks)
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
     print(f"{'task':14} {'raw mj_step/s':>13} {'env step/s':>11} {'env/raw':>8} {'raw 48 s':>9} "

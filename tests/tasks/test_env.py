@@ -7,7 +7,8 @@ from gymnasium.utils.env_checker import check_env
 
 from tasks.registry import get_task, make_env, task_names
 
-TASKS = task_names()  # every registered task: a new task gets these checks by its registry line
+# every chopstick task: a new one gets these checks by its registry line (other families test their own envs)
+TASKS = [name for name in task_names() if get_task(name).family == "chopsticks"]
 
 
 @pytest.mark.parametrize("name", TASKS)

@@ -18,7 +18,7 @@ def test_every_task_states_its_family_score_and_plan():
         assert isinstance(spec, TaskSpec)
         assert spec.family in FAMILIES and spec.score_kind in SCORE_KINDS
         plan = spec.eval_plan(7)
-        assert len({(t.ic, t.trial) for t in plan}) == len(plan) == 48
+        assert len({(t.ic, t.trial) for t in plan}) == len(plan) >= 1  # chopsticks 48, gym 10
         assert plan == spec.eval_plan(7) and plan != spec.eval_plan(8)
 
 
