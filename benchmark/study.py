@@ -250,6 +250,10 @@ class _Parser:
         tasks = {t: get_task(t) for t in task_names()}
         study_fixed = self.method_tables(raw.get("hyperparameters", {}), "hyperparameters", methods, grid=False)
         study_grid = self.method_tables(raw.get("grid", {}), "grid", methods, grid=True)
+        # Every table is checked, used or not: a bad value is an error even in a method no experiment runs.
+        for method in sorted(set(study_fixed) | set(study_grid)):
+            self.configs(method, methods[method], (study_fixed, study_grid), ({}, {}),
+                         f"[hyperparameters.{method}] / [grid.{method}]")
 
         experiments = raw.get("experiment")
         if not isinstance(experiments, list) or not experiments:

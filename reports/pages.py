@@ -94,6 +94,8 @@ def title_page(record: Record, date: datetime, contents: list[str]) -> Figure:
                     f"Machine: {'; '.join(prov['machine']) or 'not recorded'}."]),
         ("Contents", contents),
     ]
+    if record.incomplete:  # first, where nobody can miss it
+        blocks.insert(0, ("INCOMPLETE RECORD", list(record.incomplete)))
     return text_page(f"ccil-bench report: {record.study}", blocks)
 
 

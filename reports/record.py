@@ -12,6 +12,7 @@ import math
 import os
 import tempfile
 from dataclasses import dataclass, field
+from datetime import UTC, datetime
 from functools import cached_property
 from pathlib import Path
 from urllib.parse import unquote, urlparse
@@ -62,6 +63,7 @@ class Record:
     provenance: dict[str, list[str]]  # git commits, package versions, machines (distinct, sorted)
     newest_time_ms: int  # end time of the newest finished cell run
     study_file: str = ""  # the study file as last run (the newest parent run's artifact), if recorded
+    incomplete: tuple[str, ...] = ()  # why the record may not hold the whole study (empty: it does)
     _client: object = field(repr=False, default=None)
     _diagnostics: dict[str, dict[str, np.ndarray] | None] = field(repr=False, default_factory=dict)
 
@@ -263,7 +265,37 @@ def load_record(study: str, tracking_uri: str) -> Record:
     return Record(study=study, tracking_uri=tracking_uri, experiment_id=experiment.experiment_id,
                   cells=cells, trials=trials_frame, hyperparameters=tuple(hyper), provenance=provenance,
                   newest_time_ms=int(cells["end_time"].max()),
-                  study_file=_study_file(client, experiment.experiment_id), _client=client)
+                  study_file=_study_file(client, experiment.experiment_id),
+                  incomplete=_incomplete(client, experiment.experiment_id, set(by_cell)), _client=client)
+
+
+def _incomplete(client, experiment_id: str, finished: set[str]) -> tuple[str, ...]:
+    """What the first page must say when the record is not the whole study: invocations not closed (still
+    running, or killed before closing), and cells of the study file as last run that are not finished."""
+    parents = _search(client, experiment_id, f"tags.`{names.RUN_KIND}` = '{names.RUN_KIND_PARENT}'")
+    running = sorted((r for r in parents if r.info.status == "RUNNING"), key=lambda r: (r.info.start_time or 0,
+                                                                                      r.info.run_id))
+    lines = []
+    if running:
+        started = datetime.fromtimestamp((running[-1].info.start_time or 0) / 1000, tz=UTC).strftime("%Y-%m-%d %H:%M UTC")
+        newest = f"started {started}, parent run {running[-1].info.run_id}"
+        what = (f"An invocation ({newest}) has not ended" if len(running) == 1
+                else f"{len(running)} invocations have not ended (the newest {newest})")
+        lines.append(f"{what}: still running, or killed before it could close its run. Cells not finished yet "
+                     "are missing here.")
+    newest = max(parents, key=lambda r: (r.info.start_time or 0, r.info.run_id), default=None)
+    try:
+        study_cells = int(newest.data.params.get("n_cells", 0)) if newest is not None else 0
+    except ValueError:
+        study_cells = 0
+    if study_cells > len(finished):
+        failed = {r.data.tags.get(names.T_CELL_ID) for r in _search(
+            client, experiment_id, f"tags.`{names.RUN_KIND}` = '{names.RUN_KIND_CELL}' and "
+            f"tags.`{names.T_STATUS}` = '{names.STATUS_FAILED}'")} - finished - {None}
+        lines.append(f"Only {len(finished)} of the {study_cells} cells of the study file as last run are finished "
+                     f"({len(failed)} failed, {study_cells - len(finished) - len(failed)} not run yet or "
+                     "interrupted): every table and figure covers the finished cells only.")
+    return tuple(lines)
 
 
 def _study_file(client, experiment_id: str) -> str:

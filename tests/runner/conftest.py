@@ -69,6 +69,14 @@ INVALID = {
                                ["grid.noise_bc", "not one of this experiment's methods"]),
     "no_experiment": ('name = "x"\n', ["experiment", "missing"]),
     "not_toml": (MICRO.replace("[protocol]", "[protocol"), ["not valid TOML"]),
+    # Tables of a method no experiment uses are validated too.
+    "unused_method_nan": (MICRO + "\n[hyperparameters.noise_bc]\nnoise_std = nan\n",
+                          ["hyperparameters.noise_bc", "noise_std", "nan"]),
+    "unused_method_negative": (MICRO + "\n[hyperparameters.noise_bc]\nnoise_std = -1\n",
+                               ["hyperparameters.noise_bc", "noise_std", "-1"]),
+    "unused_method_string": (MICRO + '\n[hyperparameters.noise_bc]\nnoise_std = "abc"\n',
+                             ["hyperparameters.noise_bc", "noise_std", "abc"]),
+    "unused_method_grid": (MICRO + "\n[grid.noise_bc]\nnoise_std = [0.1, -1.0]\n", ["grid.noise_bc", "noise_std"]),
 }
 
 
