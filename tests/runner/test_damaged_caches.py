@@ -64,10 +64,13 @@ def test_damaged_caches_reported_and_rebuilt(tmp_path, small_dataset, capsys):
     assert main(["run", str(study_file), "--dry-run", "--results-dir", str(results)]) == 0
     out = capsys.readouterr().out
     assert "dataset GraspCube data_seed=0: cached file unusable (SHA-256" in out, out
-    results_with_dataset(results, small_dataset)  # restore it: collecting the default size takes minutes
 
-    # Train the shared dynamics model once, and keep its bytes.
+    # The run says so in one line and collects it again (the study's 3 demos), then trains the shared
+    # dynamics model; keep its bytes.
     assert main(["run", str(study_file), "--workers", "1", "--results-dir", str(results)]) == 0
+    out = capsys.readouterr().out
+    assert f"cached {cached}: SHA-256" in out and "rebuilding it" in out, out
+    assert integrity.problem(cached) == ""
     cell = next(c for c in load_study(study_file).cells if c.stage_ids)
     model = stage_path(results, cell, "dynamics")
     first = model.read_bytes()
