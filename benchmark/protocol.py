@@ -1,15 +1,20 @@
-"""The evaluation protocol: a task's fixed evaluation plan (`spec.eval_plan(eval_seed)`), all trials
-stepped together.
+"""The evaluation protocol: a task's fixed evaluation plan (`spec.eval_plan(eval_seed)`), stepped in
+batches (`spec.env_batch` trials each; default all of them), the batches spread over processes.
 
 Each trial of the plan has its reset seed and reset options (the chopsticks: 16 initial conditions x
 3 trials, seeds from (task, ic, trial, eval_seed); a gym env: a fixed list of reset seeds). The policy is
-reset once for all trials with a seed derived from (task, eval_seed) and sees env id = the trial's index
-in the plan. Same policy, task and seed: the same outcomes. A trial row records `steps`, `success` where
+reset for each batch with a seed derived from (task, eval_seed) and sees env id = the trial's index
+in the plan (num_envs = the plan's length). Same policy, task and seed: the same outcomes, whatever the
+number of processes (a batch always steps the same trials together). A trial row records `steps`, `success` where
 the env reports it, and `return` for tasks scored by return.
 """
 
 from __future__ import annotations
 
+import atexit
+import concurrent.futures as cf
+import multiprocessing as mp
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from tasks.errors import InputError
 from tasks.family import TaskSpec, TrialSpec
 from tasks.policy import Policy
 from tasks.registry import get_task
@@ -103,11 +109,88 @@ def _run(spec: TaskSpec, policy: Policy, plan: Sequence[TrialSpec], eval_seed: i
                         policy_seed(spec.name, eval_seed), **kwargs)
 
 
-def evaluate(policy: Policy, task: str, eval_seed: int, policy_name: str = "") -> Evaluation:
-    """Run every trial of the task's evaluation plan under `policy`."""
+def batches(spec: TaskSpec, plan: Sequence[TrialSpec]) -> list[list[int]]:
+    """The plan's trials (indices) in the batches stepped together: `spec.env_batch` consecutive trials
+    each (default: the whole plan in one batch). A batch is the unit of work, whatever the number of
+    processes: the policy sees the same rows at every step, so the trial rows do not depend on it."""
+    size = getattr(spec, "env_batch", None) or len(plan)
+    return [list(range(i, min(i + size, len(plan)))) for i in range(0, len(plan), size)]
+
+
+def granted_cores() -> int:
+    """The cores this process may use: the runner's share for a cell (its workers' OMP_NUM_THREADS, set
+    by LocalPool and by Ray), else the CPUs this process may run on."""
+    value = os.environ.get("OMP_NUM_THREADS", "")
+    if value.isdigit() and int(value) > 0:
+        return int(value)
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def eval_processes(spec: TaskSpec, processes: int | None = None) -> int:
+    """Processes for one evaluation: `processes` if given, else the spec's `eval_processes` (default 1:
+    a batched MuJoCo plan is fastest in one process) capped by the granted cores; never more than the
+    plan has batches."""
+    n = processes if processes is not None else min(getattr(spec, "eval_processes", 1), granted_cores())
+    if n < 1:
+        raise InputError(f"processes {n}: the number of evaluation processes must be at least 1")
+    return min(n, len(batches(spec, spec.eval_plan(0))))
+
+
+def _run_batches(task: str, policy: Policy, eval_seed: int, work: Sequence[Sequence[int]]) -> list[tuple[int, Any]]:
+    """Run the given batches of the plan (in this process or a worker): (plan index, episode) pairs."""
     spec = get_task(task)
     plan = spec.eval_plan(eval_seed)
-    episodes = _run(spec, policy, plan, eval_seed, envs=_environments(spec, len(plan)))
+    envs = _environments(spec, max(len(b) for b in work))
+    out = []
+    for batch in work:
+        episodes = _run(spec, policy, [plan[i] for i in batch], eval_seed, envs=envs[:len(batch)], env_ids=batch,
+                        num_envs=len(plan))
+        out.extend(zip(batch, episodes, strict=True))
+    return out
+
+
+_POOLS: dict[int, cf.ProcessPoolExecutor] = {}
+
+
+def _pool(processes: int) -> cf.ProcessPoolExecutor:
+    """A persistent pool of spawned evaluation workers (their environments stay built between
+    evaluations), one torch thread each."""
+    if processes not in _POOLS:
+        _POOLS[processes] = cf.ProcessPoolExecutor(processes, mp_context=mp.get_context("spawn"),
+                                                   initializer=_init_worker)
+    return _POOLS[processes]
+
+
+def _init_worker() -> None:
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[var] = "1"
+    os.environ.setdefault("MUJOCO_GL", "osmesa")
+    os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+
+
+@atexit.register
+def _close_pools() -> None:
+    for pool in _POOLS.values():
+        pool.shutdown(wait=True, cancel_futures=True)
+    _POOLS.clear()
+
+
+def evaluate(policy: Policy, task: str, eval_seed: int, policy_name: str = "",
+             processes: int | None = None) -> Evaluation:
+    """Run every trial of the task's evaluation plan under `policy`, its batches spread over
+    `eval_processes(spec, processes)` processes (the policy is pickled to the workers); the trial rows
+    are the same for any number of processes."""
+    spec = get_task(task)
+    plan = spec.eval_plan(eval_seed)
+    work = batches(spec, plan)
+    n = eval_processes(spec, processes)
+    if n == 1:
+        results = _run_batches(spec.name, policy, eval_seed, work)
+    else:
+        pool = _pool(n)
+        futures = [pool.submit(_run_batches, spec.name, policy, eval_seed, work[k::n]) for k in range(n)]
+        results = [pair for future in futures for pair in future.result()]
+    episodes = [episode for _, episode in sorted(results, key=lambda pair: pair[0])]
     by_return = spec.score_kind == "return"
     trials = tuple(Trial(t.ic, t.trial, e.success, e.steps, e.ret if by_return else None)
                    for t, e in zip(plan, episodes, strict=True))

@@ -69,6 +69,10 @@ def collect_demos(task_name: str, num: int, seed: int,
     if num < 1:
         raise InputError(f"--num {num}: the number of demos must be at least 1")
     expert = task.make_expert()
+    # attempts stepped together: BATCH, or fewer for a task whose env is costly to build (`env_batch`);
+    # the envs are built once and reset for every batch
+    batch = min(BATCH, getattr(task, "env_batch", None) or BATCH)
+    envs = [task.make_env() for _ in range(batch)]
     kept: list[Episode] = []
     attempts = 0
     max_attempts = 20 * num + 100
@@ -76,9 +80,9 @@ def collect_demos(task_name: str, num: int, seed: int,
     while len(kept) < num:
         if attempts >= max_attempts:
             raise RuntimeError(f"{task_name}: only {len(kept)} of {attempts} expert attempts succeeded")
-        seeds = [attempt_seed(task_name, seed, attempts + i) for i in range(BATCH)]
-        episodes = run_episodes(task, expert, seeds, [None] * BATCH,
-                                derive_seed("expert", task_name, seed, batch_index), record=True)
+        seeds = [attempt_seed(task_name, seed, attempts + i) for i in range(batch)]
+        episodes = run_episodes(task, expert, seeds, [None] * batch,
+                                derive_seed("expert", task_name, seed, batch_index), record=True, envs=envs)
         batch_index += 1
         for episode in episodes:
             attempts += 1

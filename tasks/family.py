@@ -16,6 +16,9 @@ A spec states, in one place:
 - `make_env(**kwargs)` (a gymnasium env; kwargs such as render_mode), `make_expert()` (a `Policy`, or
   InputError if the family has none), `env_args()` (JSON-able: how a dataset's env was made),
   `default_num_demos` (how many demos the project's expert collects).
+- optional: `env_batch` (how many envs of the task step together in one process, for the protocol and
+  demo collection; default all of the plan / 16) and `eval_processes` (processes one evaluation may use,
+  within the cores granted to it; default 1).
 """
 
 from __future__ import annotations

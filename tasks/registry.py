@@ -22,6 +22,7 @@ from tasks.policy import Policy
 FAMILIES: dict[str, str] = {
     "chopsticks": "tasks.chopsticks",
     "gym": "tasks.gym",
+    "robosuite": "tasks.robosuite",
 }
 
 _INSTANCES: dict[str, TaskSpec] = {}

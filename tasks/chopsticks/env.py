@@ -24,6 +24,7 @@ import numpy as np
 from tasks import quat
 from tasks.chopsticks import scene
 from tasks.chopsticks.task import Task
+from tasks.noise import SensorNoise
 
 # MuJoCo's full physics state plus the poses of mocap bodies: fixtures a task places per trial (GearInsertion's
 # board and feeder) live in data.mocap_pos, not in qpos. Restore with mujoco.mj_setState(m, d, state, STATE_SPEC).
@@ -52,7 +53,7 @@ class ChopstickEnv(gymnasium.Env):
         self._object = self.model.body(task.object_body).id
         self._width, self._height, self._camera = width, height, camera
         self._renderer: mujoco.Renderer | None = None
-        self._noise_layout()
+        self._sensor = SensorNoise(task.noise, task.obs_layout)
         self._pos_low, self._pos_high = scene.POS_LOW.tolist(), scene.POS_HIGH.tolist()
         self._euler_low, self._euler_high = scene.EULER_LOW.tolist(), scene.EULER_HIGH.tolist()
 
@@ -152,33 +153,8 @@ class ChopstickEnv(gymnasium.Env):
         if self.task.extra_obs:
             parts.append(self.task.extra_observation(self.model, d))
         obs = np.concatenate(parts)
-        z = self.np_random.standard_normal(self._noise_dims)
-        n = len(self._additive)
-        obs[self._additive] += self._additive_scale * z[:n]
-        rot = self.task.noise.sensor_rot * z[n:]
-        for k, start in enumerate(self._quat_starts):
-            q = obs[start:start + 4]  # a view: updated in place
-            mujoco.mju_quatIntegrate(q, rot[3 * k:3 * k + 3], 1.0)  # q <- q * exp(rotation noise)
-            mujoco.mju_normalize4(q)
-            if q[0] < 0:
-                q *= -1
+        self._sensor.apply(obs, self.np_random)
         return obs.astype(np.float32)
-
-    def _noise_layout(self) -> None:
-        """Which observation dims get which sensor noise (from the layout's kinds)."""
-        noise, additive, scale, quats = self.task.noise, [], [], []
-        for part in self.task.obs_layout.parts:
-            if part.kind == "quaternion":
-                quats.append(part.start)
-            elif part.kind in ("position", "opening"):
-                additive.extend(range(part.start, part.stop))
-                sigma = noise.sensor_pos if part.kind == "position" else noise.sensor_opening
-                scale.extend([sigma] * part.size)
-        self._additive = np.array(additive, dtype=np.int64)
-        self._additive_scale = np.array(scale)
-        self._quat_starts = tuple(quats)
-        self._noise_dims = len(additive) + 3 * len(quats)
-        self._base_dim = self.task.obs_layout["object_quat"].stop
 
     def _info(self, success: bool) -> dict[str, Any]:
         return {"success": success, "steps": self._steps, "initial_condition": self._initial_condition,

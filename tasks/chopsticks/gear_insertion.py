@@ -44,9 +44,9 @@ import numpy as np
 
 from tasks import quat
 from tasks.chopsticks.grasp import held
-from tasks.chopsticks.noise import NoiseModel
-from tasks.chopsticks.scripted import ScriptedExpert, step_towards
 from tasks.chopsticks.task import Task
+from tasks.noise import NoiseModel
+from tasks.scripted import ScriptedExpert, step_towards
 
 # Gear (body origin: the disc's centre, z along the axle, which points down from the disc)
 DISC_RADIUS, DISC_HALF = 0.007, 0.00175  # m

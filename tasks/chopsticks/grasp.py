@@ -14,8 +14,8 @@ import mujoco
 import numpy as np
 
 from tasks import quat
-from tasks.chopsticks.scripted import ScriptedExpert, action, fold_yaw, step_towards
 from tasks.chopsticks.task import Task, contact_bodies, place_free_body
+from tasks.scripted import ScriptedExpert, action, fold_yaw, step_towards
 
 LIFT_HEIGHT = 0.03  # m above the resting height: "held at least 3 cm above the table"
 

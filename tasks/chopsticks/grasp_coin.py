@@ -18,8 +18,8 @@ from __future__ import annotations
 import numpy as np
 
 from tasks.chopsticks.grasp import GraspParams, GraspTask
-from tasks.chopsticks.noise import NoiseModel
-from tasks.chopsticks.task import grid_initial_conditions
+from tasks.noise import NoiseModel
+from tasks.placement import grid_initial_conditions
 
 COIN_RADIUS = 0.014  # m
 COIN_HALF_THICKNESS = 0.0015  # m

@@ -9,7 +9,7 @@ Versions: 1 first; 2 actuation noise doubled (the expert fails sometimes); 3 fas
 object and keeps its heading near the cube's nearest face.
 
 Placements: (x, y, heading) uniform in the workspace box below; the 16 initial conditions are a 4 x 4
-grid over it with spread headings. Noise: the NoiseModel below (magnitudes in tasks.chopsticks.noise); raise them in
+grid over it with spread headings. Noise: the NoiseModel below (magnitudes in tasks.noise); raise them in
 a new task version.
 """
 
@@ -18,8 +18,8 @@ from __future__ import annotations
 import numpy as np
 
 from tasks.chopsticks.grasp import GraspParams, GraspTask
-from tasks.chopsticks.noise import NoiseModel
-from tasks.chopsticks.task import grid_initial_conditions
+from tasks.noise import NoiseModel
+from tasks.placement import grid_initial_conditions
 
 CUBE_HALF = 0.005  # m (a 1 cm cube)
 CUBE_MASS = 0.002  # kg

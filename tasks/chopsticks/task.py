@@ -20,9 +20,9 @@ import mujoco
 import numpy as np
 
 from tasks.chopsticks import scene
-from tasks.chopsticks.noise import NoiseModel
 from tasks.family import ScoreKind, TrialSpec
 from tasks.layout import Kind, Layout
+from tasks.noise import NoiseModel
 from tasks.policy import Policy
 from tasks.seeding import trial_seed
 
@@ -167,15 +167,6 @@ def contact_bodies(model: mujoco.MjModel, data: mujoco.MjData, body_id: int) -> 
     pairs = model.geom_bodyid[data.contact.geom[:data.ncon]]
     mine = pairs == body_id
     return set(pairs[mine[:, ::-1]].tolist())
-
-
-def grid_initial_conditions(xs: tuple[float, ...], ys: tuple[float, ...], yaw_span: float) -> np.ndarray:
-    """16 placements (x, y, heading) on a 4 x 4 grid, headings spread over [-yaw_span, yaw_span] in a
-    fixed shuffled order so that heading is not tied to the grid position."""
-    order = (0, 11, 6, 13, 4, 9, 2, 15, 8, 3, 14, 5, 12, 7, 10, 1)
-    cells = [(x, y) for y in ys for x in xs]
-    yaws = np.linspace(-yaw_span, yaw_span, len(cells))
-    return np.array([(x, y, yaws[order[k]]) for k, (x, y) in enumerate(cells)])
 
 
 def place_free_body(model: mujoco.MjModel, data: mujoco.MjData, body: str, x: float, y: float, z: float,

@@ -17,7 +17,10 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from functools import cached_property
 
+import mujoco
 import numpy as np
+
+from tasks.layout import Layout
 
 
 @dataclass(frozen=True)
@@ -51,3 +54,37 @@ class NoiseModel:
     @cached_property
     def _scale(self) -> np.ndarray:
         return np.array([self.actuation_pos] * 3 + [self.actuation_rot] * 3 + [self.actuation_opening])
+
+
+class SensorNoise:
+    """The sensor noise of one observation layout, by part kind: positions and openings get additive
+    Gaussian noise (`sensor_pos`, `sensor_opening`), each quaternion a random rotation (`sensor_rot`),
+    from one normal draw per noisy degree of freedom."""
+
+    def __init__(self, noise: NoiseModel, layout: Layout):
+        additive, scale, quats = [], [], []
+        for part in layout.parts:
+            if part.kind == "quaternion":
+                quats.append(part.start)
+            elif part.kind in ("position", "opening"):
+                additive.extend(range(part.start, part.stop))
+                sigma = noise.sensor_pos if part.kind == "position" else noise.sensor_opening
+                scale.extend([sigma] * part.size)
+        self._additive = np.array(additive, dtype=np.int64)
+        self._scale = np.array(scale)
+        self._quat_starts = tuple(quats)
+        self._sensor_rot = noise.sensor_rot
+        self._dims = len(additive) + 3 * len(quats)
+
+    def apply(self, obs: np.ndarray, rng: np.random.Generator) -> None:
+        """Add the noise to the true observation `obs` (float64) in place; quaternions stay unit, w >= 0."""
+        z = rng.standard_normal(self._dims)
+        n = len(self._additive)
+        obs[self._additive] += self._scale * z[:n]
+        rot = self._sensor_rot * z[n:]
+        for k, start in enumerate(self._quat_starts):
+            q = obs[start:start + 4]  # a view: updated in place
+            mujoco.mju_quatIntegrate(q, rot[3 * k:3 * k + 3], 1.0)  # q <- q * exp(rotation noise)
+            mujoco.mju_normalize4(q)
+            if q[0] < 0:
+                q *= -1
