@@ -39,7 +39,7 @@ class Lift(RobosuiteTask):
     env_name = "Lift"
     object_name = "cube"
     max_steps = MAX_STEPS
-    default_num_demos = 200
+    default_num_demos = 50
     noise = NOISE
     place_low, place_high = PLACE_LOW, PLACE_HIGH
     initial_conditions = grid_initial_conditions((-0.06, -0.02, 0.02, 0.06), (-0.06, -0.02, 0.02, 0.06),

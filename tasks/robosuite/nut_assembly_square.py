@@ -47,7 +47,7 @@ class NutAssemblySquare(RobosuiteTask):
     env_name = "NutAssemblySquare"
     object_name = "SquareNut"
     max_steps = MAX_STEPS
-    default_num_demos = 200
+    default_num_demos = 80
     noise = NOISE
     z_offset = 0.02  # robosuite's own drop height for the nuts
     object_yaw = np.pi  # heading 0: the handle points at the robot (reachable over the peg)
