@@ -89,8 +89,9 @@ class RobosuiteEnv(gymnasium.Env):
         self._frame = quat.from_yaw(-task.object_yaw).tolist()  # conj(from_yaw(object_yaw))
         self._sensor = SensorNoise(task.noise, task.obs_layout)
 
-        low = np.array([-np.inf] * 3 + [-1.0] * 4 + [0.0], dtype=np.float32)
-        high = np.array([np.inf] * 3 + [1.0] * 4 + [MAX_OPENING], dtype=np.float32)
+        # target positions: the table's surroundings (the space is descriptive: targets are not clipped)
+        low = np.array([-1.0, -1.0, 0.5] + [-1.0] * 4 + [0.0], dtype=np.float32)
+        high = np.array([1.0, 1.0, 1.5] + [1.0] * 4 + [MAX_OPENING], dtype=np.float32)
         self.action_space = gymnasium.spaces.Box(low, high, dtype=np.float32)
         self.observation_space = gymnasium.spaces.Box(-np.inf, np.inf, shape=(task.obs_layout.dim,),
                                                       dtype=np.float32)
