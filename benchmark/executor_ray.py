@@ -40,8 +40,10 @@ def check_address(address: str) -> str:
 
 
 def numeric_env() -> dict[str, str]:
-    """Environment variables every worker needs before torch loads (thread pools, pinned numerics)."""
-    env = {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "osmesa")}  # no display on workers
+    """Environment variables every worker needs before torch loads (pinned numerics, rendering, scratch)."""
+    from baselines.numerics import environment
+
+    env = {**environment(), "MUJOCO_GL": os.environ.get("MUJOCO_GL", "osmesa")}  # no display on workers
     env["PYOPENGL_PLATFORM"] = os.environ.get("PYOPENGL_PLATFORM", env["MUJOCO_GL"])
     if os.environ.get(SCRATCH_ENV):  # a scratch root the driver chose (it must exist on every node)
         env[SCRATCH_ENV] = os.environ[SCRATCH_ENV]

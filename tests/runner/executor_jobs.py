@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import os
 
+from baselines.numerics import PINNED
 from benchmark.executor import scratch_dir
 
 
@@ -32,7 +33,8 @@ def train_tiny(seed: int) -> dict:
     data = path.read_bytes()
     path.unlink()
     return {"seed": seed, "loss": loss, "weights": hashlib.sha256(data).hexdigest(), "pid": os.getpid(),
-            "scratch": str(scratch), "threads": torch.get_num_threads()}
+            "scratch": str(scratch), "threads": torch.get_num_threads(),
+            "numerics": {k: os.environ.get(k) for k in PINNED}}
 
 
 def crash_on_two(x: int) -> int:

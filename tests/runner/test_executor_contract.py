@@ -46,6 +46,10 @@ def test_same_jobs_same_results_own_scratch(name, request, reference, tmp_path, 
         for i, r in results.items():
             assert not isinstance(r, BaseException), r
             assert (r["seed"], r["loss"], r["weights"]) == (i, reference[i]["loss"], reference[i]["weights"])
+        # the pinned numeric settings in every worker, set before it imported torch
+        from baselines.numerics import PINNED
+
+        assert all(r["numerics"] == PINNED for r in results.values())
         # one scratch directory per worker process, never two processes in one
         scratch_of = {r["pid"]: r["scratch"] for r in results.values()}
         assert len(set(scratch_of.values())) == len(scratch_of)
