@@ -4,25 +4,39 @@ The gear (0.7 g) is a disc (radius 7 mm, 3.5 mm thick) with an axle (radius 2.4 
 below it. It starts standing upright in a feeder, its disc on three pins and its axle loosely between them
 (2.1 mm gap), so that grasp, carry and insertion fit in a short episode (a gear lying flat would need a
 half turn first).
-The board is a plate (radius 20 mm, 10 mm thick) with a hole of radius 2.6 mm: 0.2 mm radial clearance,
-as on the paper's robot, and a 0.8 mm 45-degree chamfer at the mouth.
-
-v3 (vs v2): the observed `object_quat` is the gear's tilt only, without its turn about its own axle
-(`axle_tilt`). The gear is round, so that turn is unobservable; in v2 it was a random input (any heading,
-jumping with the w >= 0 sign flip) that a policy had to learn to ignore. Scene, noise, true state and success
-predicate are as in v2 (the observations, hence the datasets, differ). Measured, this alone does not make
-the task learnable for BC (still 0/48 at 100 demos, eval seed 1): BC grasps the gear 3-5 mm off its
-diameter (off the sticks' plane), so the gear slips out of the sticks on the carry; a 1.5 mm chamfer did not
-change that (0/48 at 100 demos, 1/48 at 300).
+The board (the mechanism the gear goes into) is a plate (radius 20 mm, 10 mm thick) with a hole of radius
+2.6 mm: 0.2 mm radial clearance, as on the paper's robot, below a 2.5 mm 45-degree chamfer (the lead-in).
 
 Success (true state, after every control step): the axle's bottom is at least INSERT_DEPTH below the
-board's top surface and inside the hole, while both sticks still touch the gear (a released gear that
-lands half over the hole falls in by itself). Time limit: MAX_STEPS control steps (6 s at 20 Hz).
+board's top surface (3 mm into the 0.2 mm-clearance bore, below the chamfer) and inside the hole, while
+both sticks still touch the gear (a released gear that lands half over the hole falls in by itself). Time
+limit: MAX_STEPS control steps (6 s at 20 Hz).
 
-Placements are (feeder x, y, board x, y): the feeder uniform in the left part of the workspace, the board
-in the right part; the 16 initial conditions pair a 4 x 4 grid of feeder positions with a 4 x 4 grid of
-board positions in a fixed shuffled order. Observation extra: `hole_pos`, the centre of the hole's mouth.
-Noise magnitudes: NOISE below (change them only in a new task version).
+Placements are the feeder's (x, y), uniform in the left part of the workspace (the paper varies the
+object's position); the board stands at BOARD_POS, jittered like the feeder by placement_pos. The 16
+initial conditions are a 4 x 4 grid of feeder positions. Observation extra: `hole_pos`, the centre of the
+hole's mouth. Noise magnitudes: NOISE below (change them only in a new task version).
+
+Versions (expert and BC successes of 48 on eval seed 1, the calibration seed; BC with its default
+hyperparameters, training seeds 0 / 1, data seed 0; "-": not measured):
+
+| v | change | expert | BC 20 demos | BC 100 demos |
+| --- | --- | --- | --- | --- |
+| 2 | feeder of three pins, squeeze 6 mm below the disc's width | 45 (seed 0) | 0 | 0 |
+| 3 | observed `object_quat` without the turn about the axle (`axle_tilt`) | 46 | - | 0 / 0 |
+| 4 | stiff stick-rim contact, fixed board, 2.5 mm lead-in | 48 | 0 / 0 | 9 / 6 |
+
+Why v4, measured: BC grasped the gear 1.5 mm (median; 4 mm at p90) off its diameter, and a gear squeezed on
+a chord crept along the sticks (MuJoCo's soft friction: 0.1 mm per step at 2 mm off) until it fell out (32
+of 35 lifted gears, v3, 100 demos). The expert made to grasp 2 mm off: 10/16 with v3's contact, 15/16 with
+the stiff one (3.5 mm off: 5/16 and 15/16). With the creep gone, BC carried the gear but ended 5-10 mm from
+the hole placed anywhere on the right (0/48 at 100 demos, both seeds); with the board fixed, 3 and 0 of 48,
+the axle landing 1-3 mm off the old 0.8 mm chamfer and the gear pushed out of the sticks beside the hole.
+What keeps BC at 20 demos at 0 now is its input scaling, not the task: the gear and hand stay upright, so
+the quaternions' w has a spread of 4e-5 in the data and a tilt of a few degrees is thousands of standard
+deviations (the policy then commands an opening of -0.8 m). With the observation normaliser leaving
+quaternion parts unscaled, as it leaves the action's, the same v4 data gave BC 3 / 1 (20 demos) and 12 / 12
+(100 demos) on a first v4 candidate.
 
 Physics (measured; DESIGN.md has the first half): the hole is 16 convex mesh wedges (a primitive cannot
 have a hole); the board's contacts are stiffer than the default (solref 0.002, solimp 0.99 0.999) so the
@@ -56,20 +70,20 @@ RIM_HALF_HEIGHT = 0.010  # m, vertical semi-axis of the rim the sticks touch (se
 # Board and hole
 BOARD_THICKNESS, BOARD_RADIUS = 0.010, 0.020  # m
 HOLE_RADIUS = 0.0026  # m: 0.2 mm radial clearance around the axle
-CHAMFER = 0.0008  # m, 45 degrees, at the hole's mouth
+CHAMFER = 0.0025  # m, 45 degrees, at the hole's mouth (the lead-in)
 WEDGES = 16  # convex mesh wedges around the hole
 # Feeder: three pins the gear's disc stands on at the start, its axle loosely between them (three point
 # contacts; a tube of mesh wedges under the disc made 30 contacts and tripled the cost of every step)
 FEEDER_HEIGHT, PIN_RADIUS, PIN_CIRCLE = 0.010, 0.001, 0.0055  # m
 FEEDER_GAP = PIN_CIRCLE - PIN_RADIUS - AXLE_RADIUS  # m, how far the axle can move towards a pin
 
-INSERT_DEPTH = 0.004  # m: success depth of the axle's bottom below the board's top
+INSERT_DEPTH = 0.0055  # m: success depth of the axle's bottom below the board's top (3 mm into the bore)
 MAX_STEPS = 120  # 6 s
 FEEDER_LOW, FEEDER_HIGH = np.array([-0.08, -0.06]), np.array([-0.02, 0.06])
-BOARD_LOW, BOARD_HIGH = np.array([0.02, -0.06]), np.array([0.08, 0.06])
-# Noise (std; m, rad): the hole captures the axle within the chamfer plus the gap (1 mm), so the actuation
-# error on the hand's position is what makes the task hard. Expert success on 96 random placements against
-# actuation_pos (the rest as below): 0.3 mm 96/96, 0.5 mm 93/96, 0.8 mm 74/96. placement_pos jitters the
+BOARD_POS = np.array([0.05, 0.0])  # the board (the mechanism) stands here, jittered by placement_pos
+# Noise (std; m, rad): the actuation error on the hand's position is what made the expert's insertion hard
+# with v2's 0.8 mm chamfer: expert success on 96 random placements against actuation_pos (the rest as
+# below) 0.3 mm 96/96, 0.5 mm 93/96, 0.8 mm 74/96. placement_pos jitters the
 # feeder and the board; the gear also rests anywhere in the feeder's gap, at any heading (placement_yaw is
 # unused: the gear is round).
 NOISE = NoiseModel(
@@ -79,7 +93,9 @@ NOISE = NoiseModel(
 
 _BOARD_CONTACT = 'condim="4" friction="0.3 0.005 0.0001" priority="1" solref="0.002 1" solimp="0.99 0.999 0.001"'
 _PIN = 'condim="4" friction="0.3 0.005 0.0001" priority="1" rgba="0.5 0.5 0.5 1"'
-_STICK_RIM_PAIR = 'condim="4" friction="1 1 0.005 0.0001 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"'
+# Stiff, as the board's: MuJoCo's soft friction lets a squeezed gear creep along the sticks at a rate that grows with
+# the grasp's offset from the disc's diameter (see the module docstring).
+_STICK_RIM_PAIR = 'condim="4" friction="1 1 0.005 0.0001 0.0001" solref="0.002 1" solimp="0.99 0.999 0.001"'
 
 
 def ring_wedges(prefix: str, r_in: float, r_out: float, height: float, chamfer: float, n: int,
@@ -103,11 +119,8 @@ def ring_wedges(prefix: str, r_in: float, r_out: float, height: float, chamfer: 
 
 
 def _initial_conditions() -> np.ndarray:
-    """16 (feeder x, y, board x, y): a 4 x 4 grid of each, paired in a fixed shuffled order."""
-    feeder = [(x, y) for y in (-0.05, -0.017, 0.017, 0.05) for x in (-0.075, -0.058, -0.042, -0.025)]
-    board = [(x, y) for y in (-0.05, -0.017, 0.017, 0.05) for x in (0.025, 0.042, 0.058, 0.075)]
-    order = (5, 14, 3, 8, 11, 0, 13, 6, 2, 9, 15, 4, 12, 7, 1, 10)
-    return np.array([(*feeder[k], *board[order[k]]) for k in range(16)])
+    """16 feeder positions (x, y): a 4 x 4 grid over the feeder's part of the workspace."""
+    return np.array([(x, y) for y in (-0.05, -0.017, 0.017, 0.05) for x in (-0.075, -0.058, -0.042, -0.025)])
 
 
 _BOARD = ring_wedges("board", HOLE_RADIUS, BOARD_RADIUS, BOARD_THICKNESS, CHAMFER, WEDGES, _BOARD_CONTACT)
@@ -119,7 +132,7 @@ _FEEDER = "\n      ".join(
 
 class GearInsertion(Task):
     name = "GearInsertion"
-    version = 3  # v2: yaw in object_quat; v1: feeder tube, lighter squeeze, actuation noise 0.3 mm
+    version = 4  # see the module docstring's table
     max_steps = MAX_STEPS
     default_num_demos = 100
     noise = NOISE
@@ -154,16 +167,11 @@ class GearInsertion(Task):
                                for s in ("stick_l", "stick_r"))
 
     def sample_placement(self, rng: np.random.Generator) -> np.ndarray:
-        return np.concatenate([rng.uniform(FEEDER_LOW, FEEDER_HIGH), rng.uniform(BOARD_LOW, BOARD_HIGH)])
-
-    def near_initial_condition(self, placement: np.ndarray) -> bool:
-        # Near means near in all four coordinates (feeder and board), not just the feeder's x, y.
-        d = np.linalg.norm(self.initial_conditions - np.asarray(placement)[:4], axis=1)
-        return bool(d.min() < self.ic_exclusion_radius)
+        return rng.uniform(FEEDER_LOW, FEEDER_HIGH)
 
     def place(self, model: mujoco.MjModel, data: mujoco.MjData, placement: np.ndarray,
               rng: np.random.Generator) -> None:
-        feeder, board = np.reshape(placement[:4], (2, 2)) + self.noise.placement_pos * rng.standard_normal((2, 2))
+        feeder, board = np.stack([placement[:2], BOARD_POS]) + self.noise.placement_pos * rng.standard_normal((2, 2))
         data.mocap_pos[model.body("feeder").mocapid[0]] = (*feeder, 0.0)
         data.mocap_pos[model.body("board").mocapid[0]] = (*board, 0.0)
         # The axle rests anywhere within the feeder's gap (up to 90% of it), at any heading.
@@ -323,7 +331,7 @@ class GearExpert(ScriptedExpert):
             # The actuation error persists for a few control steps: wait for a moment when it is small.
             z, s.waited = s.target[2], s.waited + 1
         s.target = step_towards(s.target, np.array([*xy, z]), 0.002)
-        if tip[2] > s.hole[2] - CHAMFER and s.target[2] + s.offset[2] < s.hole[2] - 0.002:
+        if tip[2] > s.hole[2] - CHAMFER and s.target[2] + s.offset[2] < tip[2] - 0.002:
             # Pressing on the board beside the hole: back up to the mouth and try again.
             s.target[2] = s.hole[2] + 0.001 - s.offset[2]
             s.waited = 0

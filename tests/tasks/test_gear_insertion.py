@@ -95,13 +95,13 @@ def _grasp(depth: float, close: bool = True, push: float = 0.0, steps: int = 150
 
 
 def test_inserted_and_held_passes():
-    env, (depth, lateral) = _grasp(0.005)
-    assert depth > 0.0045 and lateral < gi.HOLE_RADIUS
+    env, (depth, lateral) = _grasp(gi.INSERT_DEPTH + 0.001)
+    assert depth > gi.INSERT_DEPTH + 0.0005 and lateral < gi.HOLE_RADIUS
     assert env.task.is_success(env.model, env.data)
 
 
 def test_inserted_but_released_fails():
-    env, (depth, _) = _grasp(0.005, close=False)
+    env, (depth, _) = _grasp(gi.INSERT_DEPTH + 0.001, close=False)
     assert depth > gi.INSERT_DEPTH  # it fell in by itself: depth alone must not count
     assert not env.task.is_success(env.model, env.data)
 
@@ -113,14 +113,15 @@ def test_held_above_the_hole_fails():
 
 
 def test_partially_inserted_fails():
-    env, (depth, _) = _grasp(0.002)
-    assert 0.0015 < depth < gi.INSERT_DEPTH
+    """Past the lead-in and into the 0.2 mm bore, but not deep enough."""
+    env, (depth, lateral) = _grasp(gi.INSERT_DEPTH - 0.0015)
+    assert gi.CHAMFER + 0.001 < depth < gi.INSERT_DEPTH and lateral < gi.HOLE_RADIUS
     assert not env.task.is_success(env.model, env.data)
 
 
 def test_pushed_sideways_the_axle_stays_within_the_clearance():
     """Stiff board contacts: the axle does not sink into the wall by much more than the 0.2 mm gap."""
-    env, (depth, lateral) = _grasp(0.005, push=0.002, steps=300)
+    env, (depth, lateral) = _grasp(gi.INSERT_DEPTH + 0.001, push=0.002, steps=300)
     assert depth > gi.INSERT_DEPTH
     assert 0.00015 < lateral < 0.0003
 
@@ -128,19 +129,20 @@ def test_pushed_sideways_the_axle_stays_within_the_clearance():
 def test_sixteen_fixed_distinct_conditions_and_no_demo_starts_there():
     task = get_task(NAME)
     ics = task.initial_conditions
-    assert ics.shape == (16, 4)
+    assert ics.shape == (16, 2)  # feeder positions; the board stands at BOARD_POS
     assert np.array_equal(type(task)().initial_conditions, ics)
-    for part in (ics[:, :2], ics[:, 2:]):  # feeders and boards each spread over their part of the workspace
-        dists = np.linalg.norm(part[:, None] - part[None], axis=-1) + np.eye(16)
-        assert dists.min() > 0.015
-    assert np.all(ics[:, :2] >= gi.FEEDER_LOW) and np.all(ics[:, :2] <= gi.FEEDER_HIGH)
-    assert np.all(ics[:, 2:] >= gi.BOARD_LOW) and np.all(ics[:, 2:] <= gi.BOARD_HIGH)
+    dists = np.linalg.norm(ics[:, None] - ics[None], axis=-1) + np.eye(16)
+    assert dists.min() > 0.015  # spread over the feeder's part of the workspace
+    assert np.all(ics >= gi.FEEDER_LOW) and np.all(ics <= gi.FEEDER_HIGH)
     env = ChopstickEnv(task)
     for attempt in range(100):
         _, info = env.reset(seed=attempt_seed(NAME, 0, attempt))
         assert info["initial_condition"] == -1 and not task.near_initial_condition(info["placement"])
+        # the board is jittered about its fixed place (placement_pos, 2 mm), never placed elsewhere
+        board = env.data.mocap_pos[env.model.body("board").mocapid[0]][:2]
+        assert np.linalg.norm(board - gi.BOARD_POS) < 5 * np.sqrt(2) * gi.NOISE.placement_pos
     assert task.near_initial_condition(ics[3] + 0.001)
-    assert not task.near_initial_condition(np.concatenate([ics[3][:2], ics[4][2:]]))  # same feeder only
+    assert not task.near_initial_condition(ics[3] + 0.005)
 
 
 def test_expert_inserts_the_gear_in_one_trial():
