@@ -23,20 +23,19 @@ hyperparameters, training seeds 0 / 1, data seed 0; "-": not measured):
 | v | change | expert | BC 20 demos | BC 100 demos |
 | --- | --- | --- | --- | --- |
 | 2 | feeder of three pins, squeeze 6 mm below the disc's width | 45 (seed 0) | 0 | 0 |
-| 3 | observed `object_quat` without the turn about the axle (`axle_tilt`) | 46 | - | 0 / 0 |
-| 4 | stiff stick-rim contact, fixed board, 2.5 mm lead-in | 48 | 0 / 0 | 9 / 6 |
+| 3 | observed `object_quat` without the turn about the axle (`axle_tilt`) | 46 | - | 0 / 0 (bc v1) |
+| 4 | stiff stick-rim contact, fixed board, 2.5 mm lead-in | 48 | 1 / 2 | 20 / 18 |
 
 Why v4, measured: BC grasped the gear 1.5 mm (median; 4 mm at p90) off its diameter, and a gear squeezed on
 a chord crept along the sticks (MuJoCo's soft friction: 0.1 mm per step at 2 mm off) until it fell out (32
 of 35 lifted gears, v3, 100 demos). The expert made to grasp 2 mm off: 10/16 with v3's contact, 15/16 with
-the stiff one (3.5 mm off: 5/16 and 15/16). With the creep gone, BC carried the gear but ended 5-10 mm from
-the hole placed anywhere on the right (0/48 at 100 demos, both seeds); with the board fixed, 3 and 0 of 48,
-the axle landing 1-3 mm off the old 0.8 mm chamfer and the gear pushed out of the sticks beside the hole.
-What keeps BC at 20 demos at 0 now is its input scaling, not the task: the gear and hand stay upright, so
-the quaternions' w has a spread of 4e-5 in the data and a tilt of a few degrees is thousands of standard
-deviations (the policy then commands an opening of -0.8 m). With the observation normaliser leaving
-quaternion parts unscaled, as it leaves the action's, the same v4 data gave BC 3 / 1 (20 demos) and 12 / 12
-(100 demos) on a first v4 candidate.
+the stiff one (3.5 mm off: 5/16 and 15/16). With the creep gone (bc v1 from here on), BC carried the gear
+but ended 5-10 mm from the hole placed anywhere on the right (0/48 at 100 demos, both seeds); with the
+board fixed, 3 and 0 of 48, the axle landing 1-3 mm off the old 0.8 mm chamfer and the gear pushed out of
+the sticks beside the hole; with the lead-in (v4), 0 / 0 at 20 demos and 9 / 6 at 100. The rest was BC's
+input scaling: bc v1 standardised the quaternions, whose w has a spread of 4e-5 here (everything stays
+upright), so a tilt of a few degrees sent the policy thousands of standard deviations out (an opening of
+-0.8 m); bc v2 leaves quaternion parts unscaled (the table's v4 row).
 
 Physics (measured; DESIGN.md has the first half): the hole is 16 convex mesh wedges (a primitive cannot
 have a hole); the board's contacts are stiffer than the default (solref 0.002, solimp 0.99 0.999) so the
