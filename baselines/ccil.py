@@ -33,7 +33,7 @@ from baselines.training import STREAM_LABELS, generator
 from tasks.errors import InputError
 
 if TYPE_CHECKING:
-    from tasks.datasets import Demos
+    from tasks.demos import Demos
 
 # Metric names, spelled exactly as benchmark.names.CCIL_METRICS (baselines must not import benchmark;
 # tests/baselines/test_names.py checks they agree).

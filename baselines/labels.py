@@ -21,7 +21,7 @@ from baselines.dynamics import DynamicsModel
 from baselines.mlp_policy import unit_quaternions
 
 if TYPE_CHECKING:
-    from tasks.datasets import Demos
+    from tasks.demos import Demos
 
 GENERATORS = ("backtrack", "disturbed_action")
 

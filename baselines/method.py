@@ -22,7 +22,7 @@ from baselines.config import MethodConfig
 from tasks.errors import InputError
 
 if TYPE_CHECKING:
-    from tasks.datasets import Demos
+    from tasks.demos import Demos
 
 
 @dataclass

@@ -12,7 +12,7 @@ from baselines.method import FitResult, Method
 from baselines.mlp_policy import fit_policy
 
 if TYPE_CHECKING:
-    from tasks.datasets import Demos
+    from tasks.demos import Demos
 
 
 @dataclass

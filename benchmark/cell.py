@@ -86,6 +86,23 @@ def describe(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}{at}"
 
 
+def load_cell_demos(cell: Cell, dataset_path: Path) -> Any:
+    """The cell's demos: its fixed file (`cell.data`, received at `dataset_path`, checked against the digest it
+    was planned with) or the expert dataset at `dataset_path`."""
+    from tasks.registry import get_task
+    from tasks.sources import DataRef, load
+
+    if cell.data:
+        return load(DataRef(**cell.data), get_task(cell.task), cell.num_demos, local_path=dataset_path)
+    return load(DataRef(), get_task(cell.task), cell.num_demos, expert_path=dataset_path)
+
+
+def data_tags(cell: Cell, demos: Any) -> dict[str, str]:
+    """What every run records about its data: the source, the path (files) and the content digest."""
+    return {names.T_DATASET_SHA256: demos.sha256, names.T_DATA_SOURCE: demos.source or "expert",
+            names.T_DATA_PATH: str(cell.data.get("path", ""))}
+
+
 # --- shared work -------------------------------------------------------------------------------------
 def collect_dataset(job: DatasetJob) -> JobResult:
     from tasks.datasets import ensure_dataset
@@ -101,11 +118,10 @@ def collect_dataset(job: DatasetJob) -> JobResult:
 def run_stage(job: StageJob) -> JobResult:
     """Compute and cache the product many cells share (written atomically: no half files)."""
     from baselines.registry import get_method
-    from tasks.datasets import load_demos
 
     start = time.perf_counter()
     try:
-        demos = load_demos(job.dataset_path, job.cell.num_demos)
+        demos = load_cell_demos(job.cell, job.dataset_path)
         method = get_method(job.cell.method)
         stage = method.stage(job.stage)
         product = stage.run(demos, method.config_cls.from_dict(job.cell.config), job.cell.seed)
@@ -172,12 +188,11 @@ def _agent_cell(job: CellJob) -> CellResult:
     from benchmark.protocol import evaluate
     from benchmark.returns import cell_metrics
     from benchmark.statistics import wilson_interval
-    from tasks.datasets import load_demos
     from tasks.registry import get_task
 
     cell, out = job.cell, job.artifact_dir
     _write_config(cell, out)
-    demos = load_demos(job.dataset_path, cell.num_demos)
+    demos = load_cell_demos(cell, job.dataset_path)
     method = get_method(cell.method)
     config = method.config_cls.from_dict(cell.config)
     stages = {name: load_stage_product(method.stage(name), path) for name, path in job.stage_paths.items()}
@@ -198,7 +213,7 @@ def _agent_cell(job: CellJob) -> CellResult:
                     names.M_CI_LOW: low, names.M_CI_HIGH: high}
     if evaluation.score_kind == "return":
         metrics |= cell_metrics(evaluation.returns, getattr(get_task(cell.task), "reference_returns", None))
-    tags = {names.T_DATASET_SHA256: demos.sha256}
+    tags = data_tags(cell, demos)
     video_error = _record_video(fit.policy, cell, job.video_trials, out / names.A_VIDEO)
     if video_error:
         tags[names.T_VIDEO_ERROR] = video_error
@@ -208,18 +223,17 @@ def _agent_cell(job: CellJob) -> CellResult:
 def _stage_cell(job: CellJob) -> CellResult:
     """A stage's product analysed alone (CCIL's dynamics: the local-coefficient figure's data)."""
     from baselines.registry import get_method
-    from tasks.datasets import load_demos
 
     cell, out = job.cell, job.artifact_dir
     _write_config(cell, out)
-    demos = load_demos(job.dataset_path, cell.num_demos)
+    demos = load_cell_demos(cell, job.dataset_path)
     stage = get_method(cell.method).stage(cell.kind)
     if stage.analyse is None:
         raise ValueError(f"stage {stage.name!r} of {cell.method} has no analysis for a stage-only cell")
     analysis = stage.analyse(load_stage_product(stage, job.stage_paths[cell.kind]), demos)
     np.savez_compressed(out / names.A_DIAGNOSTICS, **analysis.diagnostics)
     return CellResult(cell.cell_id, names.STATUS_FINISHED, metrics=dict(analysis.metrics),
-                      tags={names.T_DATASET_SHA256: demos.sha256}, artifact_dir=out)
+                      tags=data_tags(cell, demos), artifact_dir=out)
 
 
 def _write_config(cell: Cell, out: Path) -> None:

@@ -17,6 +17,7 @@ finishes, so a killed runner loses at most the cells in flight.
 from __future__ import annotations
 
 import contextlib
+import json
 import shutil
 import signal
 import sys
@@ -114,6 +115,10 @@ class Plan:
             state = "to collect" if (task, seed) in self.datasets_missing else "cached"
             state = self._damaged(dataset_path(task, seed, self.results_dir), state)
             lines.append(f"  dataset {task} data_seed={seed}: {state}")
+        for data in sorted({json.dumps(dict(c.data), sort_keys=True) for c in self.todo if c.data}):
+            ref = json.loads(data)
+            lines.append(f"  data {ref['source']} {ref['path']} (sha256 {ref['sha256'][:12]}, "
+                         f"{ref['num_demos']} trajectories): a fixed file")
         for stage_id, work in self.stages.items():
             state = "to compute" if stage_id in self.stages_missing else "cached"
             state = self._damaged(stage_path(self.results_dir, work.cell, work.stage), state)
@@ -387,9 +392,15 @@ def _execute(plan: Plan, study: Study, results_dir: Path, executor: Executor, re
     def shared(path: Path | None) -> Any:
         return None if path is None else executor.share(path, [integrity.digest_path(path)])
 
-    def dataset_of(cell: Cell) -> Path:
-        return received.get(("dataset", cell.task, cell.data_seed)) or dataset_path(cell.task, cell.data_seed,
-                                                                                     results_dir)
+    def dataset_of(cell: Cell) -> Any:
+        """The cell's data shared with its worker: a fixed file (and the files beside it), or the expert's."""
+        if cell.data:
+            from tasks.sources import DataRef, source_files
+
+            main, *extras = source_files(DataRef(**cell.data))
+            return executor.share(main, extras)
+        return shared(received.get(("dataset", cell.task, cell.data_seed))
+                      or dataset_path(cell.task, cell.data_seed, results_dir))
 
     def stages_of(cell: Cell) -> dict[str, Any]:
         """The cell's stage products (computed in this invocation, or cached), shared with its worker."""
@@ -407,10 +418,10 @@ def _execute(plan: Plan, study: Study, results_dir: Path, executor: Executor, re
                 print(f"{work.label}: computing", file=out, flush=True)
                 product = stage_path(Path("."), work.cell, work.stage)
                 return ByValue(StageJob(work.stage, work.stage_id, work.cell, Path("."), product), run_stage,
-                               inputs={"dataset_path": shared(dataset_of(work.cell))}, outputs=("product_path",))
+                               inputs={"dataset_path": dataset_of(work.cell)}, outputs=("product_path",))
             cell = payload
             job = CellJob(cell, Path("."), {}, artifact_dir(Path("."), cell), study.protocol.video_trials)
-            return ByValue(job, run_cell, inputs={"dataset_path": shared(dataset_of(cell)),
+            return ByValue(job, run_cell, inputs={"dataset_path": dataset_of(cell),
                                                   "stage_paths": stages_of(cell)}, outputs=("artifact_dir",))
         return build
 

@@ -3,7 +3,12 @@
 A study is one TOML file (see `benchmark/studies/quick.toml` for a commented example):
 
     name = "quick"                 # the MLflow experiment
-    data_seed = 0                  # which dataset (tasks.datasets) every cell cuts its demos from
+    data_seed = 0                  # which expert dataset (tasks.datasets) every cell cuts its demos from
+    [data]                         # optional: a fixed file instead of the expert (tasks.sources)
+    source = "ccil_pickle"         # expert (default) | ccil_pickle | minari | robomimic
+    path = "hopper.pkl"            # the file (a Minari dataset directory or id); `run --data PATH` wins
+    path_env = "CCIL_BENCH_DATA"   # or an environment variable holding the path (between the two)
+    where = "where to get it"      # said when no path is given
     eval_seed = 0                  # the protocol's trial noise: the same for every cell (paired comparisons)
     [protocol]
     video_trials = 2               # trials in each cell's rollout video (0: no video)
@@ -37,6 +42,7 @@ import dataclasses
 import hashlib
 import itertools
 import json
+import os
 import re
 import tomllib
 from collections.abc import Mapping, Sequence
@@ -57,6 +63,7 @@ _STUDY_KEYS = {
     "data_seed": "int >= 0: the dataset every cell cuts its demos from",
     "eval_seed": "int >= 0: the protocol's trial noise, shared by all cells",
     "protocol": "table: video_trials",
+    "data": "table: source, path, path_env, where (a fixed data file instead of the expert)",
     "hyperparameters": "table of method -> table of fixed hyperparameters",
     "grid": "table of method -> table of hyperparameter -> non-empty list",
     "experiment": "array of tables [[experiment]]",
@@ -72,6 +79,12 @@ _EXPERIMENT_KEYS = {
     "grid": "table of method -> table of hyperparameter -> non-empty list",
 }
 _PROTOCOL_KEYS = {"video_trials": "int in 0..48: trials in each cell's rollout video"}
+_DATA_KEYS = {
+    "source": "the data source: expert (default), ccil_pickle, minari, robomimic",
+    "path": "the data file (a Minari dataset directory or id), relative to the current directory",
+    "path_env": "an environment variable that holds the path (used when `run --data` is not given)",
+    "where": "free text: where to get the file, said when it is missing",
+}
 _NAME_RE = re.compile(r"^[A-Za-z0-9_-]+$")
 
 
@@ -99,6 +112,7 @@ class Cell:
     config: Mapping[str, Any]  # the full resolved hyperparameters (JSON-able)
     cell_id: str
     stage_ids: Mapping[str, str]  # stage name -> id of the shared product this cell uses (see make_cell)
+    data: Mapping[str, Any] = dataclasses.field(default_factory=dict)  # a file's DataRef fields; {}: expert
     experiments: tuple[str, ...] = ()
     paired_bc_cell_id: str = ""
 
@@ -108,6 +122,7 @@ class Cell:
         out["config"] = dict(self.config)
         out["experiments"] = list(self.experiments)
         out["stage_ids"] = dict(self.stage_ids)
+        out["data"] = dict(self.data)
         return out
 
     def label(self) -> str:
@@ -127,8 +142,8 @@ class Study:
     text: str  # the file's contents, logged with every invocation
 
     def datasets(self, cells: Sequence[Cell] | None = None) -> list[tuple[str, int]]:
-        """The (task, data_seed) datasets the cells need, each once."""
-        return sorted({(c.task, c.data_seed) for c in (self.cells if cells is None else cells)})
+        """The (task, data_seed) expert datasets the cells need, each once (file-sourced cells need none)."""
+        return sorted({(c.task, c.data_seed) for c in (self.cells if cells is None else cells) if not c.data})
 
     def dataset_sizes(self, cells: Sequence[Cell] | None = None) -> dict[tuple[str, int], int]:
         """How many demos each (task, data_seed) dataset must hold for the cells: only what they use."""
@@ -156,15 +171,16 @@ def resolve_study_path(name_or_path: str | Path) -> Path:
     return shipped
 
 
-def load_study(name_or_path: str | Path) -> Study:
-    """Parse, validate and expand a study file (raises InputError before any work)."""
+def load_study(name_or_path: str | Path, data_path: str | None = None) -> Study:
+    """Parse, validate and expand a study file (raises InputError before any work). `data_path` (the
+    command line's `--data`) overrides the path of the study's `[data]` file."""
     path = resolve_study_path(name_or_path)
     text = path.read_text()
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{path}: not valid TOML: {exc}") from None
-    return _Parser(path).study(raw, text)
+    return _Parser(path, data_path).study(raw, text)
 
 
 def stable_hash(value: Any, length: int = 16) -> str:
@@ -185,8 +201,11 @@ def to_jsonable(value: Any) -> Any:
 class _Parser:
     """Validation with messages that name the file and the field."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, data_path: str | None = None):
         self.path = path
+        self.data_path = data_path
+        self.source = "expert"
+        self.refs: dict[str, Any] = {}  # task -> its checked DataRef
 
     def error(self, where: str, message: str) -> InputError:
         return InputError(f"{self.path}: {where}: {message}")
@@ -246,6 +265,7 @@ class _Parser:
         self.check_keys(protocol_raw, _PROTOCOL_KEYS, "protocol")
         protocol = Protocol(**{k: self.integer(v, f"protocol.{k}", 0, 48) for k, v in protocol_raw.items()})
 
+        self.data_table(self.table(raw.get("data", {}), "data"))
         methods = {m: get_method(m) for m in METHODS}
         tasks = {t: get_task(t) for t in task_names()}
         study_fixed = self.method_tables(raw.get("hyperparameters", {}), "hyperparameters", methods, grid=False)
@@ -280,6 +300,39 @@ class _Parser:
         return Study(name=name, path=self.path, description=description, data_seed=data_seed,
                      eval_seed=eval_seed, protocol=protocol, cells=tuple(pair_with_bc(list(cells.values()))),
                      text=text)
+
+    def data_table(self, table: dict[str, Any]) -> None:
+        """`[data]`: the source and where its path comes from (`--data`, then $path_env, then path)."""
+        from tasks.sources import source_names
+
+        self.check_keys(table, _DATA_KEYS, "data")
+        for key, value in table.items():
+            if not isinstance(value, str):
+                raise self.error(f"data.{key}", f"must be a string, got {value!r}")
+        self.source = table.get("source", "expert")
+        if self.source not in source_names():
+            raise self.error("data.source", f"got {self.source!r}; allowed: {', '.join(source_names())}")
+        env = table.get("path_env", "")
+        path = self.data_path or (os.environ.get(env, "") if env else "") or table.get("path", "")
+        if self.source != "expert" and not path:
+            how = " or ".join(filter(None, ("--data PATH", f"${env}" if env else "", "data.path in the file")))
+            where = f" ({table['where']})" if table.get("where") else ""
+            raise self.error("data", f"no {self.source} file given{where}; give {how}")
+        if self.source == "expert" and self.data_path:
+            raise self.error("data", f"--data {self.data_path}: this study trains on the expert; set "
+                             f"[data] source to a file source to use a file")
+        self.data_path = path
+
+    def data_ref(self, task: Any) -> Any:
+        """The study's data for one task, checked once (the file's dimensions against the task's env)."""
+        from tasks.sources import resolve
+
+        if task.name not in self.refs:
+            try:
+                self.refs[task.name] = resolve(self.source, self.data_path or "", task)
+            except InputError as exc:
+                raise self.error("data", str(exc)) from None
+        return self.refs[task.name]
 
     def method_tables(self, value: Any, where: str, methods: Mapping[str, Any], grid: bool) -> dict[str, dict]:
         """`hyperparameters` or `grid`: method -> {field: value | list of values}, fields checked by name."""
@@ -316,7 +369,8 @@ class _Parser:
         demos_list = [self.integer(n, f"{where}.num_demos", 1) for n in self.nonempty_list(exp["num_demos"], f"{where}.num_demos")]
         seed_list = [self.integer(s, f"{where}.seeds") for s in self.nonempty_list(exp["seeds"], f"{where}.seeds")]
         for task in task_list:
-            available = tasks[task].default_num_demos
+            ref = self.data_ref(tasks[task])
+            available = ref.num_demos if not ref.is_expert else tasks[task].default_num_demos
             for n in demos_list:
                 if n > available:
                     raise self.error(f"{where}.num_demos", f"{n} demos of {task}: its dataset holds "
@@ -334,7 +388,8 @@ class _Parser:
             spec = methods[method]
             for config in self.configs(method, spec, (study_fixed, study_grid), (fixed, grid), where):
                 for task, n, seed in itertools.product(task_list, demos_list, seed_list):
-                    cells.append(make_cell(kind, tasks[task], spec, n, seed, data_seed, eval_seed, config))
+                    cells.append(make_cell(kind, tasks[task], spec, n, seed, data_seed, eval_seed, config,
+                                           self.refs[task]))
         return cells
 
     def configs(self, method: str, spec: Any, study_level: tuple[dict, dict], exp_level: tuple[dict, dict],
@@ -359,15 +414,19 @@ class _Parser:
 
 
 def make_cell(kind: str, task: Any, method: Any, num_demos: int, seed: int, data_seed: int, eval_seed: int,
-              config: Any) -> Cell:
+              config: Any, data: Any = None) -> Cell:
     """One cell, with its id derived from everything that determines its results. A stage's id hashes the
-    cell's identity (task, method, demos, seeds) with `stage.key(config)` under the stage's name: every cell
-    with the same stage id shares one product."""
+    cell's identity (task, method, demos, seeds, and a file's source and digest) with `stage.key(config)`
+    under the stage's name: every cell with the same stage id shares one product. `data` is the study's
+    `tasks.sources.DataRef` (None or the expert: the identity, and so the id, as before file sources)."""
     resolved = config.to_dict()
     identity: dict[str, Any] = {
         "schema": CELL_ID_SCHEMA, "task": task.name, "task_version": task.version, "method": method.name,
         "method_version": method.version, "num_demos": num_demos, "seed": seed, "data_seed": data_seed,
     }
+    file_data = data is not None and not data.is_expert
+    if file_data:
+        identity["data"] = data.identity()
     stage_keys = {stage.name: to_jsonable(stage.key(config)) for stage in method.stages}
     stage_ids = {name: stable_hash({**identity, name: key}) for name, key in stage_keys.items()}
     if kind == names.CELL_KIND_AGENT:
@@ -378,7 +437,8 @@ def make_cell(kind: str, task: Any, method: Any, num_demos: int, seed: int, data
         cell_id = stable_hash({**identity, "kind": kind, kind: stage_keys[kind]})
     return Cell(kind=kind, task=task.name, task_version=task.version, method=method.name,
                 method_version=method.version, num_demos=num_demos, seed=seed, data_seed=data_seed,
-                eval_seed=eval_seed, config=resolved, cell_id=cell_id, stage_ids=stage_ids)
+                eval_seed=eval_seed, config=resolved, cell_id=cell_id, stage_ids=stage_ids,
+                data=dataclasses.asdict(data) if file_data else {})
 
 
 def pair_with_bc(cells: list[Cell]) -> list[Cell]:

@@ -1,12 +1,15 @@
-"""Demonstration datasets: collection with the scripted expert, HDF5 files, the cache, nested subsets.
+"""The project's expert datasets: collection with the scripted expert, HDF5 files, the cache, subsets.
 
-File layout (robomimic's): `data/demo_<i>/{obs, next_obs, actions, states, rewards, dones}` with
-`num_samples` on each demo group, and on `data` the attributes that say how it was made: `task`,
-`task_version`, `obs_layout`, `act_layout` (JSON), `expert`, `seed`, `attempts`, `kept`, `total`,
-`env_args` (JSON: gym id, control rate, time limit, noise model). `obs` is the flat observation vector
-described by `obs_layout`. Demos are stored in collection order; each starts from a placement drawn at
-random, so the first N demos of a file are a random subset of it and a larger N contains a smaller one
-(nested subsets for data-size ablations).
+File layout (robomimic's, so robomimic's own readers open it; layout version 2): `data/demo_<i>/`
+holds `obs/<part>` and `next_obs/<part>` (one dataset per part of the task's `obs_layout`, e.g.
+`obs/ee_pos`), `actions`, `states` (where the env has them), `rewards`, `dones`, with `num_samples` on
+each demo group; `mask/train` lists every demo (no held-out split: agents are evaluated in the env); on
+`data` the attributes that say how it was made: `task`, `task_version`, `obs_layout`, `act_layout`
+(JSON), `expert`, `seed`, `attempts`, `kept`, `total`, `layout_version`, and `env_args` (JSON:
+robomimic's `env_name` (the gym id), `type` (2, gym) and `env_kwargs`, plus the spec's `env_args()`).
+Layout-1 files (a flat `obs` array per demo) still load. Demos are stored in collection order; each
+starts from a placement drawn at random, so the first N demos of a file are a random subset of it and a
+larger N contains a smaller one (nested subsets for data-size ablations).
 
 The same arguments give the same bytes: every attempt has its own seed derived from (task, seed,
 attempt), HDF5 object timestamps are off, and the file is written to a temporary name and renamed, so
@@ -22,39 +25,26 @@ import os
 import sys
 import tempfile
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import h5py
 import numpy as np
 
 from tasks import integrity
+from tasks.demos import Demos
 from tasks.errors import InputError
 from tasks.family import TaskSpec
 from tasks.layout import Layout
 from tasks.registry import get_task
 from tasks.rollout import Episode, run_episodes
 from tasks.seeding import derive_seed
+from tasks.sources.robomimic import read_obs
 
 BATCH = 16  # attempts stepped together
 ARRAYS = ("obs", "next_obs", "actions", "states", "rewards", "dones")
-
-
-@dataclass
-class Demos:
-    """Transitions of the first `num_demos` demos of a file, flattened in demo order."""
-
-    obs: np.ndarray  # float32 [N, obs_dim]
-    next_obs: np.ndarray  # float32 [N, obs_dim]
-    actions: np.ndarray  # float32 [N, act_dim]
-    demo_index: np.ndarray  # int64 [N], which demo each transition belongs to
-    time_index: np.ndarray  # int64 [N], control step within its demo
-    obs_layout: Layout
-    act_layout: Layout
-    num_demos: int
-    task: str
-    task_version: int
-    sha256: str  # of the whole file
+SPLIT = ("obs", "next_obs")  # stored as one dataset per observation layout part (robomimic's obs keys)
+DATASET_LAYOUT_VERSION = 2  # 1: flat `obs`/`next_obs` arrays; 2: a group of named parts, mask/, env_args
+GYM_ENV_TYPE = 2  # robomimic's EnvType.GYM_TYPE
 
 
 def attempt_seed(task: str, seed: int, attempt: int) -> int:
@@ -95,6 +85,11 @@ def collect_demos(task_name: str, num: int, seed: int,
     return kept, attempts
 
 
+def robomimic_env_args(task: TaskSpec) -> dict:
+    """`env_args` as robomimic reads it (env_name, type, env_kwargs), with the family's own on top."""
+    return {"env_name": task.gym_id, "type": GYM_ENV_TYPE, "env_kwargs": {}, **task.env_args()}
+
+
 def write_dataset(path: Path, task: TaskSpec, episodes: list[Episode], expert: str, seed: int,
                   attempts: int) -> None:
     """Write the demos atomically (temporary file in the same directory, then rename)."""
@@ -109,11 +104,19 @@ def write_dataset(path: Path, task: TaskSpec, episodes: list[Episode], expert: s
                 group = data.create_group(f"demo_{i}")
                 group.attrs["num_samples"] = episode.steps
                 for name in (a for a in ARRAYS if a in episode.arrays):  # states: where the env has them
-                    group.create_dataset(name, data=episode.arrays[name], track_times=False)
+                    if name in SPLIT:
+                        parts = group.create_group(name, track_order=True)
+                        for part in task.obs_layout.parts:
+                            parts.create_dataset(part.name, data=episode.arrays[name][:, part.slice],
+                                                 track_times=False)
+                    else:
+                        group.create_dataset(name, data=episode.arrays[name], track_times=False)
+            f.create_dataset("mask/train", data=np.array([f"demo_{i}" for i in range(len(episodes))], dtype="S"),
+                             track_times=False)
             attrs = {"task": task.name, "task_version": task.version, "obs_layout": task.obs_layout.to_json(),
                      "act_layout": task.act_layout.to_json(), "expert": expert, "seed": seed,
                      "attempts": attempts, "kept": len(episodes), "total": sum(e.steps for e in episodes),
-                     "env_args": json.dumps(task.env_args(), sort_keys=True)}
+                     "layout_version": DATASET_LAYOUT_VERSION, "env_args": json.dumps(robomimic_env_args(task), sort_keys=True)}
             for key, value in attrs.items():
                 data.attrs[key] = value
         umask = os.umask(0)
@@ -184,10 +187,12 @@ def content_digest(path: str | Path, num_demos: int | None = None) -> str:
         data = f["data"]
         n = int(data.attrs["kept"]) if num_demos is None else int(num_demos)
         h.update(str(data.attrs["obs_layout"]).encode() + str(data.attrs["act_layout"]).encode())
+        keys = [p.name for p in Layout.from_json(data.attrs["obs_layout"]).parts]
         for i in range(n):
             group = data[f"demo_{i}"]
-            for name in ARRAYS:
-                array = np.ascontiguousarray(group[name][()])
+            for name in (a for a in ARRAYS if a in group):
+                # obs/next_obs as the flat vector whether stored flat (layout 1) or by part (layout 2)
+                array = np.ascontiguousarray(read_obs(group, name, keys, path) if name in SPLIT else group[name][()])
                 h.update(f"{i}/{name}/{array.dtype.str}/{array.shape}".encode())
                 h.update(array.tobytes())
     return h.hexdigest()
@@ -222,16 +227,17 @@ def _read_demos(path: Path, num_demos: int | None, digest: str) -> Demos:
         n = available if num_demos is None else int(num_demos)
         if not 1 <= n <= available:
             raise InputError(f"dataset {path}: num_demos {n} must be in 1..{available} (demos in the file)")
+        obs_layout = Layout.from_json(data.attrs["obs_layout"])
+        keys = [p.name for p in obs_layout.parts]
         groups = [data[f"demo_{i}"] for i in range(n)]
-        obs = np.concatenate([g["obs"][()] for g in groups]).astype(np.float32)
-        next_obs = np.concatenate([g["next_obs"][()] for g in groups]).astype(np.float32)
+        obs = np.concatenate([read_obs(g, "obs", keys, path) for g in groups]).astype(np.float32)
+        next_obs = np.concatenate([read_obs(g, "next_obs", keys, path) for g in groups]).astype(np.float32)
         actions = np.concatenate([g["actions"][()] for g in groups]).astype(np.float32)
         lengths = [len(g["actions"]) for g in groups]
         return Demos(
             obs=obs, next_obs=next_obs, actions=actions,
             demo_index=np.repeat(np.arange(n, dtype=np.int64), lengths),
             time_index=np.concatenate([np.arange(k, dtype=np.int64) for k in lengths]),
-            obs_layout=Layout.from_json(data.attrs["obs_layout"]),
-            act_layout=Layout.from_json(data.attrs["act_layout"]),
+            obs_layout=obs_layout, act_layout=Layout.from_json(data.attrs["act_layout"]),
             num_demos=n, task=str(data.attrs["task"]), task_version=int(data.attrs["task_version"]),
-            sha256=digest)
+            sha256=digest, source="expert")

@@ -21,7 +21,7 @@ import torch
 
 from baselines import ccil
 from benchmark.cli._checks import check_seed
-from benchmark.cli._training_inputs import add_data_arguments, check_num_demos, parse_sets, task_demos
+from benchmark.cli._training_inputs import add_data_arguments, check_data, parse_sets, task_demos
 from tasks.registry import get_task
 
 HELP = "train CCIL's dynamics model, print local Lipschitz and label-bound distributions, suggest K and q"
@@ -57,9 +57,9 @@ def run(args: argparse.Namespace) -> int:
     task = get_task(args.task)
     config = ccil.CCILConfig.from_dict(parse_sets(args.set))
     seed, data_seed = check_seed(args.seed), check_seed(args.data_seed, "--data-seed")
-    check_num_demos(task.name, args.num_demos)
+    data = check_data(task.name, args.num_demos, args.data_source, args.data)
 
-    demos = task_demos(task.name, args.num_demos, data_seed, args.results_dir)
+    demos = task_demos(task.name, args.num_demos, data_seed, args.results_dir, data)
     model = ccil.train_dynamics(demos, config, seed)
     local = model.local_lipschitz(torch.as_tensor(demos.obs), torch.as_tensor(demos.actions)).numpy()
     labels = ccil.generate_labels(model, demos, config, seed)

@@ -25,6 +25,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="MLflow tracking URI (default: $MLFLOW_TRACKING_URI, else sqlite under --results-dir)")
     parser.add_argument("--results-dir", type=Path, default=Path("results"),
                         help="datasets, caches and the embedded MLflow store (default: results)")
+    parser.add_argument("--data", default=None, metavar="PATH",
+                        help="the data file of a study whose [data] names a file source (overrides its path)")
     parser.add_argument("--dry-run", action="store_true",
                         help="list the cells, the shared work, what is finished and the time left; run nothing")
     parser.add_argument("--report", action="store_true", help="write the study's PDF report after the run")
@@ -35,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers: got {args.workers}; allowed: an integer >= 1")
-    study = load_study(args.study)  # validates everything before any work or write
+    study = load_study(args.study, data_path=args.data)  # validates everything before any work or write
     if args.address is not None and args.executor != "ray":
         raise InputError(f"--address {args.address}: only --executor ray connects to a cluster")
     workers = args.workers or (1 if args.executor == "serial" else available_cores())

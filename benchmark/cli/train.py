@@ -12,7 +12,7 @@ import numpy as np
 from baselines.registry import get_method, method_names
 from baselines.training import observe
 from benchmark.cli._checks import check_output, check_seed
-from benchmark.cli._training_inputs import add_data_arguments, check_num_demos, parse_sets, task_demos
+from benchmark.cli._training_inputs import add_data_arguments, check_data, parse_sets, task_demos
 from benchmark.progress import ProgressBars
 from tasks.registry import get_task
 
@@ -37,15 +37,15 @@ def run(args: argparse.Namespace) -> int:
     method = get_method(args.method)
     config = method.config_cls.from_dict(parse_sets(args.set))
     seed, data_seed = check_seed(args.seed), check_seed(args.data_seed, "--data-seed")
-    check_num_demos(task.name, args.num_demos)
+    data = check_data(task.name, args.num_demos, args.data_source, args.data)
     out = check_output(args.out, "--out", args.overwrite, create_parent=True)
 
     resolved = {"task": task.name, "task_version": task.version, "method": method.name,
                 "method_version": method.version, "num_demos": args.num_demos, "seed": seed, "data_seed": data_seed,
-                "config": dataclasses.asdict(config)}
+                "config": dataclasses.asdict(config), "data": dataclasses.asdict(data)}
     print(f"training {method.name} on {task.name}; resolved configuration:\n"
           f"{json.dumps(resolved, indent=2, default=str)}", flush=True)
-    demos = task_demos(task.name, args.num_demos, data_seed, args.results_dir)
+    demos = task_demos(task.name, args.num_demos, data_seed, args.results_dir, data)
     bars = ProgressBars()
     try:
         with observe(bars):

@@ -66,3 +66,30 @@ def test_a_loss_that_becomes_nan_stops_training_with_an_error():
     demos = linear_demos(linear_system(), num_demos=3)
     with pytest.raises(TrainingError, match="loss became (nan|inf)"):
         get_method("bc").fit(demos, {"lr": 1e30, "train_steps": 50, "hidden_sizes": [8]}, seed=0)
+
+
+def test_bc_needs_no_next_observations_and_ccil_says_it_does():
+    demos = dataclasses.replace(linear_demos(linear_system(), num_demos=3), next_obs=None)
+    get_method("bc").fit(demos, {"train_steps": 5, "hidden_sizes": [8]}, seed=0)
+    with pytest.raises(InputError, match="no `next_obs`; this method needs obs, next_obs, actions"):
+        get_method("ccil").fit(demos, {}, seed=0)
+
+
+def test_stages_are_declared_and_passed_by_name():
+    ccil = get_method("ccil")
+    assert [s.name for s in ccil.stages] == ["dynamics"] and get_method("bc").stages == ()
+    key = ccil.stage("dynamics").key(CCILConfig.from_dict({"quantile": 0.3}))
+    assert key == ccil.stage("dynamics").key(CCILConfig.from_dict({"quantile": 0.9}))  # shared across q
+    with pytest.raises(InputError, match="unknown stage.*'dynamic'"):
+        ccil.fit(linear_demos(linear_system(), num_demos=3), {}, seed=0, stages={"dynamic": None})
+
+
+def test_list_prints_every_methods_hyperparameters(capsys):
+    from benchmark.cli import main
+
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    for method in METHODS.values():
+        for name, text in method.config_cls.help().items():
+            assert f"{name:24s} {text}" in out
+    assert "chopsticks, scored by success" in out and "(shared stages: dynamics)" in out

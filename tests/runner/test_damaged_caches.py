@@ -17,10 +17,10 @@ from tasks.errors import InputError
 from tests.runner.conftest import MICRO, TASK, results_with_dataset, write_study
 
 
-def flip_obs_bytes(path, count: int = 56) -> None:
-    """Overwrite `count` bytes inside demo_0/obs in place (the file stays a valid HDF5 file)."""
+def flip_action_bytes(path, count: int = 56) -> None:
+    """Overwrite `count` bytes inside demo_0/actions in place (the file stays a valid HDF5 file)."""
     with h5py.File(path, "r") as f:
-        offset = f["data/demo_0/obs"].id.get_offset()
+        offset = f["data/demo_0/actions"].id.get_offset()
     with open(path, "r+b") as f:
         f.seek(offset + 100)
         data = bytearray(f.read(count))
@@ -38,9 +38,9 @@ def test_load_demos_refuses_damaged_or_unreadable(tmp_path, small_dataset):
     shutil.copyfile(small_dataset, good)
     shutil.copyfile(integrity.digest_path(small_dataset), integrity.digest_path(good))
     assert load_demos(good, 2).num_demos == 2
-    flip_obs_bytes(good)
+    flip_action_bytes(good)
     with h5py.File(good, "r") as f:  # still readable, and wrong: only the digest can tell
-        assert not np.array_equal(f["data/demo_0/obs"][()], h5py.File(small_dataset, "r")["data/demo_0/obs"][()])
+        assert not np.array_equal(f["data/demo_0/actions"][()], h5py.File(small_dataset, "r")["data/demo_0/actions"][()])
     with pytest.raises(InputError, match="differs from the .* recorded when it was written"):
         load_demos(good, 2)
     # A file without a digest (a user's own) is still checked for being a readable dataset.
@@ -60,7 +60,7 @@ def test_damaged_caches_reported_and_rebuilt(tmp_path, small_dataset, capsys):
     cached = dataset_path(TASK, 0, results)
 
     # A cached dataset with flipped bytes: the dry run says it cannot be used.
-    flip_obs_bytes(cached)
+    flip_action_bytes(cached)
     assert main(["run", str(study_file), "--dry-run", "--results-dir", str(results)]) == 0
     out = capsys.readouterr().out
     assert "dataset GraspCube data_seed=0: cached file unusable (SHA-256" in out, out

@@ -7,7 +7,7 @@ import h5py
 import numpy as np
 import pytest
 
-from tasks.datasets import dataset_path, ensure_dataset, load_demos, make_dataset
+from tasks.datasets import content_digest, dataset_path, ensure_dataset, load_demos, make_dataset
 from tasks.errors import InputError
 from tasks.layout import Layout
 from tasks.registry import get_task
@@ -32,16 +32,21 @@ def test_layout_and_attributes(cube_file):
         assert Layout.from_json(attrs["act_layout"]) == task.act_layout
         assert attrs["expert"] == task.make_expert().name
         assert attrs["seed"] == 3 and attrs["kept"] == 4 and attrs["attempts"] >= 4
-        assert json.loads(attrs["env_args"])["gym_id"] == "ccil_bench/GraspCube-v3"
+        env_args = json.loads(attrs["env_args"])
+        assert env_args["gym_id"] == env_args["env_name"] == "ccil_bench/GraspCube-v3"
+        assert env_args["type"] == 2 and env_args["env_kwargs"] == {} and attrs["layout_version"] == 2
+        assert [m.decode() for m in f["mask/train"][()]] == [f"demo_{i}" for i in range(4)]
         total = 0
         for i in range(4):
             demo = data[f"demo_{i}"]
             n = int(demo.attrs["num_samples"])
             total += n
-            assert demo["obs"].shape == demo["next_obs"].shape == (n, task.obs_layout.dim)
+            for what in ("obs", "next_obs"):  # one dataset per layout part: robomimic's obs keys
+                assert list(demo[what]) == [p.name for p in task.obs_layout.parts]
+                assert all(demo[what][p.name].shape == (n, p.size) for p in task.obs_layout.parts)
             assert demo["actions"].shape == (n, task.act_layout.dim)
             assert demo["states"].shape[0] == n and demo["rewards"].shape == demo["dones"].shape == (n,)
-            assert np.array_equal(demo["obs"][1:], demo["next_obs"][:-1])
+            assert np.array_equal(demo["obs/ee_pos"][1:], demo["next_obs/ee_pos"][:-1])
             assert demo["dones"][-1] == 1 and demo["rewards"][-1] == 1.0  # kept demos end in success
         assert attrs["total"] == total
 
@@ -85,3 +90,18 @@ def test_file_mode_follows_umask(cube_file):
     umask = os.umask(0)
     os.umask(umask)
     assert cube_file.stat().st_mode & 0o777 == 0o666 & ~umask
+
+
+def test_layout_1_files_with_flat_observations_still_load(cube_file, tmp_path):
+    old = tmp_path / "layout1.hdf5"
+    old.write_bytes(cube_file.read_bytes())
+    with h5py.File(old, "a") as f:
+        for demo in f["data"].values():
+            for what in ("obs", "next_obs"):
+                flat = np.concatenate([demo[what][k][()] for k in demo[what]], axis=1)
+                del demo[what]
+                demo[what] = flat
+    new, flat = load_demos(cube_file), load_demos(old)
+    for name in ("obs", "next_obs", "actions", "demo_index"):
+        assert np.array_equal(getattr(new, name), getattr(flat, name))
+    assert content_digest(cube_file) == content_digest(old)  # what the data is, whatever the layout
