@@ -16,6 +16,10 @@ conditions are a 4 x 4 grid over it with spread headings. Extra observation: `pe
 robosuite's scene; observed with sensor noise). Noise: the NoiseModel below plus robosuite's robot
 initialization noise, all drawn from the trial's seed.
 
+Calibration (eval seed 0): the expert 41/48 (85%; its failures are time-outs after a missed grasp or
+a nut pushed off the peg's axis). BC, NoiseBC and CCIL not yet measured (the dataset and `diagnose` did
+not finish on the loaded machine before this version was fixed).
+
 Versions: 1 first.
 """
 
