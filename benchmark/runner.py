@@ -470,9 +470,14 @@ def _cell_line(run_name: str, cell: Cell, result: CellResult) -> str:
     if cell.kind != names.CELL_KIND_AGENT:
         values = ", ".join(f"{k} {v:.3g}" for k, v in m.items())
         return f"done   {run_name}: {values} ({result.seconds:.0f}s)"
-    return (f"done   {run_name}: success "
-            f"{int(m[names.M_N_SUCCESS])}/{int(m[names.M_N_TRIALS])} = {m[names.M_SUCCESS_RATE]:.2f} "
-            f"[{m[names.M_CI_LOW]:.2f}, {m[names.M_CI_HIGH]:.2f}] (train {m[names.M_TRAIN_SECONDS]:.0f}s, "
+    scores = []
+    if names.M_N_SUCCESS in m:  # the env reports success
+        scores.append(f"success {int(m[names.M_N_SUCCESS])}/{int(m[names.M_N_TRIALS])} = {m[names.M_SUCCESS_RATE]:.2f} "
+                      f"[{m[names.M_CI_LOW]:.2f}, {m[names.M_CI_HIGH]:.2f}]")
+    if names.M_MEAN_RETURN in m:  # scored by return
+        scores.append(f"return {m[names.M_MEAN_RETURN]:.0f} [{m[names.M_RETURN_CI_LOW]:.0f}, "
+                      f"{m[names.M_RETURN_CI_HIGH]:.0f}] over {int(m[names.M_N_TRIALS])} episodes")
+    return (f"done   {run_name}: {'; '.join(scores)} (train {m[names.M_TRAIN_SECONDS]:.0f}s, "
             f"eval {m[names.M_EVAL_SECONDS]:.0f}s)")
 
 
