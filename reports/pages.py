@@ -91,7 +91,8 @@ def title_page(record: Record, date: datetime, contents: list[str]) -> Figure:
                     f"Date of the newest run in the record: {date.strftime('%Y-%m-%d %H:%M UTC')}.",
                     f"Git commit: {', '.join(prov['git commit']) or 'not recorded'}.",
                     f"Package versions: {'; '.join(prov['package versions']) or 'not recorded'}.",
-                    f"Machine: {'; '.join(prov['machine']) or 'not recorded'}."]),
+                    f"Machine: {'; '.join(prov['machine']) or 'not recorded'}.",
+                    f"Numerics (baselines.numerics, per worker): {'; '.join(prov['numerics']) or 'not recorded'}."]),
         ("Contents", contents),
     ]
     if record.incomplete:  # first, where nobody can miss it

@@ -229,7 +229,7 @@ def load_record(study: str, tracking_uri: str) -> Record:
             row[key] = _param_value(key, run.data.params.get(key))
         for key, value in run.data.metrics.items():
             row[key] = float(value)
-        for key in (names.T_GIT_COMMIT, names.T_PACKAGE_VERSIONS, names.T_MACHINE):
+        for key in (names.T_GIT_COMMIT, names.T_PACKAGE_VERSIONS, names.T_MACHINE, names.T_NUMERICS):
             row[key] = run.data.tags.get(key, "")
         rows.append(row)
     cells = _add_config_columns(pd.DataFrame(rows), tuple(hyper))
@@ -260,6 +260,7 @@ def load_record(study: str, tracking_uri: str) -> Record:
     provenance = {
         "git commit": sorted(set(cells[names.T_GIT_COMMIT]) - {""}),
         "machine": sorted(set(cells[names.T_MACHINE]) - {""}),
+        "numerics": sorted({_format_numerics(v) for v in cells[names.T_NUMERICS]} - {""}),
         "package versions": sorted({_format_versions(v) for v in cells[names.T_PACKAGE_VERSIONS]} - {""}),
     }
     return Record(study=study, tracking_uri=tracking_uri, experiment_id=experiment.experiment_id,
@@ -316,6 +317,19 @@ def _as_success(column: pd.Series) -> pd.Series:
     if column.dtype == object:
         return column.astype(str).str.strip().str.lower().map({"true": 1, "false": 0, "1": 1, "0": 0}).astype(int)
     return column.astype(int)
+
+
+def _format_numerics(text: str) -> str:
+    """One line of a worker's numeric settings (the `numerics` tag), as the record page shows it."""
+    try:
+        n = json.loads(text) if text else {}
+    except ValueError:
+        return ""
+    if not n:
+        return ""
+    return (f"{n.get('platform', '?')}: {n.get('cpu', '?')} ({n.get('cpu_flags', '')}), torch kernels "
+            f"{n.get('torch_cpu_capability', '?')}, {n.get('blas', '?')} CNR {n.get('mkl_cbwr', '?')}, "
+            f"{n.get('torch_threads', '?')} torch thread(s)")
 
 
 def _format_versions(value: str) -> str:

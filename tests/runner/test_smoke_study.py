@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -23,4 +24,8 @@ def test_smoke_study_runs_end_to_end(tmp_path):
     assert sorted(runs) == sorted(c.cell_id for c in study.cells)
     assert {r.data.params[names.P_METHOD] for r in runs.values()} == {"bc", "noise_bc", "ccil"}
     assert all(r.data.metrics[names.M_N_TRIALS] == 48 for r in runs.values())
+    for r in runs.values():  # what made the numbers: the worker's pinned numerics and hardware
+        numerics = json.loads(r.data.tags[names.T_NUMERICS])
+        assert numerics["mode"] == "pinned" and numerics["cpu"] and numerics["torch_threads"] == "1"
+        assert r.data.tags[names.T_PLATFORM] == numerics["platform"]
     assert done.stdout.count("\ndone ") + done.stdout.startswith("done ") == len(study.cells)
