@@ -28,7 +28,7 @@ import numpy as np
 
 RECORD = Path(__file__).with_name("golden.json")
 GOLDEN_DEMOS = 3
-PACKAGES = ("torch", "mujoco", "numpy", "gymnasium", "h5py")
+PACKAGES = ("torch", "mujoco", "numpy", "gymnasium", "h5py", "robosuite")
 SHORT = {"train_steps": 100, "hidden_sizes": [64, 64], "dynamics_steps": 100, "dynamics_hidden_sizes": [64, 64],
          "lipschitz": 10.0, "quantile": 0.8}
 WEIGHT_TASK = "GraspCube"
