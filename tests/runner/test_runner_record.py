@@ -129,26 +129,35 @@ def test_one_finished_child_run_per_cell_with_the_full_record(two_workers, study
 
 
 def test_a_failing_cell_is_recorded_and_the_study_goes_on(two_workers, tmp_path, capsys):
-    # The dataset holds 6 demos: a 7-demo cell passes validation (GraspCube's full dataset has 500) and
-    # then fails in its worker; the 3-demo cell beside it must still finish.
+    # A learning rate of 1e30 passes validation (lr > 0) and then makes the training loss infinite in the
+    # worker (TrainingError): that 4-demo cell fails, the 3-demo cell beside it must still finish.
     text = MICRO.split("[[experiment]]")[0].replace('name = "micro"', 'name = "micro_fail"') + """
 [[experiment]]
 name = "agents"
 tasks = ["GraspCube"]
 methods = ["bc"]
-num_demos = [3, 7]
+num_demos = [3]
 seeds = [0]
+
+[[experiment]]
+name = "diverging"
+tasks = ["GraspCube"]
+methods = ["bc"]
+num_demos = [4]
+seeds = [0]
+[experiment.hyperparameters.bc]
+lr = 1e30
 """
     path = write_study(tmp_path, text.replace("video_trials = 1", "video_trials = 0"), "fail.toml")
     for _ in range(2):  # the rerun redoes the failed cell only
         assert run_cli(path, "--workers", "2", "--results-dir", two_workers) == 1
         out = capsys.readouterr().out
-        assert "1 failed" in out and "FAILED GraspCube bc demos=7 seed=0" in out
+        assert "1 failed" in out and "FAILED GraspCube bc demos=4 seed=0" in out
     runs = cell_runs(two_workers, "micro_fail")
     statuses = sorted((r.data.params[names.P_NUM_DEMOS], r.data.tags[names.T_STATUS], r.info.status) for r in runs)
-    assert statuses == [("3", "finished", "FINISHED"), ("7", "failed", "FAILED"), ("7", "failed", "FAILED")]
+    assert statuses == [("3", "finished", "FINISHED"), ("4", "failed", "FAILED"), ("4", "failed", "FAILED")]
     failed = next(r for r in runs if r.data.tags[names.T_STATUS] == "failed")
-    assert "num_demos 7" in failed.data.tags[names.T_ERROR]
+    assert "training loss became" in failed.data.tags[names.T_ERROR]
 
 
 def test_second_invocation_adds_no_finished_runs(two_workers, study_file, capsys):
