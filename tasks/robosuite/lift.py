@@ -10,8 +10,8 @@ the target pose and opening), plus robosuite's robot initialization noise (START
 joint), all drawn from the trial's seed.
 
 Calibration (eval seed 0, as measured at 07:00 UTC on a loaded 2-core machine): the expert 48/48; BC
-(defaults, training seed 0) 13/48 at 5 demos (trained through the Python API on the same plan, not yet
-through a study run). The rest of the issue's calibration (BC at 50 demos, NoiseBC, CCIL with K = 15,
+(defaults, training seed 0) 12/48 at 5 demos through a study run (`benchmark run`, data seed 0; 13/48
+trained through the Python API on a dataset collected one env at a time). The rest of the issue's calibration (BC at 50 demos, NoiseBC, CCIL with K = 15,
 q = 0.95 from `diagnose Lift --num-demos 50`) was still running when this version was fixed.
 
 Versions: 1 first.
