@@ -14,6 +14,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from baselines.registry import METHODS, get_method
     from benchmark.study import load_study, shipped_studies
+    from tasks.errors import InputError
     from tasks.registry import get_task, task_names
 
     print("tasks:")
@@ -31,6 +32,10 @@ def run(args: argparse.Namespace) -> int:
             print(f"      {field:24s} {text}")
     print("studies (benchmark/studies/):")
     for name in shipped_studies():
-        study = load_study(name)
+        try:
+            study = load_study(name)
+        except InputError as exc:  # e.g. a study on a data file this machine does not have: say so, go on
+            print(f"  {name:16s}   -- cells  not expandable here: {exc}")
+            continue
         print(f"  {name:16s} {len(study.cells):4d} cells  {study.description.strip().splitlines()[0]}")
     return 0

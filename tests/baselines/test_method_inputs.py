@@ -84,12 +84,14 @@ def test_stages_are_declared_and_passed_by_name():
         ccil.fit(linear_demos(linear_system(), num_demos=3), {}, seed=0, stages={"dynamic": None})
 
 
-def test_list_prints_every_methods_hyperparameters(capsys):
+def test_list_prints_every_methods_hyperparameters(capsys, monkeypatch):
     from benchmark.cli import main
 
+    monkeypatch.delenv("CCIL_BENCH_HOPPER_DATA", raising=False)  # a study's data file missing: list goes on
     assert main(["list"]) == 0
     out = capsys.readouterr().out
     for method in METHODS.values():
         for name, text in method.config_cls.help().items():
             assert f"{name:24s} {text}" in out
     assert "chopsticks, scored by success" in out and "(shared stages: dynamics)" in out
+    assert "locomotion" in out and "not expandable here" in out and "smoke" in out

@@ -87,9 +87,12 @@ def test_claims_one_holder_per_cell_superseded_when_it_dies(tmp_path):
     assert {e.name for e in a.client.search_experiments()} == {"smoke", "Default"}
 
 
-def test_run_names_are_unique_in_every_shipped_study_and_show_varied_hyperparameters():
+def test_run_names_are_unique_in_every_shipped_study_and_show_varied_hyperparameters(tmp_path, monkeypatch):
     from benchmark import names
     from benchmark.study import load_study, shipped_studies
+    from tests.runner.test_locomotion_study import ENV, _pickle
+
+    monkeypatch.setenv(ENV, str(_pickle(tmp_path / "hopper.pkl")))  # the locomotion study's data file
 
     for study_name in shipped_studies():
         cells = load_study(study_name).cells
