@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from baselines.config import MethodConfig
+from baselines.numerics import single_threaded
 from tasks.errors import InputError
 
 if TYPE_CHECKING:
@@ -88,7 +89,8 @@ class Method:
                              f"{[s.name for s in self.stages] or 'none'}")
         check_demos(demos, next_obs=self.needs_next_obs)
         start = time.perf_counter()
-        result = self.fit_fn(demos, config, int(seed), stages=dict(stages or {}))
+        with single_threaded():  # the numbers may not depend on the thread count (baselines.numerics)
+            result = self.fit_fn(demos, config, int(seed), stages=dict(stages or {}))
         result.train_seconds = time.perf_counter() - start
         return result
 

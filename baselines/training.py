@@ -11,6 +11,8 @@ from collections.abc import Callable, Iterable, Iterator
 import numpy as np
 import torch
 
+from baselines.numerics import single_threaded
+
 # Independent random streams derived from one seed, so that adding a stream never shifts another.
 STREAM_POLICY_INIT = 1
 STREAM_POLICY_BATCHES = 2
@@ -65,6 +67,15 @@ def train(parameters: Iterable[torch.nn.Parameter], loss_of_batch: Callable[[tor
     parameters = list(parameters)
     optimizer = torch.optim.Adam(parameters, lr=lr, weight_decay=weight_decay)
     observers = _OBSERVERS.get()
+    with single_threaded():  # the numbers may not depend on the thread count (baselines.numerics)
+        return _train_loop(parameters, optimizer, observers, loss_of_batch, num_examples, steps, batch_size, lr,
+                           batches, what, after_step)
+
+
+def _train_loop(parameters: list[torch.nn.Parameter], optimizer: torch.optim.Optimizer, observers: tuple,
+                loss_of_batch: Callable[[torch.Tensor], torch.Tensor], num_examples: int, steps: int,
+                batch_size: int, lr: float, batches: torch.Generator, what: str,
+                after_step: Callable[[], None] | None) -> float:
     loss_value = math.nan
     for step in range(steps):
         indices = torch.randint(num_examples, (batch_size,), generator=batches)
