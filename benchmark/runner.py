@@ -103,7 +103,7 @@ class Plan:
 
         study = self.study
         lines = [f"study {study.name} ({study.path}): {len(study.cells)} cells, {len(self.finished)} finished, "
-                 f"{len(self.todo)} to run"]
+                 f"{len(self.todo)} to run" + (f" (experiments {', '.join(study.scope)})" if study.scope else "")]
         counts: dict[str, tuple[int, int]] = {}
         for work in self.stages.values():
             total, missing = counts.get(work.stage, (0, 0))
@@ -150,7 +150,9 @@ def plan_study(study: Study, results_dir: Path, finished: dict[str, Any], worker
     written beside it when it was made (`tasks.integrity`); one that does not is listed in `damaged`."""
     from tasks.datasets import cached_num_demos, dataset_path
 
-    todo = [c for c in study.cells if c.cell_id not in finished]
+    # Seed by seed (every cell's first seed, then every cell's second, ...): an interrupted run leaves
+    # whole replicates of the study finished, each comparison with the same seeds.
+    todo = sorted((c for c in study.cells if c.cell_id not in finished and study.in_scope(c)), key=lambda c: c.seed)
     datasets = study.datasets(todo)
     sizes = study.dataset_sizes(todo)
     damaged: dict[Path, str] = {}

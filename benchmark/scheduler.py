@@ -3,9 +3,10 @@
     schedule(executor, run_job, nodes, on_done=..., on_failed=...)
 
 A node is a job and the keys of the nodes it depends on; its job is built when those are done (`make`
-receives their results, e.g. the path of a dataset or a model). Shared work (a node others depend on)
-goes first among the ready nodes, the rest in the order given; at most `executor.workers` jobs are in
-flight. A node whose dependency failed fails without running, with that dependency's error; `admit` may
+receives their results, e.g. the path of a dataset or a model). Ready nodes start in the order given,
+a shared node (one others depend on) just before the first node that needs it: so an interrupted run
+leaves the earliest nodes finished, not every shared product half-used; at most `executor.workers` jobs
+are in flight. A node whose dependency failed fails without running, with that dependency's error; `admit` may
 refuse a ready node (another driver holds its claim), and nodes that depend on it are refused too.
 There are no waves: a CCIL cell starts the moment its dynamics model is trained, while BC cells and other
 models are still running.
@@ -46,7 +47,7 @@ def schedule(executor: Any, fn: Callable[[Any], Any], nodes: Sequence[Node], *,
     for node in nodes:
         for dep in node.deps:
             by_key[dep].dependents.append(node.key)
-    order = {n.key: (0 if n.dependents else 1, i) for i, n in enumerate(nodes)}
+    order = _priority(nodes, {n.key: n.dependents for n in nodes})
     waiting = {n.key: set(n.deps) for n in nodes}
     results: dict[Hashable, Any] = {}
     ready = sorted((k for k, deps in waiting.items() if not deps), key=order.__getitem__)
@@ -98,9 +99,24 @@ def schedule(executor: Any, fn: Callable[[Any], Any], nodes: Sequence[Node], *,
             executor.cancel_pending()
 
 
+def _priority(nodes: Sequence[Node], dependents: Mapping[Hashable, list[Hashable]]) -> dict[Hashable, tuple]:
+    """Sort key of each node: its position in the given order, or for shared work the earliest position
+    of anything that depends on it (placed just before that node), ties in the given order."""
+    position = {n.key: i for i, n in enumerate(nodes)}
+    first: dict[Hashable, int] = {}
+
+    def earliest(key: Hashable) -> int:
+        if key not in first:
+            users = dependents[key]
+            first[key] = min(earliest(d) for d in users) if users else position[key]
+        return first[key]
+
+    return {n.key: (earliest(n.key), 0 if dependents[n.key] else 1, position[n.key]) for n in nodes}
+
+
 def simulate(nodes: Sequence[Node], seconds: Mapping[Hashable, float], workers: int) -> tuple[float, float]:
     """(wall seconds on `workers` workers, the critical path) if every node took `seconds[key]`: the
-    scheduler's own policy played out (shared work first, then the given order), and the longest chain of
+    scheduler's own policy played out (`_priority`), and the longest chain of
     dependent nodes, which no number of workers can beat."""
     import heapq
 
@@ -109,7 +125,7 @@ def simulate(nodes: Sequence[Node], seconds: Mapping[Hashable, float], workers: 
     for node in nodes:
         for dep in node.deps:
             dependents[dep].append(node.key)
-    order = {n.key: (0 if dependents[n.key] else 1, i) for i, n in enumerate(nodes)}
+    order = _priority(nodes, dependents)
     waiting = {n.key: set(n.deps) for n in nodes}
     ready = sorted((k for k, d in waiting.items() if not d), key=order.__getitem__)
     running: list[tuple[float, int, Hashable]] = []  # (end time, tie-breaker, key)

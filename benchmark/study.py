@@ -140,6 +140,22 @@ class Study:
     protocol: Protocol
     cells: tuple[Cell, ...]
     text: str  # the file's contents, logged with every invocation
+    scope: tuple[str, ...] = ()  # experiments this invocation runs (`run --experiment`); (): all of them
+
+    def experiment_names(self) -> list[str]:
+        return list(dict.fromkeys(e for c in self.cells for e in c.experiments))
+
+    def select(self, experiments: Sequence[str]) -> Study:
+        """This study run only for some experiments. Cells, ids and run names stay those of the whole study,
+        so a partial run is the same record the whole run would write, and resumes into it."""
+        known = self.experiment_names()
+        unknown = [e for e in experiments if e not in known]
+        if unknown:
+            raise InputError(f"{self.path}: no experiment {unknown[0]!r}; allowed: {', '.join(known)}")
+        return dataclasses.replace(self, scope=tuple(experiments))
+
+    def in_scope(self, cell: Cell) -> bool:
+        return not self.scope or any(e in self.scope for e in cell.experiments)
 
     def datasets(self, cells: Sequence[Cell] | None = None) -> list[tuple[str, int]]:
         """The (task, data_seed) expert datasets the cells need, each once (file-sourced cells need none)."""

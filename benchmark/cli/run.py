@@ -27,6 +27,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="datasets, caches and the embedded MLflow store (default: results)")
     parser.add_argument("--data", default=None, metavar="PATH",
                         help="the data file of a study whose [data] names a file source (overrides its path)")
+    parser.add_argument("--experiment", action="append", default=[], metavar="NAME",
+                        help="run only this experiment of the study (repeatable); the record is the whole "
+                             "study's, so the other experiments can follow later")
     parser.add_argument("--dry-run", action="store_true",
                         help="list the cells, the shared work, what is finished and the time left; run nothing")
     parser.add_argument("--report", action="store_true", help="write the study's PDF report after the run")
@@ -38,6 +41,8 @@ def run(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers: got {args.workers}; allowed: an integer >= 1")
     study = load_study(args.study, data_path=args.data)  # validates everything before any work or write
+    if args.experiment:
+        study = study.select(args.experiment)
     if args.address is not None and args.executor != "ray":
         raise InputError(f"--address {args.address}: only --executor ray connects to a cluster")
     workers = args.workers or (1 if args.executor == "serial" else available_cores())

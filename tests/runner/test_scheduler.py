@@ -1,4 +1,4 @@
-"""The dependency scheduler: shared work first, a job built from its dependencies' results, a failure or
+"""The dependency scheduler: shared work just before its first user, a job built from its dependencies' results, a failure or
 a refusal passed down to what depends on it, nothing else stopped."""
 
 from __future__ import annotations
@@ -39,7 +39,22 @@ def test_dependencies_results_and_order():
     ]
     done, failed, refused, order = run(nodes)
     assert done == {"data": 2, "model": 20, "bc": 3, "ccil": 22} and not failed and not refused
-    assert order == ["data", "model", "bc", "ccil"]  # shared work first, then the cells in the given order
+    assert order == ["data", "bc", "model", "ccil"]  # the given order, each shared job just before its first user
+
+
+def test_shared_work_is_not_front_loaded():
+    """Two seeds, each a model and the cell that uses it: the first seed's cell finishes before the second
+    seed's model starts, so an interrupted run leaves whole seeds finished, not two unused models."""
+    nodes = [
+        Node("cell0", lambda r: ("cell0", r["model0"][1]), deps=("model0",)),
+        Node("cell1", lambda r: ("cell1", r["model1"][1]), deps=("model1",)),
+        Node("model0", lambda r: ("model0", r["data"][1]), deps=("data",)),
+        Node("model1", lambda r: ("model1", r["data"][1] + 1), deps=("data",)),
+        Node("data", lambda r: ("data", 1)),
+    ]
+    done, _, _, order = run(nodes)
+    assert done == {"data": 1, "model0": 1, "model1": 2, "cell0": 1, "cell1": 2}
+    assert order == ["data", "model0", "cell0", "model1", "cell1"]
 
 
 def test_a_failure_fails_its_dependents_only_and_a_refusal_skips_them():

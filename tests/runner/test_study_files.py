@@ -108,3 +108,17 @@ def test_invalid_study_names_file_field_and_allowed_values(tmp_path, case):
     assert str(path) in message
     for fragment in fragments:
         assert fragment in message, (fragment, message)
+
+
+def test_a_run_of_some_experiments_plans_their_cells_seed_by_seed(tmp_path):
+    from benchmark.runner import plan_study
+
+    study = load_study(write_study(tmp_path, SWEEP))
+    part = study.select(["quantiles"])
+    assert part.cells == study.cells  # the record and its run names stay the whole study's
+    plan = plan_study(part, tmp_path / "results", finished={})
+    assert {c.cell_id for c in plan.todo} == {c.cell_id for c in study.cells if "quantiles" in c.experiments}
+    assert [c.seed for c in plan.todo] == sorted(c.seed for c in plan.todo)  # whole seeds first
+    assert plan_study(study, tmp_path / "results", finished={}).todo[0].seed == 0
+    with pytest.raises(InputError, match="no experiment 'quantile'; allowed: data, quantiles"):
+        study.select(["quantile"])
