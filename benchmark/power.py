@@ -227,7 +227,7 @@ def study_power(study: Study, finished: Mapping[str, Any], n_trials: int = 48) -
                                                                                          dict[str, tuple[float, int]]]:
     """The study's method-level comparisons, and per task the seed SD (sd, df; df 0 = assumed) that the
     finished cells show. `finished`: cell id -> finished MLflow run (metrics n_success, n_trials)."""
-    agents = [c for c in study.cells if c.kind == names.CELL_KIND_AGENT]
+    agents = [c for c in study.cells if c.kind == names.CELL_KIND_AGENT and _score_kind(c.task) == "success"]
     groups: dict[tuple, list[Any]] = {}
     for cell in agents:
         groups.setdefault(_group_key(cell), []).append(cell)
@@ -252,6 +252,71 @@ def study_power(study: Study, finished: Mapping[str, Any], n_trials: int = 48) -
     return comparisons, spread
 
 
+def _score_kind(task: str) -> str:
+    from tasks.registry import get_task
+
+    return get_task(task).score_kind
+
+
+def return_detectable_difference(seeds: int, seed_sd: float, alpha: float = ALPHA, power: float = POWER) -> float:
+    """The smallest difference of mean returns the paired seed t-test (`benchmark.returns.seed_t`) finds
+    with `power` over `seeds` paired seeds, when each method's per-seed mean return varies with SD
+    `seed_sd` independently (paired differences: SD sqrt(2) seed_sd). Exact, by the noncentral t."""
+    from statsmodels.stats.power import TTestPower
+
+    if seeds < 2:
+        raise ValueError(f"a paired seed test needs at least 2 seeds, got {seeds}")
+    d = TTestPower().solve_power(effect_size=None, nobs=seeds, alpha=alpha, power=power)
+    return float(d) * math.sqrt(2.0) * seed_sd
+
+
+def return_seeds_needed(difference_in_sd: float, alpha: float = ALPHA, power: float = POWER) -> int:
+    """The fewest paired seeds per method whose seed t-test finds a difference of `difference_in_sd` seed SDs."""
+    from statsmodels.stats.power import TTestPower
+
+    k = TTestPower().solve_power(effect_size=difference_in_sd / math.sqrt(2.0), nobs=None, alpha=alpha, power=power)
+    return max(2, math.ceil(float(k)))
+
+
+def return_seed_sd(groups: Sequence[Sequence[float]]) -> tuple[float, int] | None:
+    """(SD of the per-seed mean return across seeds, degrees of freedom), pooled over groups (each one
+    method config's seeds); None without a group of 2 or more seeds."""
+    numerator, dof = 0.0, 0
+    for values in groups:
+        v = np.asarray(values, dtype=float)
+        if v.size >= 2:
+            numerator += (v.size - 1) * float(v.var(ddof=1))
+            dof += v.size - 1
+    return (math.sqrt(numerator / dof), dof) if dof else None
+
+
+def _return_lines(study: Study, finished: Mapping[str, Any]) -> list[str]:
+    """Per return-scored task: the seed spread of mean returns, and what each comparison's seeds detect."""
+    agents = [c for c in study.cells if c.kind == names.CELL_KIND_AGENT and _score_kind(c.task) == "return"]
+    lines = [f"power of the method-level test on returns (paired seed t-test on per-seed mean returns, p < {ALPHA}, "
+             f"power {POWER}, exact by the noncentral t; benchmark.power):"] if agents else []
+    for task in sorted({c.task for c in agents}):
+        groups: dict[tuple, list[Any]] = {}
+        for cell in (c for c in agents if c.task == task):
+            groups.setdefault(_group_key(cell), []).append(cell)
+        spread = return_seed_sd([[float(finished[c.cell_id].data.metrics[names.M_MEAN_RETURN])
+                                  for c in cells if c.cell_id in finished] for cells in groups.values()])
+        head = (f"seed SD of the mean return {spread[0]:.0f} (from the record, {spread[1]} df)" if spread else
+                "seed SD of the mean return not known yet (no 2 finished seeds of one config): sizes in seed SDs")
+        lines.append(f"  {task}: {head}; a difference of 1 seed SD needs "
+                     f"{return_seeds_needed(1.0)} seeds per method")
+        for (_, num_demos, method, *_), cells in sorted(groups.items(), key=lambda kv: kv[0]):
+            if not any(c.paired_bc_cell_id for c in cells):
+                continue
+            if len(cells) < 2:
+                lines.append(f"    {method} demos={num_demos}: 1 seed, per-agent claims only")
+                continue
+            in_sd = return_detectable_difference(len(cells), 1.0)
+            size = f"{in_sd:.1f} seed SDs" + (f" = {in_sd * spread[0]:.0f}" if spread else "")
+            lines.append(f"    {method} demos={num_demos}: {len(cells)} seeds: detects a difference of {size}")
+    return lines
+
+
 def spread_text(sd: float, dof: int) -> str:
     return f"seed SD {sd:.2f} " + ("(assumed)" if dof == 0 else f"(from the record, {dof} df)")
 
@@ -262,7 +327,7 @@ def describe_study_power(study: Study, finished: Mapping[str, Any], n_trials: in
     and per task the seeds a gain of `effect` needs."""
     comparisons, spread = study_power(study, finished, n_trials)
     lines = [f"power of the method-level test (seed t-test, p < {ALPHA}, power {POWER}, {n_trials} trials per "
-             f"agent, {REPLICATIONS} simulated replications; benchmark.power):"]
+             f"agent, {REPLICATIONS} simulated replications; benchmark.power):"] if spread else []
     for task, (sd, dof) in spread.items():
         rows = [c for c in comparisons if c.task == task]
         bases = [c.base_rate for c in rows] or [DEFAULT_BASE_RATE]
@@ -279,7 +344,7 @@ def describe_study_power(study: Study, finished: Mapping[str, Any], n_trials: in
             gain = detectable_effect(Design(c.seeds, n_trials, round(c.base_rate, 4), round(sd, 4)))
             lines.append(f"    {c.label} demos={c.num_demos}: {c.seeds} seeds, {bc}: detects "
                          f"{format_effect(gain, c.base_rate)}")
-    return "\n".join(lines)
+    return "\n".join(lines + _return_lines(study, finished))
 
 
 def describe_design(n_trials: int, base_rate: float, seed_sd: float, effect: float,

@@ -54,3 +54,35 @@ def test_data_of_other_dimensions_is_refused(tmp_path: Path, monkeypatch: pytest
     monkeypatch.setenv(ENV, str(_pickle(tmp_path / "walker.pkl", obs_dim=17)))
     with pytest.raises(InputError, match="walker.pkl"):
         load_study("locomotion")
+
+
+def test_its_power_lines_speak_of_returns_not_successes(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from benchmark.power import describe_study_power
+
+    monkeypatch.setenv(ENV, str(_pickle(tmp_path / "hopper.pkl")))
+    text = describe_study_power(load_study("locomotion"), finished={})
+    assert "48 trials" not in text and "pts" not in text and "BC at" not in text
+    assert "Hopper-v5: seed SD of the mean return not known yet" in text
+    assert "ccil demos=25: 5 seeds: detects a difference of 2.4 seed SDs" in text
+
+
+def test_the_return_planner_matches_a_simulation_of_the_seed_t_test() -> None:
+    """The noncentral-t answer against the test the report runs (`returns.seed_t`) on simulated seeds:
+    at the planned difference the rejection rate is the planned power, at no difference the level."""
+    from benchmark.power import return_detectable_difference, return_seeds_needed
+    from benchmark.returns import seed_t
+
+    rng = np.random.default_rng(0)
+    k, sd = 5, 300.0
+    gain = return_detectable_difference(k, sd)
+    assert 2.3 * sd < gain < 2.5 * sd
+
+    def rejects(difference: float) -> float:
+        a = rng.normal(1000 + difference, sd, (4000, k))
+        b = rng.normal(1000, sd, (4000, k))
+        return float(np.mean([seed_t(x, y)[0] < 0.05 for x, y in zip(a, b)]))
+
+    assert abs(rejects(gain) - 0.8) < 0.03
+    assert abs(rejects(0.0) - 0.05) < 0.015
+    assert return_seeds_needed(1.0) == 18  # the planner's answer for a gain of one seed SD
+    assert return_detectable_difference(18, 1.0) <= 1.0 < return_detectable_difference(17, 1.0)
