@@ -85,7 +85,8 @@ def _contents(figures: list[FigureOut], grids: list[FigureOut], study_file: int,
         lines.append(f"Page {page}: why figure{'s' if len(numbers) > 1 else ''} {listed} "
                      f"{'are' if len(numbers) > 1 else 'is'} not drawn (the study's data cannot support them).")
         page += 1
-    lines.append(f"{_span(page, len(grids))}: success per initial condition, per task.")
+    if grids:
+        lines.append(f"{_span(page, len(grids))}: success per initial condition, per task.")
     lines.append(f"Page {page + len(grids)}: what these statistics can and cannot claim.")
     return lines
 

@@ -336,8 +336,9 @@ def _log_if_wide(ax, x=None, y=None) -> None:
 def trajectory_labels(record: Record) -> Figure:
     panels = _label_panels(record)
     caption = ("The labels generated along one expert demonstration (the first in the agent's data), coloured by "
-               "cluster. Left: the end-effector path, x against z, taken as the first three dimensions of the "
-               "expert state (ee_pos is first in every task's observation layout; positions are as observed). "
+               "cluster. Left: the end-effector path, x against z, from the `ee_pos` part of the task's "
+               "observation layout (positions as observed; a task without one, such as a gymnasium "
+               "locomotion env, has no path panel). "
                "Right: the local Lipschitz coefficient at each step. A large coefficient means a small trust region "
                "around the data (the paper finds these near contact), a small one a large trust region (free "
                "motion). Agents: "
@@ -347,26 +348,44 @@ def trajectory_labels(record: Record) -> Figure:
         demo = int(np.min(d["demo_index"]))
         mask = d["demo_index"] == demo
         order = np.argsort(d["time_index"][mask], kind="stable")
-        pos = d["source_state"][mask][order, :3]
         t = d["time_index"][mask][order]
         cluster = d["label_cluster"][mask][order]
         path, local = row
-        path.plot(pos[:, 0], pos[:, 2], color="0.7", lw=1, zorder=1)
-        path.scatter(pos[:1, 0], pos[:1, 2], marker="s", s=60, facecolors="none", edgecolors="k", zorder=3,
-                     label="start")
+        ee = _ee_position(task)
+        if ee is None:
+            path.axis("off")
+            path.text(0.5, 0.5, f"{task}: no end-effector position\nin its observation layout", ha="center",
+                      va="center", transform=path.transAxes)
+        else:
+            pos = d["source_state"][mask][order, ee]
+            path.plot(pos[:, 0], pos[:, 2], color="0.7", lw=1, zorder=1)
+            path.scatter(pos[:1, 0], pos[:1, 2], marker="s", s=60, facecolors="none", edgecolors="k", zorder=3,
+                         label="start")
+            for c in (0, 1):
+                sel = cluster == c
+                path.scatter(pos[sel, 0], pos[sel, 2], s=14, color=CLUSTER_COLORS[c], label=CLUSTER_NAMES[c],
+                             zorder=2)
+            path.set(title=f"{task}: demo {demo}, end-effector path", xlabel="ee x", ylabel="ee z")
+            path.grid(alpha=0.3)
+            path.legend(fontsize=8)
         for c in (0, 1):
             sel = cluster == c
-            path.scatter(pos[sel, 0], pos[sel, 2], s=14, color=CLUSTER_COLORS[c], label=CLUSTER_NAMES[c], zorder=2)
             local.scatter(t[sel], d["local_lipschitz"][mask][order][sel], s=14, color=CLUSTER_COLORS[c],
                           label=CLUSTER_NAMES[c])
-        path.set(title=f"{task}: demo {demo}, end-effector path", xlabel="ee x", ylabel="ee z")
         local.set(title=f"{task}: demo {demo}, along time", xlabel="time step",
                   ylabel="local Lipschitz coefficient")
         _log_if_wide(local, y=d["local_lipschitz"][mask])
-        for ax in row:
-            ax.grid(alpha=0.3)
-            ax.legend(fontsize=8)
+        local.grid(alpha=0.3)
+        local.legend(fontsize=8)
     return fig
+
+
+def _ee_position(task: str) -> slice | None:
+    """Where the end-effector position sits in the task's observation, if it has one."""
+    from tasks.registry import get_task
+
+    parts = [p for p in get_task(task).obs_layout.parts if p.name == "ee_pos"]
+    return parts[0].slice if parts else None
 
 
 # --- 5. and 6. label selection ---------------------------------------------------------------------

@@ -67,6 +67,7 @@ def test_report_tables_and_findings_speak_of_returns(text: str, store: str) -> N
                      "Hopper-v5 (scored by episode return): of 12 agents compared", "Welch"):
         assert expected in text, expected
     assert "Success per initial condition: Hopper-v5" not in text
+    assert "success per initial condition, per task" not in text  # nor a contents line for those pages
     assert "/10" not in text  # no success counts for a task without success
     cell = _cells(record, "ccil", 25)[0]
     assert f"{record.returns(cell).mean():.0f}" in text
@@ -82,3 +83,10 @@ def test_figure_1_plots_mean_return(store: str) -> None:
     bc_line = next(line for line in ax.get_lines() if line.get_label() == "BC")
     expected = [estimate(record, _cells(record, "bc", n)).rate for n in (10, 25)]
     assert list(bc_line.get_ydata()) == pytest.approx(expected)
+
+
+def test_figure_4_draws_a_path_only_from_an_end_effector_position() -> None:
+    from reports.figures import _ee_position
+
+    assert _ee_position("GraspCube") == slice(0, 3) and _ee_position("Lift") == slice(0, 3)
+    assert _ee_position(RETURN_TASKS[0]) is None  # Hopper's first dims are joint positions, not a path
