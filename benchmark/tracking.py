@@ -149,8 +149,9 @@ LEASE_SECONDS = 300.0  # an invocation whose heartbeat is older is dead (drivers
 def quiet_store_logs() -> None:
     """MLflow's SQL store logs "Creating initial MLflow database tables..." (its business, not a line of the
     study's log) and every database error with its traceback before raising it: the error raised is what
-    the command line reports, in one line."""
+    the command line reports, in one line. Its artifact downloads draw one progress bar per file."""
     logging.getLogger("mlflow.store.db.utils").setLevel(logging.CRITICAL)
+    os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
 
 
 class Heartbeat:

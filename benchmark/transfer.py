@@ -44,7 +44,8 @@ ARTIFACTS = (names.A_TRIALS_CSV, names.A_DIAGNOSTICS, names.A_CELL_CONFIG)
 T_IMPORTED_FROM = "ccil_bench.imported_from"  # on an import's parent run: the export directory
 _RUN_KEYS = {"run_name": str, "start_time": int, "end_time": int, "params": dict, "metrics": dict,
              "metric_history": dict, "tags": dict}
-TRIAL_COLUMNS = ("ic", "trial", "success", "steps")
+TRIAL_COLUMNS = ("ic", "trial", "steps")  # and the score: `success` or `return` (tasks.family score kinds)
+SCORE_COLUMNS = ("success", "return")
 
 
 # --- export --------------------------------------------------------------------------------------------
@@ -94,8 +95,15 @@ def _open_study(tracking_uri: str, study: str) -> Any:
     return record
 
 
-def export_study(study: str, tracking_uri: str, out: Path) -> Path:
-    """Write the study's finished cells to `out` (replacing an earlier export there); returns `out`."""
+DIAGNOSTICS = ("all", "first-seed", "none")  # which cells' label diagnostics (the large artifact) to export
+
+
+def export_study(study: str, tracking_uri: str, out: Path, diagnostics: str = "all") -> Path:
+    """Write the study's finished cells to `out` (replacing an earlier export there); returns `out`.
+    `diagnostics`: every cell's label diagnostics, only those of cells of the lowest training seed (the
+    agents the report's label figures show; a record small enough to commit), or none."""
+    if diagnostics not in DIAGNOSTICS:
+        raise InputError(f"--diagnostics {diagnostics}: allowed: {', '.join(DIAGNOSTICS)}")
     out = Path(out)
     if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / MANIFEST).is_file())):
         raise InputError(f"--out {out}: exists and is not an export directory (no {MANIFEST}); allowed: a new "
@@ -109,14 +117,19 @@ def export_study(study: str, tracking_uri: str, out: Path) -> Path:
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
         rows = []
+        first_seed = min(int(run.data.params.get(names.P_SEED, 0)) for run in finished.values())
         for cell_id in sorted(finished):
             run = finished[cell_id]
+            keep_diagnostics = diagnostics == "all" or (
+                diagnostics == "first-seed" and int(run.data.params.get(names.P_SEED, 0)) == first_seed)
             cell_dir = staging / CELLS_DIR / cell_id
             cell_dir.mkdir(parents=True)
             data = _run_json(client, run)
             (cell_dir / RUN_JSON).write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
             with tempfile.TemporaryDirectory() as tmp:
                 for artifact in ARTIFACTS:
+                    if artifact == names.A_DIAGNOSTICS and not keep_diagnostics:
+                        continue
                     path = _download(client, run.info.run_id, artifact, Path(tmp))
                     if path is not None and path.is_file():
                         shutil.copyfile(path, cell_dir / artifact)
@@ -127,7 +140,7 @@ def export_study(study: str, tracking_uri: str, out: Path) -> Path:
             (staging / names.A_STUDY_FILE).write_text(study_file)
         _write_csv(rows, staging / CELLS_CSV)
         manifest = {"format": FORMAT, "version": VERSION, "study": study, "cells": sorted(finished),
-                    "artifacts": list(ARTIFACTS)}
+                    "artifacts": list(ARTIFACTS), "diagnostics": diagnostics}
         (staging / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
         if out.exists():
             shutil.rmtree(out)
@@ -228,9 +241,11 @@ def _check_artifact(path: Path) -> None:
         if path.name == names.A_TRIALS_CSV:
             import pandas as pd
 
-            missing = set(TRIAL_COLUMNS) - set(pd.read_csv(path).columns)
-            if missing:
-                raise InputError(f"{path}: missing columns {sorted(missing)}; allowed: {', '.join(TRIAL_COLUMNS)}")
+            columns = set(pd.read_csv(path).columns)
+            missing = set(TRIAL_COLUMNS) - columns
+            if missing or not columns & set(SCORE_COLUMNS):
+                raise InputError(f"{path}: missing columns {sorted(missing) or ['success or return']}; needed: "
+                                 f"{', '.join(TRIAL_COLUMNS)} and one of {', '.join(SCORE_COLUMNS)}")
         elif path.name == names.A_DIAGNOSTICS:
             with np.load(path, allow_pickle=False) as arrays:
                 for key in arrays.files:

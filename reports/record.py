@@ -194,7 +194,9 @@ def load_record(study: str, tracking_uri: str) -> Record:
     """The study's record; InputError for an unknown study or one without finished cell runs."""
     from mlflow.tracking import MlflowClient  # heavy (about 2 s): only when a record is read
 
-    os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")  # one bar per artifact
+    from benchmark.tracking import quiet_store_logs
+
+    quiet_store_logs()
 
     db = sqlite_path(tracking_uri)
     if db is not None and not db.is_file():

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from benchmark.transfer import DIAGNOSTICS
+
 HELP = ("write a study's finished cells (params, metrics, tags, trial rows, diagnostics) as plain files to "
         "commit or send; `import` reads them into any MLflow store")
 
@@ -13,6 +15,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("study", help="the study's name (its MLflow experiment)")
     parser.add_argument("--out", type=Path, required=True,
                         help="the export directory (new, empty, or an earlier export, which is replaced)")
+    parser.add_argument("--diagnostics", default="all", choices=DIAGNOSTICS,
+                        help="whose label diagnostics (the large artifact) to write: all cells', those of the "
+                             "lowest training seed (what the report's label figures show), or none")
     parser.add_argument("--tracking-uri", default=None,
                         help="MLflow tracking URI (default: $MLFLOW_TRACKING_URI, else sqlite under --results-dir)")
     parser.add_argument("--results-dir", type=Path, default=Path("results"),
@@ -23,7 +28,8 @@ def run(args: argparse.Namespace) -> int:
     from benchmark.tracking import resolve_tracking_uri
     from benchmark.transfer import MANIFEST, export_study, read_export
 
-    out = export_study(args.study, resolve_tracking_uri(args.tracking_uri, args.results_dir), args.out)
+    out = export_study(args.study, resolve_tracking_uri(args.tracking_uri, args.results_dir), args.out,
+                       args.diagnostics)
     print(f"exported {len(read_export(out)[0]['cells'])} finished cell(s) of {args.study} to {out} ({MANIFEST} "
           "lists them)")
     return 0

@@ -169,3 +169,42 @@ def test_plan_reports_the_records_power_and_time_per_phase(source, imported, cap
              if r.data.params[names.P_METHOD] == "ccil" and names.M_TRAIN_SECONDS in r.data.metrics]
     assert f"GraspCube ccil train: {len(train)} cell(s), median {statistics.median(train):.1f} s" in out
     assert "GraspCube bc eval: 1 cell(s), median" in out
+
+
+def test_first_seed_diagnostics_keep_the_record_small(tmp_path) -> None:
+    from tests.reports.synthetic_study import write_study as write_synthetic
+
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    write_synthetic(uri, tmp_path / "artifacts", "synthetic")  # several seeds, CCIL cells with diagnostics
+    out = tmp_path / "small"
+    assert main(["export", "synthetic", "--out", str(out), "--diagnostics", "first-seed", "--tracking-uri", uri]) == 0
+    finished = StudyRecord(uri, "synthetic", create=False).finished_cells()
+    seed = {c: int(run.data.params[names.P_SEED]) for c, run in finished.items()}
+    has = {c for c in finished if run_has_diagnostics(uri, finished[c])}
+    kept = {c for c in finished if (out / "cells" / c / names.A_DIAGNOSTICS).is_file()}
+    assert kept == {c for c in has if seed[c] == min(seed.values())} and kept and has - kept
+    assert json.loads((out / MANIFEST).read_text())["diagnostics"] == "first-seed"
+
+
+def run_has_diagnostics(uri: str, run) -> bool:
+    from mlflow.tracking import MlflowClient
+
+    return any(a.path == names.A_DIAGNOSTICS for a in MlflowClient(tracking_uri=uri).list_artifacts(run.info.run_id))
+
+
+def test_cells_scored_by_return_round_trip(tmp_path) -> None:
+    """Trial rows of a return-scored task (ic, trial, steps, return) export and import like success rows."""
+    from tests.reports.synthetic_study import return_cells
+    from tests.reports.synthetic_study import write_study as write_synthetic
+
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    write_synthetic(uri, tmp_path / "artifacts", "returns", cells=return_cells(), diagnostics=False)
+    out = tmp_path / "export"
+    assert main(["export", "returns", "--out", str(out), "--tracking-uri", uri]) == 0
+    target = f"sqlite:///{tmp_path / 'target.db'}"
+    assert main(["import", str(out), "--tracking-uri", target]) == 0
+    source, copied = (StudyRecord(u, "returns", create=False).finished_cells() for u in (uri, target))
+    assert sorted(source) == sorted(copied) and len(source) == len(return_cells())
+    cell = sorted(source)[0]
+    rows = (out / "cells" / cell / names.A_TRIALS_CSV).read_text().splitlines()
+    assert rows[0].split(",")[-1] == "return" and len(rows) > 1
