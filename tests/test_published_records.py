@@ -1,0 +1,32 @@
+"""The records committed under results/published/ (exports of studies run to the end, see README): each
+reads back as a valid export, and the README's tables quote them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from benchmark.transfer import read_export
+
+ROOT = Path(__file__).resolve().parents[1]
+PUBLISHED = sorted(p for p in (ROOT / "results" / "published").glob("*") if (p / "manifest.json").is_file())
+
+
+@pytest.mark.parametrize("record", PUBLISHED, ids=lambda p: p.name)
+def test_a_published_record_is_a_valid_export(record: Path) -> None:
+    manifest, cells, _ = read_export(record)  # every file validated, nothing unpickled
+    assert manifest["study"] == record.name and len(cells) == len(manifest["cells"]) > 0
+
+
+def test_readme_locomotion_table_quotes_the_published_record() -> None:
+    cells = pd.read_csv(ROOT / "results" / "published" / "locomotion" / "cells.csv")
+    readme = (ROOT / "README.md").read_text()
+    for method, label in (("bc", "| BC |"), ("noise_bc", "| NoiseBC |"), ("ccil", "| CCIL (")):
+        rows = cells[cells["method"] == method].sort_values("seed")
+        assert list(rows["seed"]) == [0, 1, 2, 3, 4]
+        per_seed = ", ".join(f"{r:.0f}" for r in rows["mean_return"])
+        lines = [line for line in readme.splitlines() if line.startswith(label) and per_seed in line]
+        assert len(lines) == 1, f"README has no {label} row with the record's per-seed returns {per_seed}"
+        assert f"{rows['mean_return'].mean():.0f} +- {rows['mean_return'].std(ddof=1):.0f}" in lines[0]
