@@ -224,6 +224,7 @@ class Summary:
     parent_run_id: str = ""
     elsewhere: dict[str, str] = field(default_factory=dict)  # cell label -> the invocation running it
     cell_seconds: list[float] = field(default_factory=list)  # compute, in the worker
+    shared_seconds: dict[str, list[float]] = field(default_factory=dict)  # phase -> seconds of each shared job
     log_seconds: list[float] = field(default_factory=list)  # logging, in the parent
 
     @property
@@ -272,7 +273,7 @@ def run_study(study: Study, *, workers: int | None = None, tracking_uri: str | N
             _close_after_failure(exc, record, summary.parent_run_id, reserve, executor, results_dir)
             raise
         summary.seconds = time.perf_counter() - start
-        record.end_invocation(len(summary.finished_now), len(summary.failed), summary.seconds)
+        record.end_invocation(len(summary.finished_now), len(summary.failed), summary.seconds, summary.shared_seconds)
     print(summary.text(), file=out)
     return summary
 
@@ -315,6 +316,11 @@ def _run_invocation(study: Study, record: StudyRecord, summary: Summary, uri: st
         bar.write(_cell_line(run_names[cell.cell_id], cell, result), file=out)
         out.flush()  # one line per finished cell, visible at once in a log file too
 
+    def shared_done(phase: str, seconds: float | None) -> None:
+        bar.update(1)
+        if seconds is not None:
+            summary.shared_seconds.setdefault(phase, []).append(seconds)
+
     def elsewhere(cell: Cell, why: str) -> None:
         summary.elsewhere[run_names[cell.cell_id]] = why
         bar.update(1)
@@ -324,7 +330,7 @@ def _run_invocation(study: Study, record: StudyRecord, summary: Summary, uri: st
     heartbeat = contextlib.nullcontext() if record.exclusive else Heartbeat(uri, summary.parent_run_id)
     try:
         with heartbeat:
-            _execute(plan, study, results_dir, executor, record, finish, elsewhere, lambda label: bar.update(1), out)
+            _execute(plan, study, results_dir, executor, record, finish, elsewhere, shared_done, out)
     finally:
         bar.close()
 
@@ -385,8 +391,9 @@ def _first_line(exc: BaseException) -> str:
 
 def _execute(plan: Plan, study: Study, results_dir: Path, executor: Executor, record: StudyRecord,
              finish: Callable[[Cell, CellResult], None], elsewhere: Callable[[Cell, str], None],
-             step: Callable[[str], None], out: TextIO) -> None:
-    """Every job as soon as what it needs is done, on any executor; files travel by value."""
+             step: Callable[[str, float | None], None], out: TextIO) -> None:
+    """Every job as soon as what it needs is done, on any executor; files travel by value. `step(phase,
+    seconds)` is called once per shared job ("dataset" or the stage's name; seconds None if it failed)."""
     from tasks.datasets import dataset_path
 
     received: dict[tuple, Path] = {}  # shared work done in this invocation: node key -> its file here
@@ -435,11 +442,14 @@ def _execute(plan: Plan, study: Study, results_dir: Path, executor: Executor, re
                 result = failed(node.payload, f"worker lost: {type(result).__name__}: {result}")
             finish(node.payload, result)
             return ""
-        step(node.label)
+        phase = "dataset" if kind == "dataset" else node.payload.stage
         if isinstance(result, BaseException):
+            step(phase, None)
             return f"{node.label} failed: worker lost: {type(result).__name__}: {result}"
         if result.path is None:
+            step(phase, None)
             return f"{node.label} failed: {result.error}"
+        step(phase, result.seconds)
         received[node.key] = result.path
         verb = "collected" if kind == "dataset" else "computed"
         print(f"{node.label}: {verb} in {format_seconds(result.seconds)}", file=out, flush=True)
@@ -449,7 +459,7 @@ def _execute(plan: Plan, study: Study, results_dir: Path, executor: Executor, re
         if node.key[0] == "cell":
             finish(node.payload, failed(node.payload, error))
         else:
-            step(node.label)
+            step("dataset" if node.key[0] == "dataset" else node.payload.stage, None)
 
     def admit(node: Node) -> str:
         if node.key[0] != "cell":

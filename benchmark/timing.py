@@ -1,8 +1,7 @@
 """Where a study's time went, from its record: per task and method, the cells' training and evaluation
-seconds (measured in the worker), and the wall time of the invocations that ran them.
-
-Dataset collection and shared dynamics models are timed by the runner but printed, not recorded, so they
-are not here; a CCIL cell's training seconds exclude its shared dynamics model.
+seconds (measured in the worker); the shared work (dataset collection, stage products such as CCIL's
+dynamics models) of each invocation; and the wall time of the invocations. A cell's training seconds
+exclude the shared products it used.
 """
 
 from __future__ import annotations
@@ -31,11 +30,26 @@ def phase_seconds(finished: Mapping[str, Any]) -> dict[tuple[str, str, str], lis
 
 def describe_times(finished: Mapping[str, Any], invocations: Iterable[Any]) -> str:
     """Text for `plan STUDY`: the record's time per phase (cells, median, total) and per invocation."""
+    invocations = list(invocations)
     walls = [float(r.data.metrics["wall_seconds"]) for r in invocations if "wall_seconds" in r.data.metrics]
     lines = [f"time in the record: {len(finished)} finished cell(s); {len(walls)} completed invocation(s), "
              f"wall time {format_seconds(sum(walls))} in total"]
     for (task, method, phase), seconds in phase_seconds(finished).items():
         lines.append(f"  {task} {method} {phase.replace('_seconds', '')}: {len(seconds)} cell(s), median "
                      f"{statistics.median(seconds):.1f} s, total {format_seconds(sum(seconds))}")
-    lines.append("  (dataset collection and shared dynamics models are not in the record: see the run's log)")
+    for phase, (jobs, seconds) in shared_seconds(invocations).items():
+        lines.append(f"  shared {phase}: {jobs} job(s), total {format_seconds(seconds)}")
     return "\n".join(lines)
+
+
+def shared_seconds(invocations: Iterable[Any]) -> dict[str, tuple[int, float]]:
+    """phase -> (jobs, seconds) of the shared work the invocations ran (tracking.end_invocation)."""
+    out: dict[str, tuple[int, float]] = {}
+    for run in invocations:
+        metrics = run.data.metrics
+        for key, value in metrics.items():
+            if key.startswith(names.SHARED_PREFIX) and key.endswith("_seconds"):
+                phase = key[len(names.SHARED_PREFIX):-len("_seconds")]
+                jobs, seconds = out.get(phase, (0, 0.0))
+                out[phase] = (jobs + int(metrics.get(f"{names.SHARED_PREFIX}{phase}_jobs", 0)), seconds + float(value))
+    return dict(sorted(out.items()))

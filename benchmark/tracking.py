@@ -19,7 +19,7 @@ import os
 import platform
 import subprocess
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from itertools import zip_longest
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -337,10 +337,17 @@ class StudyRecord:
         self.client.log_text(self.parent_run_id, study.text, names.A_STUDY_FILE)
         return self.parent_run_id
 
-    def end_invocation(self, num_finished: int, num_failed: int, seconds: float) -> None:
+    def end_invocation(self, num_finished: int, num_failed: int, seconds: float,
+                       shared_seconds: Mapping[str, Sequence[float]] | None = None) -> None:
+        """The invocation's totals; `shared_seconds`: phase ("dataset", a stage's name) -> seconds of each
+        shared job it ran, logged as `shared_<phase>_seconds` (the sum) and `shared_<phase>_jobs`."""
         assert self.parent_run_id is not None
+        shared = {}
+        for phase, values in (shared_seconds or {}).items():
+            shared[f"{names.SHARED_PREFIX}{phase}_seconds"] = float(sum(values))
+            shared[f"{names.SHARED_PREFIX}{phase}_jobs"] = len(values)
         self._log_batch(self.parent_run_id, metrics={"cells_finished": num_finished, "cells_failed": num_failed,
-                                                     "wall_seconds": seconds})
+                                                     "wall_seconds": seconds, **shared})
         self.client.set_terminated(self.parent_run_id, "FAILED" if num_failed else "FINISHED")
 
     def log_cell(self, cell: Cell, result: CellResult, run_name: str | None = None) -> str:

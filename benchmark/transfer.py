@@ -8,6 +8,7 @@ An export directory (one per study; the same record always gives the same bytes)
     manifest.json              format, version, study, cell ids, the artifact names exported
     study.toml                 the study file of the newest invocation that logged one (if any)
     cells.csv                  one row per cell: id, run name, params, latest metrics (for people)
+    invocations.json           each invocation's times: wall seconds, shared work per phase (benchmark.timing)
     cells/<cell id>/run.json   run name, start and end time, params, metrics (step histories where a
                                metric has several points, e.g. loss curves), tags
     cells/<cell id>/trials.csv, ccil_diagnostics.npz, cell_config.json   those the run has
@@ -40,7 +41,9 @@ MANIFEST = "manifest.json"
 RUN_JSON = "run.json"
 CELLS_DIR = "cells"
 CELLS_CSV = "cells.csv"
+INVOCATIONS = "invocations.json"
 ARTIFACTS = (names.A_TRIALS_CSV, names.A_DIAGNOSTICS, names.A_CELL_CONFIG)
+WALL_SECONDS = "wall_seconds"  # an invocation's metric (tracking.end_invocation)
 T_IMPORTED_FROM = "ccil_bench.imported_from"  # on an import's parent run: the export directory
 _RUN_KEYS = {"run_name": str, "start_time": int, "end_time": int, "params": dict, "metrics": dict,
              "metric_history": dict, "tags": dict}
@@ -135,6 +138,10 @@ def export_study(study: str, tracking_uri: str, out: Path, diagnostics: str = "a
                         shutil.copyfile(path, cell_dir / artifact)
             rows.append({names.T_CELL_ID: cell_id, "run_name": data["run_name"], **data["params"],
                          **{k: v for k, v in data["metrics"].items() if k not in data["metric_history"]}})
+        invocations = [{"run_name": r.info.run_name, "start_time": r.info.start_time, "end_time": r.info.end_time,
+                        "metrics": {k: _number(v) for k, v in sorted(r.data.metrics.items()) if _is_time(k)}}
+                       for r in _invocations(record)]
+        (staging / INVOCATIONS).write_text(json.dumps(invocations, indent=1, sort_keys=True) + "\n")
         study_file = _study_file(record)
         if study_file:
             (staging / names.A_STUDY_FILE).write_text(study_file)
@@ -149,6 +156,16 @@ def export_study(study: str, tracking_uri: str, out: Path, diagnostics: str = "a
         if staging.exists():
             shutil.rmtree(staging)
     return out
+
+
+def _is_time(metric: str) -> bool:
+    return metric == WALL_SECONDS or metric.startswith(names.SHARED_PREFIX)
+
+
+def _invocations(record: Any) -> list[Any]:
+    runs = record.client.search_runs([record.experiment_id],
+                                     f"tags.`{names.RUN_KIND}` = '{names.RUN_KIND_PARENT}'", max_results=10000)
+    return sorted(runs, key=lambda r: (r.info.start_time, r.info.run_id))
 
 
 def _study_file(record: Any) -> str:
@@ -292,8 +309,19 @@ def read_export(directory: Path) -> tuple[dict[str, Any], list[_Cell], str]:
         for path in artifacts:
             _check_artifact(path)
         cells.append(_Cell(cell_id, run, artifacts))
+    manifest["invocations"] = _read_invocations(directory / INVOCATIONS)
     study_path = directory / names.A_STUDY_FILE
     return manifest, cells, study_path.read_text() if study_path.is_file() else ""
+
+
+def _read_invocations(path: Path) -> list[dict[str, float]]:
+    """Each invocation's time metrics (an export without the file: none)."""
+    if not path.is_file():
+        return []
+    data = _load_json(path)
+    if not isinstance(data, list) or not all(isinstance(i, dict) and isinstance(i.get("metrics"), dict) for i in data):
+        raise InputError(f"{path}: must be a list of objects, each with a 'metrics' object")
+    return [{k: _metric(path, k, v) for k, v in i["metrics"].items() if _is_time(k)} for i in data]
 
 
 def import_record(directory: Path, tracking_uri: str) -> ImportSummary:
@@ -315,6 +343,12 @@ def import_record(directory: Path, tracking_uri: str) -> ImportSummary:
                       T_IMPORTED_FROM: str(Path(directory).resolve())})
             if study_file:
                 record.client.log_text(parent.info.run_id, study_file, names.A_STUDY_FILE)
+            times: dict[str, float] = {}  # the exported invocations' times, summed (benchmark.timing reads them)
+            for invocation in manifest["invocations"]:
+                for key, value in invocation.items():
+                    times[key] = times.get(key, 0.0) + value
+            for key, value in sorted(times.items()):
+                record.client.log_metric(parent.info.run_id, key, value)
             for cell in todo:
                 if record.cell_finished(cell.cell_id):  # a driver on a shared server finished it meanwhile
                     skipped.append(cell.cell_id)

@@ -169,6 +169,8 @@ def test_plan_reports_the_records_power_and_time_per_phase(source, imported, cap
              if r.data.params[names.P_METHOD] == "ccil" and names.M_TRAIN_SECONDS in r.data.metrics]
     assert f"GraspCube ccil train: {len(train)} cell(s), median {statistics.median(train):.1f} s" in out
     assert "GraspCube bc eval: 1 cell(s), median" in out
+    # the shared work of the source's invocation (its one CCIL dynamics model) travels with the export
+    assert "shared dynamics: 1 job(s), total" in out and "1 completed invocation(s)" in out
 
 
 def test_first_seed_diagnostics_keep_the_record_small(tmp_path) -> None:
