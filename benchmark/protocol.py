@@ -188,7 +188,9 @@ def evaluate(policy: Policy, task: str, eval_seed: int, policy_name: str = "",
         results = _run_batches(spec.name, policy, eval_seed, work)
     else:
         pool = _pool(n)
-        futures = [pool.submit(_run_batches, spec.name, policy, eval_seed, work[k::n]) for k in range(n)]
+        # One future per batch: a process that finishes its batch early takes the next (trials differ in
+        # length: failures run to the time limit), instead of a fixed share that one slow batch holds up.
+        futures = [pool.submit(_run_batches, spec.name, policy, eval_seed, [batch]) for batch in work]
         results = [pair for future in futures for pair in future.result()]
     episodes = [episode for _, episode in sorted(results, key=lambda pair: pair[0])]
     by_return = spec.score_kind == "return"
