@@ -1,0 +1,94 @@
+"""A data ablation of an exported record as a Markdown table, for the README and closing notes.
+
+    python -m reports.markdown results/published/paper data_ablation_GraspCube [--paper "100:23,83"]
+
+Reads the export's plain files (`benchmark.transfer`: `study.toml` says which cells belong to the
+experiment, `cells.csv` has their counts) and prints one row per data size: each method's mean success
+over its training seeds with the per-seed counts, and every other method against BC by the method-level
+test (`benchmark.statistics.seed_t_test`, paired over seeds) and by the paper's per-agent z-test (how many
+of the paired agents it calls better or worse at p < 0.05). The same function builds the README's tables
+and the test that checks them.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from benchmark import names
+from benchmark import statistics as st
+
+BC = "bc"
+
+
+def experiment_cells(export: Path, experiment: str) -> pd.DataFrame:
+    """The exported agent cells of one experiment of the study (one row per cell, cells.csv's columns)."""
+    from benchmark.study import load_study
+
+    study = load_study(Path(export) / names.A_STUDY_FILE)
+    ids = {c.cell_id for c in study.cells if experiment in c.experiments and c.kind == names.CELL_KIND_AGENT}
+    if not ids:
+        known = sorted({e for c in study.cells for e in c.experiments})
+        raise ValueError(f"{export}: no agent cells in experiment {experiment!r}; experiments: {', '.join(known)}")
+    cells = pd.read_csv(Path(export) / "cells.csv")
+    return cells[cells[names.T_CELL_ID].isin(ids)]
+
+
+def ablation_table(cells: pd.DataFrame, methods: tuple[str, ...], paper: dict[int, str] | None = None) -> str:
+    """Markdown rows per data size (see the module docstring); `paper`: size -> the paper's figure text."""
+    header = ["demos", *(f"{m} (seeds)" for m in methods),
+              *(f"{m} - bc: seed t-test; z-test per agent" for m in methods if m != BC)]
+    if paper is not None:
+        header.append("paper (BC -> CCIL)")
+    lines = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
+    for size in sorted(cells[names.P_NUM_DEMOS].unique()):
+        at = cells[cells[names.P_NUM_DEMOS] == size]
+        by = {m: at[at[names.P_METHOD] == m].sort_values(names.P_SEED) for m in methods}
+        row = [str(size)]
+        for m in methods:
+            counts = by[m][names.M_N_SUCCESS].astype(int).tolist()
+            trials = int(by[m][names.M_N_TRIALS].iloc[0]) if counts else 0
+            row.append(f"{100 * np.mean(counts) / trials:.0f}% ({', '.join(map(str, counts))})" if counts else "-")
+        for m in methods:
+            if m != BC:
+                row.append(_versus_bc(by[m], by[BC]))
+        if paper is not None:
+            row.append(paper.get(int(size), ""))
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def _versus_bc(method: pd.DataFrame, bc: pd.DataFrame) -> str:
+    paired = method.merge(bc, on=names.P_SEED, suffixes=("", "_bc"))
+    if paired.empty:
+        return "-"
+    n = int(paired[names.M_N_TRIALS].iloc[0])
+    a, b = paired[names.M_N_SUCCESS].astype(int).to_numpy(), paired[f"{names.M_N_SUCCESS}_bc"].astype(int).to_numpy()
+    diff = 100 * (a.mean() - b.mean()) / n
+    z = [st.two_proportion_ztest(int(x), n, int(y), n) for x, y in zip(a, b, strict=True)]
+    better = sum(1 for (stat, p) in z if p < 0.05 and stat > 0)
+    worse = sum(1 for (stat, p) in z if p < 0.05 and stat < 0)
+    if len(a) < 2:
+        test = "1 seed"
+    else:
+        p = st.seed_t_test(a / n, b / n, n)
+        test = f"p = {p:.2g} {st.stars(p)}"
+    return f"{diff:+.0f} pts, {test}; {better} better, {worse} worse of {len(a)}"
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("export", type=Path)
+    parser.add_argument("experiment")
+    parser.add_argument("--methods", nargs="+", default=["bc", "noise_bc", "ccil"])
+    parser.add_argument("--paper", default=None, help='the paper\'s figures per size, e.g. "100:23% -> 83%"')
+    args = parser.parse_args(argv)
+    paper = dict((int(k), v) for k, v in (item.split(":", 1) for item in args.paper.split(";"))) if args.paper else None
+    print(ablation_table(experiment_cells(args.export, args.experiment), tuple(args.methods), paper))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,31 @@
+"""The Markdown ablation table (README, closing notes): its numbers are the record's and the tests'."""
+
+from __future__ import annotations
+
+import pandas as pd
+
+from benchmark import names
+from benchmark import statistics as st
+from reports.markdown import ablation_table
+
+
+def _cells() -> pd.DataFrame:
+    counts = {("bc", 20): [10, 14, 12], ("ccil", 20): [20, 30, 25], ("bc", 100): [30, 31, 29], ("ccil", 100): [30, 28, 33]}
+    return pd.DataFrame([{names.P_METHOD: m, names.P_NUM_DEMOS: n, names.P_SEED: s, names.M_N_SUCCESS: c,
+                          names.M_N_TRIALS: 48} for (m, n), cs in counts.items() for s, c in enumerate(cs)])
+
+
+def test_rows_give_means_per_seed_counts_and_both_tests() -> None:
+    text = ablation_table(_cells(), ("bc", "ccil"), {20: "6% -> 17%"})
+    rows = text.splitlines()
+    assert rows[0].startswith("| demos | bc (seeds) | ccil (seeds) | ccil - bc") and rows[0].endswith("| paper (BC -> CCIL) |")
+    p = st.seed_t_test([20 / 48, 30 / 48, 25 / 48], [10 / 48, 14 / 48, 12 / 48], 48)
+    assert rows[2] == (f"| 20 | 25% (10, 14, 12) | 52% (20, 30, 25) | +27 pts, p = {p:.2g} {st.stars(p)}; "
+                       f"3 better, 0 worse of 3 | 6% -> 17% |")
+    assert st.two_proportion_ztest(20, 48, 10, 48)[1] < 0.05  # what "better" counts: the paper's z-test
+    assert rows[3].startswith("| 100 | 62% (30, 31, 29) | 63% (30, 28, 33) | +1 pts") and "0 better, 0 worse of 3" in rows[3]
+
+
+def test_a_single_seed_has_no_method_level_test() -> None:
+    one = _cells()[lambda c: c[names.P_SEED] == 0]
+    assert "1 seed; 1 better, 0 worse of 1" in ablation_table(one, ("bc", "ccil"))
