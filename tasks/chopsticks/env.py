@@ -15,7 +15,6 @@ seed, so a trial is exactly repeatable.
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import gymnasium
 import mujoco
@@ -24,6 +23,7 @@ import numpy as np
 from tasks import quat
 from tasks.chopsticks import scene
 from tasks.chopsticks.task import Task
+from tasks.env_base import EnvBase
 from tasks.noise import SensorNoise
 
 # MuJoCo's full physics state plus the poses of mocap bodies: fixtures a task places per trial (GearInsertion's
@@ -32,18 +32,13 @@ STATE_SPEC = (mujoco.mjtState.mjSTATE_FULLPHYSICS | mujoco.mjtState.mjSTATE_MOCA
               | mujoco.mjtState.mjSTATE_MOCAP_QUAT)
 
 
-class ChopstickEnv(gymnasium.Env):
+class ChopstickEnv(EnvBase):
     metadata = {"render_modes": ["rgb_array"], "render_fps": scene.CONTROL_HZ}
 
     def __init__(self, task: str | Task, render_mode: str | None = None, width: int = 320,
                  height: int = 240, camera: str = "front"):
-        if isinstance(task, str):
-            from tasks.registry import get_task  # the registry imports this module
-            task = get_task(task)
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode {render_mode!r}: allowed None or 'rgb_array'")
-        self.task = task
-        self.render_mode = render_mode
+        super().__init__(task, render_mode)
+        task = self.task
         self.model = task.model()
         self.data = mujoco.MjData(self.model)
         self._ee_qpos = np.array([self.model.joint(j).qposadr[0] for j in scene.EE_JOINTS])
@@ -56,56 +51,9 @@ class ChopstickEnv(gymnasium.Env):
         self._sensor = SensorNoise(task.noise, task.obs_layout)
         self._pos_low, self._pos_high = scene.POS_LOW.tolist(), scene.POS_HIGH.tolist()
         self._euler_low, self._euler_high = scene.EULER_LOW.tolist(), scene.EULER_HIGH.tolist()
-
         self.action_space, self.observation_space = _spaces(task)
-        self._act_dim = task.act_layout.dim
-        self._steps = 0
-        self._actuation_error = np.zeros(7)
-        self._placement = np.zeros(0)
-        self._initial_condition = -1
 
-    # ---- gymnasium API ------------------------------------------------------------------------------
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        super().reset(seed=seed)
-        rng, task, m, d = self.np_random, self.task, self.model, self.data
-        options = options or {}
-        self._initial_condition = int(options.get("initial_condition", -1))
-        if self._initial_condition >= 0:
-            placement = task.initial_conditions[self._initial_condition]
-        elif "placement" in options:
-            placement = np.asarray(options["placement"], dtype=np.float64)
-        else:
-            placement = task.sample_demo_placement(rng)
-        self._placement = np.array(placement, dtype=np.float64)
-
-        mujoco.mj_resetData(m, d)
-        task.place(m, d, self._placement, rng)
-        start, euler, opening = task.start_setpoint(self._placement, rng)
-        theta = float(scene.opening_to_angle(opening))
-        setpoint = np.concatenate([start, euler, [theta, theta]])
-        d.qpos[self._ee_qpos] = setpoint[:6]
-        d.qpos[self._stick_qpos] = theta
-        d.ctrl[:] = setpoint
-        d.act[:] = setpoint  # the servos' filtered set points start at rest
-        mujoco.mj_forward(m, d)
-        self._actuation_error = task.noise.initial_actuation(rng)
-        self._steps = 0
-        return self._observe(), self._info(False)
-
-    def step(self, action):
-        if isinstance(action, np.ndarray) and action.ndim == 1:
-            a = action.tolist()
-        else:
-            a = np.asarray(action, dtype=np.float64).reshape(-1).tolist()
-        if len(a) != self._act_dim or not all(map(math.isfinite, a)):
-            raise ValueError(f"action must be {self._act_dim} finite floats, got {action!r}")
-        self.data.ctrl[:] = self._servo_setpoints(a)
-        mujoco.mj_step(self.model, self.data, nstep=scene.PHYSICS_STEPS_PER_ACTION)
-        self._steps += 1
-        success = self.task.is_success(self.model, self.data)
-        truncated = not success and self._steps >= self.task.max_steps
-        return self._observe(), float(success), success, truncated, self._info(success)
-
+    # ---- gymnasium API (reset and step: tasks.env_base.EnvBase) --------------------------------------
     def render(self):
         if self.render_mode != "rgb_array":
             return None
@@ -126,6 +74,26 @@ class ChopstickEnv(gymnasium.Env):
         out = np.empty(mujoco.mj_stateSize(self.model, STATE_SPEC))
         mujoco.mj_getState(self.model, self.data, out, STATE_SPEC)
         return out
+
+    def _start_episode(self, rng: np.random.Generator) -> None:
+        task, m, d = self.task, self.model, self.data
+        mujoco.mj_resetData(m, d)
+        task.place(m, d, self._placement, rng)
+        start, euler, opening = task.start_setpoint(self._placement, rng)
+        theta = float(scene.opening_to_angle(opening))
+        setpoint = np.concatenate([start, euler, [theta, theta]])
+        d.qpos[self._ee_qpos] = setpoint[:6]
+        d.qpos[self._stick_qpos] = theta
+        d.ctrl[:] = setpoint
+        d.act[:] = setpoint  # the servos' filtered set points start at rest
+        mujoco.mj_forward(m, d)
+
+    def _apply_action(self, a: list[float]) -> None:
+        self.data.ctrl[:] = self._servo_setpoints(a)
+        mujoco.mj_step(self.model, self.data, nstep=scene.PHYSICS_STEPS_PER_ACTION)
+
+    def _is_success(self) -> bool:
+        return self.task.is_success(self.model, self.data)
 
     def _servo_setpoints(self, a: list[float]) -> list[float]:
         """Joint set points for action `a` after actuation noise (the AR(1) error advances one step).
@@ -155,10 +123,6 @@ class ChopstickEnv(gymnasium.Env):
         obs = np.concatenate(parts)
         self._sensor.apply(obs, self.np_random)
         return obs.astype(np.float32)
-
-    def _info(self, success: bool) -> dict[str, Any]:
-        return {"success": success, "steps": self._steps, "initial_condition": self._initial_condition,
-                "placement": self._placement.copy()}
 
 
 _SPACES: dict[str, tuple[gymnasium.spaces.Box, gymnasium.spaces.Box]] = {}

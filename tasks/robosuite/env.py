@@ -25,13 +25,12 @@ Reset options: `{"initial_condition": k}`, `{"placement": array}`, or none (a de
 
 from __future__ import annotations
 
-from typing import Any
-
 import gymnasium
 import mujoco
 import numpy as np
 
 from tasks import quat
+from tasks.env_base import EnvBase
 from tasks.noise import SensorNoise
 from tasks.robosuite import suite
 from tasks.robosuite.task import HOME_ROT, RobosuiteTask
@@ -59,19 +58,14 @@ class _FixedPlacements:
         return {o.name: (*self.poses[o.name], o) for o in self.objects if o.name in self.poses}
 
 
-class RobosuiteEnv(gymnasium.Env):
+class RobosuiteEnv(EnvBase):
     metadata = {"render_modes": ["rgb_array"], "render_fps": suite.CONTROL_HZ}
 
     def __init__(self, task: str | RobosuiteTask, render_mode: str | None = None, width: int = 320,
                  height: int = 240, camera: str = "agentview"):
-        if isinstance(task, str):
-            from tasks.registry import get_task  # the registry imports the task files
-
-            task = get_task(task)
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode {render_mode!r}: allowed None or 'rgb_array'")
+        super().__init__(task, render_mode)
+        task = self.task
         robosuite = suite.load()
-        self.task, self.render_mode = task, render_mode
         self._placements = _FixedPlacements()
         kwargs = task.env_kwargs()
         if render_mode is not None:
@@ -95,41 +89,9 @@ class RobosuiteEnv(gymnasium.Env):
         self.action_space = gymnasium.spaces.Box(low, high, dtype=np.float32)
         self.observation_space = gymnasium.spaces.Box(-np.inf, np.inf, shape=(task.obs_layout.dim,),
                                                       dtype=np.float32)
-        self._steps = 0
-        self._actuation_error = np.zeros(7)
-        self._placement = np.zeros(3)
-        self._initial_condition = -1
+        self._placement = np.zeros(3)  # (x, y, heading) until the first reset
 
-    # ---- gymnasium API ------------------------------------------------------------------------------
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        super().reset(seed=seed)
-        rng, task = self.np_random, self.task
-        options = options or {}
-        self._initial_condition = int(options.get("initial_condition", -1))
-        if self._initial_condition >= 0:
-            placement = task.initial_conditions[self._initial_condition]
-        elif "placement" in options:
-            placement = np.asarray(options["placement"], dtype=np.float64)
-        else:
-            placement = task.sample_demo_placement(rng)
-        self._placement = np.array(placement, dtype=np.float64)
-        self._placements.poses = task.object_poses(self.env, self._placement, rng)
-        self.env.rng = rng  # robosuite draws the robot's initialization noise from env.rng at reset
-        self.env.reset()
-        self._actuation_error = task.noise.initial_actuation(rng)
-        self._steps = 0
-        return self._observe(), self._info(False)
-
-    def step(self, action):
-        a = np.asarray(action, dtype=np.float64).reshape(-1)
-        if a.shape != (8,) or not np.isfinite(a).all():
-            raise ValueError(f"action must be 8 finite floats, got {action!r}")
-        self.env.step(self._robosuite_action(a.tolist()))
-        self._steps += 1
-        success = bool(self.env._check_success())
-        truncated = not success and self._steps >= self.task.max_steps
-        return self._observe(), float(success), success, truncated, self._info(success)
-
+    # ---- gymnasium API (reset and step: tasks.env_base.EnvBase) --------------------------------------
     def render(self):
         if self.render_mode != "rgb_array":
             return None
@@ -143,6 +105,17 @@ class RobosuiteEnv(gymnasium.Env):
     def state(self) -> np.ndarray:
         """robosuite's flattened sim state (time, qpos, qvel): robomimic's `states`."""
         return np.asarray(self.env.sim.get_state().flatten(), dtype=np.float64)
+
+    def _start_episode(self, rng: np.random.Generator) -> None:
+        self._placements.poses = self.task.object_poses(self.env, self._placement, rng)
+        self.env.rng = rng  # robosuite draws the robot's initialization noise from env.rng at reset
+        self.env.reset()
+
+    def _apply_action(self, a: list[float]) -> None:
+        self.env.step(self._robosuite_action(a))
+
+    def _is_success(self) -> bool:
+        return bool(self.env._check_success())
 
     def _robosuite_action(self, a: list[float]) -> np.ndarray:
         """robosuite's action for target `a` after actuation noise: world position, world rotation vector,
@@ -174,7 +147,3 @@ class RobosuiteEnv(gymnasium.Env):
         obs = np.concatenate(parts)
         self._sensor.apply(obs, self.np_random)
         return obs.astype(np.float32)
-
-    def _info(self, success: bool) -> dict[str, Any]:
-        return {"success": success, "steps": self._steps, "initial_condition": self._initial_condition,
-                "placement": self._placement.copy()}
