@@ -13,7 +13,6 @@ A placement is a small float vector the task defines (for the grasp tasks: x, y,
 
 from __future__ import annotations
 
-from functools import cached_property
 from typing import Any, ClassVar
 
 import mujoco
@@ -21,25 +20,19 @@ import numpy as np
 
 from tasks.chopsticks import scene
 from tasks.family import ScoreKind, TrialSpec
-from tasks.layout import Kind, Layout
 from tasks.noise import NoiseModel
+from tasks.placement import PlacedTask
 from tasks.policy import Policy
 from tasks.seeding import trial_seed
-
-BASE_OBS: tuple[tuple[str, int, Kind], ...] = (
-    ("ee_pos", 3, "position"), ("ee_quat", 4, "quaternion"), ("opening", 1, "opening"),
-    ("object_pos", 3, "position"), ("object_quat", 4, "quaternion"))
-ACTION: tuple[tuple[str, int, Kind], ...] = (
-    ("target_pos", 3, "position"), ("target_quat", 4, "quaternion"), ("target_opening", 1, "opening"))
 
 _MODELS: dict[str, mujoco.MjModel] = {}
 NUM_ICS = 16  # the protocol's fixed initial conditions ...
 TRIALS_PER_IC = 3  # ... and trials at each
 
 
-class Task:
-    """Base class of a task. Subclasses set the class attributes and implement the four methods marked
-    'task-specific'."""
+class Task(PlacedTask):
+    """Base class of a task. Subclasses set the class attributes (also `initial_conditions` and `extra_obs`:
+    tasks.placement.PlacedTask) and implement the methods marked 'task-specific'."""
 
     family: ClassVar[str] = "chopsticks"
     score_kind: ClassVar[ScoreKind] = "success"
@@ -49,12 +42,6 @@ class Task:
     default_num_demos: ClassVar[int]
     noise: ClassVar[NoiseModel] = NoiseModel()
     object_body: ClassVar[str] = "object"  # the body whose pose is `object_pos`, `object_quat`
-    extra_obs: ClassVar[tuple[tuple[str, int, Kind], ...]] = ()  # task-specific observation parts
-    # 16 fixed placements [16, placement_dim]; the protocol's initial conditions.
-    initial_conditions: ClassVar[np.ndarray]
-    # Demo placements closer than this (in the placement's x, y) to an initial condition are redrawn, so
-    # that no demonstration starts at an evaluation condition.
-    ic_exclusion_radius: ClassVar[float] = 0.004
     control_hz: ClassVar[int] = scene.CONTROL_HZ
 
     # ---- task-specific ------------------------------------------------------------------------
@@ -117,19 +104,7 @@ class Task:
         return {"gym_id": self.gym_id, "control_hz": self.control_hz, "max_steps": self.max_steps,
                 "noise": self.noise.to_dict()}
 
-    # ---- derived --------------------------------------------------------------------------------
-    @property
-    def gym_id(self) -> str:
-        return f"ccil_bench/{self.name}-v{self.version}"
-
-    @cached_property
-    def obs_layout(self) -> Layout:
-        return Layout.build(*BASE_OBS, *self.extra_obs)
-
-    @cached_property
-    def act_layout(self) -> Layout:
-        return Layout.build(*ACTION)
-
+    # ---- derived (also gym_id, layouts, demo placements: tasks.placement.PlacedTask) ---------------
     def mjcf(self) -> str:
         return scene.scene_xml(self.name, self.worldbody_xml(), self.assets_xml(), self.contact_xml())
 
@@ -146,17 +121,6 @@ class Task:
         if name not in ids:
             ids[name] = self.model().body(name).id
         return ids[name]
-
-    def near_initial_condition(self, placement: np.ndarray) -> bool:
-        d = np.linalg.norm(self.initial_conditions[:, :2] - np.asarray(placement)[:2], axis=1)
-        return bool(d.min() < self.ic_exclusion_radius)
-
-    def sample_demo_placement(self, rng: np.random.Generator) -> np.ndarray:
-        """A placement from the workspace distribution, away from every initial condition."""
-        while True:
-            placement = self.sample_placement(rng)
-            if not self.near_initial_condition(placement):
-                return placement
 
 
 # ---- helpers task files share ---------------------------------------------------------------------

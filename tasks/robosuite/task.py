@@ -21,17 +21,11 @@ from typing import Any, ClassVar
 import numpy as np
 
 from tasks.family import ScoreKind, TrialSpec
-from tasks.layout import Kind, Layout
 from tasks.noise import NoiseModel
+from tasks.placement import PlacedTask
 from tasks.policy import Policy
 from tasks.robosuite import suite
 from tasks.seeding import trial_seed
-
-BASE_OBS: tuple[tuple[str, int, Kind], ...] = (
-    ("ee_pos", 3, "position"), ("ee_quat", 4, "quaternion"), ("opening", 1, "opening"),
-    ("object_pos", 3, "position"), ("object_quat", 4, "quaternion"))
-ACTION: tuple[tuple[str, int, Kind], ...] = (
-    ("target_pos", 3, "position"), ("target_quat", 4, "quaternion"), ("target_opening", 1, "opening"))
 
 # Orientations of the end effector (observed `ee_quat`, commanded `target_quat`) are relative to the
 # gripper pointing straight down, fingers closing along the world y axis (Panda's home, untilted):
@@ -41,7 +35,7 @@ TRIALS_PER_IC = 3
 HOME_ROT = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 
 
-class RobosuiteTask:
+class RobosuiteTask(PlacedTask):
     """Base class of a robosuite task; subclasses set the class attributes and `make_expert`."""
 
     family: ClassVar[str] = "robosuite"
@@ -60,14 +54,12 @@ class RobosuiteTask:
     # Placement (x, y, heading) relative to the table centre: workspace box and 16 fixed conditions.
     place_low: ClassVar[np.ndarray]
     place_high: ClassVar[np.ndarray]
-    initial_conditions: ClassVar[np.ndarray]
-    ic_exclusion_radius: ClassVar[float] = 0.004  # m: demo placements this close to an IC are redrawn
+    initial_conditions: ClassVar[np.ndarray]  # (and ic_exclusion_radius: tasks.placement.PlacedTask)
     z_offset: ClassVar[float] = 0.01  # m, dropped from this height above the table (robosuite's own value)
     # World heading of the object at placement heading 0, which is also the heading its observed
     # orientation is measured from (`object_quat` = world orientation * conj(from_yaw(object_yaw))):
     # pick it so that the workspace's headings stay far from +-pi, where a quaternion's sign would flip.
     object_yaw: ClassVar[float] = 0.0
-    extra_obs: ClassVar[tuple[tuple[str, int, Kind], ...]] = ()
     arm_config: ClassVar[dict[str, Any]] = {}  # overrides of the arm's OSC_POSE config (gains)
     env_options: ClassVar[dict[str, Any]] = {}  # other robosuite.make arguments of the task
     control_hz: ClassVar[int] = suite.CONTROL_HZ
@@ -92,19 +84,7 @@ class RobosuiteTask:
             [self.noise.placement_pos, self.noise.placement_pos, self.noise.placement_yaw])
         return {self.object_name: self.resting_pose(env, self.object_name, x, y, self.object_yaw + yaw)}
 
-    # ---- derived --------------------------------------------------------------------------------
-    @property
-    def gym_id(self) -> str:
-        return f"ccil_bench/{self.name}-v{self.version}"
-
-    @cached_property
-    def obs_layout(self) -> Layout:
-        return Layout.build(*BASE_OBS, *self.extra_obs)
-
-    @cached_property
-    def act_layout(self) -> Layout:
-        return Layout.build(*ACTION)
-
+    # ---- derived (also gym_id, layouts, demo placements: tasks.placement.PlacedTask) ---------------
     @cached_property
     def controller(self) -> dict[str, Any]:
         config = suite.pose_controller(self.robot, self.arm_config)
@@ -140,17 +120,6 @@ class RobosuiteTask:
 
     def sample_placement(self, rng: np.random.Generator) -> np.ndarray:
         return rng.uniform(self.place_low, self.place_high)
-
-    def near_initial_condition(self, placement: np.ndarray) -> bool:
-        d = np.linalg.norm(self.initial_conditions[:, :2] - np.asarray(placement)[:2], axis=1)
-        return bool(d.min() < self.ic_exclusion_radius)
-
-    def sample_demo_placement(self, rng: np.random.Generator) -> np.ndarray:
-        """A placement from the workspace distribution, away from every initial condition."""
-        while True:
-            placement = self.sample_placement(rng)
-            if not self.near_initial_condition(placement):
-                return placement
 
     def resting_pose(self, env: Any, object_name: str, x: float, y: float, yaw: float
                      ) -> tuple[np.ndarray, np.ndarray]:
