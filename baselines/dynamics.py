@@ -17,14 +17,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from baselines.files import (
-    ModelFileCheck,
-    mlp_from_tensors,
-    mlp_shapes,
-    normalizer_shapes,
-    read_model_file,
-    write_model_file,
-)
+from baselines.files import mlp_from_tensors, mlp_shapes, normalizer_shapes, read_mlp_model, write_mlp_model
 from baselines.networks import MLP, forward_and_jacobian_norm, jacobian_spectral_norm
 from baselines.normalization import Normalizer
 from baselines.training import STREAM_DYNAMICS_BATCHES, STREAM_DYNAMICS_INIT, generator, train
@@ -82,22 +75,18 @@ class DynamicsModel:
         return float(err.sum() / (len(states) * self.delta_norm.mask.sum().clamp(min=1)))
 
     def save(self, path: str | Path) -> Path:
-        tensors = {f"net.w{i}": w for i, w in enumerate(self.net.weights)}
-        tensors |= {f"net.b{i}": b for i, b in enumerate(self.net.biases)}
+        tensors: dict[str, torch.Tensor] = {}
         for name in ("state_norm", "action_norm", "delta_norm"):
             tensors |= getattr(self, name).state_dict(name)
-        meta = dict(self.meta, obs_layout=self.obs_layout.to_json(), act_layout=self.act_layout.to_json(),
-                    net_sizes=self.net.sizes)
+        meta = dict(self.meta)
         if math.isinf(meta["lipschitz"]):
             meta["lipschitz"] = "inf"  # strict JSON
-        return write_model_file(path, KIND, tensors, meta)
+        return write_mlp_model(path, KIND, self.net, tensors, meta, self.obs_layout, self.act_layout)
 
     @classmethod
     def load(cls, path: str | Path) -> DynamicsModel:
         """The model saved in `path`; InputError (one line) for any file that is not exactly one."""
-        tensors, meta = read_model_file(path, KIND)
-        check = ModelFileCheck(path, KIND)
-        obs_layout, act_layout = check.layout(meta, "obs_layout"), check.layout(meta, "act_layout")
+        tensors, meta, check, obs_layout, act_layout = read_mlp_model(path, KIND)
         sizes = check.net_sizes(meta, obs_layout.dim + act_layout.dim, obs_layout.dim)
         norms = {"state_norm": obs_layout.dim, "action_norm": act_layout.dim, "delta_norm": obs_layout.dim}
         shapes = mlp_shapes(sizes)

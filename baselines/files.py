@@ -14,7 +14,7 @@ import io
 import json
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import torch
 
@@ -153,6 +153,35 @@ def mlp_shapes(sizes: list[int]) -> dict[str, tuple[int, ...]]:
         shapes[f"net.w{i}"] = (fan_out, fan_in)
         shapes[f"net.b{i}"] = (fan_out,)
     return shapes
+
+
+class MLPModelFile(NamedTuple):
+    """A model file around an MLP, its layouts read and checked (`read_mlp_model`)."""
+
+    tensors: dict[str, torch.Tensor]
+    meta: dict[str, Any]
+    check: ModelFileCheck
+    obs_layout: Layout
+    act_layout: Layout
+
+
+def write_mlp_model(path: str | Path, kind: str, net: MLP, tensors: dict[str, torch.Tensor], meta: dict[str, Any],
+                    obs_layout: Layout, act_layout: Layout, **extra: Any) -> Path:
+    """A model file of a model class around an MLP: its weights and biases (`mlp_shapes`' names), then
+    `tensors`; metadata `meta`, then the layouts (JSON), the network's sizes and `extra`. The order is kept
+    because the metadata's JSON text is part of the file's bytes."""
+    out = {f"net.w{i}": w for i, w in enumerate(net.weights)}
+    out |= {f"net.b{i}": b for i, b in enumerate(net.biases)}
+    meta = dict(meta, obs_layout=obs_layout.to_json(), act_layout=act_layout.to_json(), net_sizes=net.sizes,
+                **extra)
+    return write_model_file(path, kind, out | tensors, meta)
+
+
+def read_mlp_model(path: str | Path, kind: str) -> MLPModelFile:
+    """What `write_mlp_model` wrote, its layouts checked; InputError (one line) for anything else."""
+    tensors, meta = read_model_file(path, kind)
+    check = ModelFileCheck(path, kind)
+    return MLPModelFile(tensors, meta, check, check.layout(meta, "obs_layout"), check.layout(meta, "act_layout"))
 
 
 def mlp_from_tensors(sizes: list[int], tensors: dict[str, torch.Tensor]) -> MLP:

@@ -18,14 +18,7 @@ import numpy as np
 import torch
 
 from baselines.config import ACTION_HEADS, PolicyConfig
-from baselines.files import (
-    ModelFileCheck,
-    mlp_from_tensors,
-    mlp_shapes,
-    normalizer_shapes,
-    read_model_file,
-    write_model_file,
-)
+from baselines.files import mlp_from_tensors, mlp_shapes, normalizer_shapes, read_mlp_model, write_mlp_model
 from baselines.losses import ActionLoss
 from baselines.networks import MLP
 from baselines.normalization import Normalizer
@@ -84,19 +77,14 @@ class MLPPolicy:
         return unit_quaternions(actions, self.act_layout).numpy().astype(np.float32)
 
     def save(self, path: str | Path) -> Path:
-        tensors = {f"net.w{i}": w for i, w in enumerate(self.net.weights)}
-        tensors |= {f"net.b{i}": b for i, b in enumerate(self.net.biases)}
-        tensors |= self.obs_norm.state_dict("obs_norm") | self.act_norm.state_dict("act_norm")
-        meta = dict(self.meta, obs_layout=self.obs_layout.to_json(), act_layout=self.act_layout.to_json(),
-                    net_sizes=self.net.sizes, action_head=self.action_head)
-        return write_model_file(path, KIND, tensors, meta)
+        tensors = self.obs_norm.state_dict("obs_norm") | self.act_norm.state_dict("act_norm")
+        return write_mlp_model(path, KIND, self.net, tensors, self.meta, self.obs_layout, self.act_layout,
+                               action_head=self.action_head)
 
     @classmethod
     def load(cls, path: str | Path) -> MLPPolicy:
         """The policy saved in `path`; InputError (one line) for any file that is not exactly one."""
-        tensors, meta = read_model_file(path, KIND)
-        check = ModelFileCheck(path, KIND)
-        obs_layout, act_layout = check.layout(meta, "obs_layout"), check.layout(meta, "act_layout")
+        tensors, meta, check, obs_layout, act_layout = read_mlp_model(path, KIND)
         sizes = check.net_sizes(meta, obs_layout.dim, act_layout.dim)
         check.tensors(tensors, mlp_shapes(sizes) | normalizer_shapes("obs_norm", obs_layout.dim)
                       | normalizer_shapes("act_norm", act_layout.dim))
