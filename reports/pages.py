@@ -13,10 +13,11 @@ from benchmark import power as pw
 from benchmark import statistics as st
 from tasks.errors import InputError
 
-from . import return_tables
-from .estimates import detectable_gain, estimate, seed_spread, versus_bc
+from . import return_tables, tables
+from .estimates import detectable_gain, seed_spread, versus_bc
 from .figures import PAGE, FigureOut
 from .record import Record
+from .tables import format_p as _p
 
 TABLE_ROWS = 24  # rows per table page
 
@@ -72,10 +73,6 @@ def table_pages(title: str, columns: list[str], rows: list[list[str]], notes: li
 
 def _pct(x: float) -> str:
     return f"{100 * x:.0f}%"
-
-
-def _p(p: float) -> str:
-    return f"{p:.2g}" if p >= 1e-4 else f"{p:.1e}"
 
 
 # --- title and protocol -----------------------------------------------------------------------------
@@ -197,21 +194,16 @@ AGENT_WIDTHS = [0.26, 0.06, 0.05, 0.08, 0.06, 0.1, 0.1, 0.1, 0.12, 0.09]
 
 def agent_table(record: Record, task: str) -> list[Figure]:
     """One row per agent of the task: its counts, Wilson interval and both tests against its paired BC."""
-    agents = record.agents[record.agents[names.P_TASK] == task]
-    rows, versus = [], []
-    for row in agents.itertuples(index=False):
-        cell_id = getattr(row, names.T_CELL_ID)
-        est = estimate(record, [cell_id])
-        v = None if getattr(row, names.P_METHOD) == "bc" else versus_bc(record, [cell_id])
-        versus.append(v)
-        rows.append([row.config, str(getattr(row, names.P_NUM_DEMOS)), str(getattr(row, names.P_SEED)),
-                     f"{est.n_success}/{est.n_trials}", _pct(est.rate), f"{_pct(est.low)}-{_pct(est.high)}"])
-    present = [v for v in versus if v is not None]
+    lines = tables.agent_lines(record, task)
+    rows = []
+    present = [line.versus for line in lines if line.versus is not None]
     adjusted = iter(st.holm([v.agent.p_exact for v in present]))
-    for cells, v, row in zip(rows, versus, agents.itertuples(index=False), strict=True):
+    for line in lines:
+        est, v = line.est, line.versus
+        cells = [*line.lead, f"{est.n_success}/{est.n_trials}", _pct(est.rate), f"{_pct(est.low)}-{_pct(est.high)}"]
+        rows.append(cells)
         if v is None:
-            reference = "reference" if getattr(row, names.P_METHOD) == "bc" else "no paired BC"
-            cells += [reference, "", "", ""]
+            cells += ["reference" if line.is_bc else "no paired BC", "", "", ""]
         else:
             holm_p = next(adjusted)
             a = v.agent
@@ -237,19 +229,14 @@ METHOD_WIDTHS = [0.17, 0.05, 0.05, 0.14, 0.12, 0.07, 0.12, 0.1, 0.07, 0.12]
 def method_table(record: Record, task: str) -> list[Figure]:
     """Configs run with several training seeds: the method-level estimate, comparison with BC, and the
     smallest gain the comparison could have detected."""
-    agents = record.agents[record.agents[names.P_TASK] == task]
     spread = seed_spread(record, task)
     rows = []
-    for (config, n), g in agents.groupby(["config", names.P_NUM_DEMOS], sort=False):
-        ids = sorted(g[names.T_CELL_ID])
-        if len(ids) < 2:
-            continue
-        est = estimate(record, ids)
-        v = None if g[names.P_METHOD].iloc[0] == "bc" else versus_bc(record, ids)
+    for line in tables.config_lines(record, task):
+        est, v = line.est, line.versus
         rates = ", ".join(_pct(r) for r in est.seed_rates)
-        row = [config, str(n), str(est.n_seeds), rates, f"{_pct(est.rate)} ({_pct(est.low)}-{_pct(est.high)})"]
+        row = [*line.lead, rates, f"{_pct(est.rate)} ({_pct(est.low)}-{_pct(est.high)})"]
         if v is None or v.method is None:
-            row += ["reference" if g[names.P_METHOD].iloc[0] == "bc" else "no paired BC seeds", "", "", "", ""]
+            row += ["reference" if line.is_bc else "no paired BC seeds", "", "", "", ""]
         else:
             m = v.method
             n_trials = est.n_trials // est.n_seeds
@@ -290,7 +277,7 @@ def findings(record: Record) -> list[str]:
         if record.score_kind(task) == "return":
             lines.append(return_tables.findings(record, task))
             continue
-        a = record.agents[(record.agents[names.P_TASK] == task) & (record.agents[names.P_METHOD] != "bc")]
+        a = tables.non_bc_agents(record, task)
         agent_v = [(c, versus_bc(record, [c])) for c in a[names.T_CELL_ID]]
         agent_v = [(c, v) for c, v in agent_v if v is not None]
         adjusted = st.holm([v.agent.p_exact for _, v in agent_v])
@@ -301,13 +288,9 @@ def findings(record: Record) -> list[str]:
         line = (f"{task}: of {len(agent_v)} agents compared with their paired BC agent, {up} succeed more often and "
                 f"{down} less often at p < 0.05 by the exact test (Holm over the task's table); by the paper's "
                 f"unadjusted z-test {z_up} more often and {z_down} less often.")
-        groups = [sorted(g[names.T_CELL_ID]) for _, g in a.groupby(["config", names.P_NUM_DEMOS], sort=True)]
-        method_v = [v for ids in groups if len(ids) > 1 and (v := versus_bc(record, ids)) is not None]
+        method_v = tables.method_comparisons(record, a)
         if method_v:
-            better = sum(v.method.p_value < 0.05 and v.method.mean_difference > 0 for v in method_v)
-            worse = sum(v.method.p_value < 0.05 and v.method.mean_difference < 0 for v in method_v)
-            line += (f" Over training seeds, {better} of {len(method_v)} method configs beat BC and {worse} fall "
-                     "behind it at p < 0.05 (seed t-test).")
+            line += tables.seed_test_sentence(method_v)
             spread = seed_spread(record, task)
             null = [v for v in method_v if v.method.p_value >= 0.05]
             gains = [detectable_gain(v, spread, v.per_seed[0].trials_a) for v in null]

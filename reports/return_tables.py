@@ -9,8 +9,10 @@ from matplotlib.figure import Figure
 from benchmark import names
 from benchmark import statistics as st
 
-from .estimates import estimate, versus_bc
+from . import tables
+from .estimates import versus_bc
 from .record import Record
+from .tables import format_p as _p
 
 AGENT_COLUMNS = ["agent", "demos", "seed", "episodes", "mean return", "bootstrap 95%", "D4RL score",
                  "p Welch", "p Welch (Holm)"]
@@ -18,10 +20,6 @@ AGENT_WIDTHS = [0.3, 0.06, 0.05, 0.07, 0.09, 0.13, 0.09, 0.1, 0.11]
 METHOD_COLUMNS = ["config", "demos", "seeds", "per-seed mean returns", "mean (bootstrap)", "D4RL score",
                   "diff vs BC", "diff 95% (seed t)", "p seed t", "p sign-flip"]
 METHOD_WIDTHS = [0.16, 0.05, 0.05, 0.2, 0.13, 0.07, 0.07, 0.12, 0.09, 0.06]
-
-
-def _p(p: float) -> str:
-    return f"{p:.2g}" if p >= 1e-4 else f"{p:.1e}"
 
 
 def _d4rl(record: Record, cell_ids: list[str]) -> str:
@@ -34,20 +32,17 @@ def agent_table(record: Record, task: str) -> list[Figure]:
     """One row per agent: its mean return, bootstrap interval, D4RL score and Welch's t against its paired BC."""
     from .pages import table_pages
 
-    agents = record.agents[record.agents[names.P_TASK] == task]
-    rows, versus = [], []
-    for row in agents.itertuples(index=False):
-        cell_id = getattr(row, names.T_CELL_ID)
-        est = estimate(record, [cell_id])
-        versus.append(None if getattr(row, names.P_METHOD) == "bc" else versus_bc(record, [cell_id]))
-        rows.append([row.config, str(getattr(row, names.P_NUM_DEMOS)), str(getattr(row, names.P_SEED)),
-                     str(est.n_trials), f"{est.rate:.0f}", f"{est.low:.0f} to {est.high:.0f}",
-                     _d4rl(record, [cell_id])])
-    present = [v for v in versus if v is not None]
+    lines = tables.agent_lines(record, task)
+    rows = []
+    present = [line.versus for line in lines if line.versus is not None]
     adjusted = iter(st.holm([v.p for v in present]))
-    for cells, v, row in zip(rows, versus, agents.itertuples(index=False), strict=True):
+    for line in lines:
+        est, v = line.est, line.versus
+        cells = [*line.lead, str(est.n_trials), f"{est.rate:.0f}", f"{est.low:.0f} to {est.high:.0f}",
+                 _d4rl(record, [getattr(line.row, names.T_CELL_ID)])]
+        rows.append(cells)
         if v is None:
-            cells += ["reference" if getattr(row, names.P_METHOD) == "bc" else "no paired BC", ""]
+            cells += ["reference" if line.is_bc else "no paired BC", ""]
         else:
             holm_p = next(adjusted)
             cells += [f"{_p(v.p)} {st.stars(v.p)}", f"{_p(holm_p)} {st.stars(holm_p)}"]
@@ -65,18 +60,13 @@ def method_table(record: Record, task: str) -> list[Figure]:
     """Configs run with several training seeds: mean return over seeds and the comparison with BC."""
     from .pages import table_pages
 
-    agents = record.agents[record.agents[names.P_TASK] == task]
     rows = []
-    for (config, n), g in agents.groupby(["config", names.P_NUM_DEMOS], sort=False):
-        ids = sorted(g[names.T_CELL_ID])
-        if len(ids) < 2:
-            continue
-        est = estimate(record, ids)
-        v = None if g[names.P_METHOD].iloc[0] == "bc" else versus_bc(record, ids)
-        row = [config, str(n), str(est.n_seeds), ", ".join(f"{r:.0f}" for r in est.seed_rates),
-               f"{est.rate:.0f} ({est.low:.0f} to {est.high:.0f})", _d4rl(record, ids)]
+    for line in tables.config_lines(record, task):
+        est, v = line.est, line.versus
+        row = [*line.lead, ", ".join(f"{r:.0f}" for r in est.seed_rates),
+               f"{est.rate:.0f} ({est.low:.0f} to {est.high:.0f})", _d4rl(record, line.cell_ids)]
         if v is None or v.method is None:
-            row += ["reference" if g[names.P_METHOD].iloc[0] == "bc" else "no paired BC seeds", "", "", ""]
+            row += ["reference" if line.is_bc else "no paired BC seeds", "", "", ""]
         else:
             m = v.method
             row += [f"{m.mean_difference:+.0f}", f"{m.ci_low:+.0f} to {m.ci_high:+.0f}",
@@ -96,18 +86,14 @@ def method_table(record: Record, task: str) -> list[Figure]:
 
 def findings(record: Record, task: str) -> str:
     """How many agents and multi-seed configs of the task differ from BC in mean return, and which way."""
-    a = record.agents[(record.agents[names.P_TASK] == task) & (record.agents[names.P_METHOD] != "bc")]
+    a = tables.non_bc_agents(record, task)
     agent_v = [v for c in a[names.T_CELL_ID] if (v := versus_bc(record, [c])) is not None]
     adjusted = st.holm([v.p for v in agent_v])
     up = sum(p < 0.05 and v.agent.difference > 0 for v, p in zip(agent_v, adjusted, strict=True))
     down = sum(p < 0.05 and v.agent.difference < 0 for v, p in zip(agent_v, adjusted, strict=True))
     line = (f"{task} (scored by episode return): of {len(agent_v)} agents compared with their paired BC agent, "
             f"{up} have a higher and {down} a lower mean return at p < 0.05 (Welch's t, Holm over the task's table).")
-    groups = [sorted(g[names.T_CELL_ID]) for _, g in a.groupby(["config", names.P_NUM_DEMOS], sort=True)]
-    method_v = [v for ids in groups if len(ids) > 1 and (v := versus_bc(record, ids)) is not None]
+    method_v = tables.method_comparisons(record, a)
     if method_v:
-        better = sum(v.method.p_value < 0.05 and v.method.mean_difference > 0 for v in method_v)
-        worse = sum(v.method.p_value < 0.05 and v.method.mean_difference < 0 for v in method_v)
-        line += (f" Over training seeds, {better} of {len(method_v)} method configs beat BC and {worse} fall behind it "
-                 "at p < 0.05 (seed t-test).")
+        line += tables.seed_test_sentence(method_v)
     return line
