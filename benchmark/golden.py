@@ -161,8 +161,12 @@ def write(parts: list[str]) -> None:
 
 
 def quick_table(counts: dict[str, dict[str, list[int]]]) -> str:
-    """The README's table of the quick study, from the record."""
-    methods = [m for m in ("bc", "noise_bc", "ccil") if m in counts] + sorted(set(counts) - {"bc", "noise_bc", "ccil"})
+    """The README's table of the quick study, from the record: the registry's methods in its order, then any
+    other recorded method by name."""
+    from baselines.registry import method_names
+
+    known = method_names()
+    methods = [m for m in known if m in counts] + sorted(set(counts) - set(known))
     sizes = sorted({n for m in methods for n in counts[m]}, key=int)
     lines = ["| demos | " + " | ".join(methods) + " |", "| --- |" + " --- |" * len(methods)]
     for n in sizes:
