@@ -83,11 +83,15 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("export", type=Path)
     parser.add_argument("experiment")
-    parser.add_argument("--methods", nargs="+", default=["bc", "noise_bc", "ccil"])
+    parser.add_argument("--methods", nargs="+", default=None, help="default: every registered method, BC first")
     parser.add_argument("--paper", default=None, help='the paper\'s figures per size, e.g. "100:23% -> 83%"')
     args = parser.parse_args(argv)
     paper = dict((int(k), v) for k, v in (item.split(":", 1) for item in args.paper.split(";"))) if args.paper else None
-    print(ablation_table(experiment_cells(args.export, args.experiment), tuple(args.methods), paper))
+    from baselines.registry import method_names
+
+    cells = experiment_cells(args.export, args.experiment)
+    methods = args.methods or [m for m in method_names() if m in set(cells[names.P_METHOD])]
+    print(ablation_table(cells, tuple(methods), paper))
 
 
 if __name__ == "__main__":

@@ -9,7 +9,6 @@ from __future__ import annotations
 import io
 import json
 import math
-import os
 import tempfile
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -149,7 +148,9 @@ def _search(client, experiment_id: str, filter_string: str) -> list:
 
 
 def _method_order(method: str) -> int:
-    order = ("bc", "noise_bc", "ccil")
+    from baselines.registry import method_names  # the registry's order: BC first, the reference
+
+    order = method_names()
     return order.index(method) if method in order else len(order)
 
 

@@ -80,7 +80,7 @@ def test_the_return_planner_matches_a_simulation_of_the_seed_t_test() -> None:
     def rejects(difference: float) -> float:
         a = rng.normal(1000 + difference, sd, (4000, k))
         b = rng.normal(1000, sd, (4000, k))
-        return float(np.mean([seed_t(x, y)[0] < 0.05 for x, y in zip(a, b)]))
+        return float(np.mean([seed_t(x, y)[0] < 0.05 for x, y in zip(a, b, strict=True)]))
 
     assert abs(rejects(gain) - 0.8) < 0.03
     assert abs(rejects(0.0) - 0.05) < 0.015
