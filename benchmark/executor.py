@@ -260,7 +260,10 @@ class _Worker:
     def __init__(self, threads: int):
         context = multiprocessing.get_context("spawn")
         self.conn, child = context.Pipe()
-        self.process = context.Process(target=_worker_main, args=(child, threads, os.getpid()), daemon=True,
+        # Not a daemon: a cell granted several cores evaluates its trials in processes of its own, which a
+        # daemonic process may not start. The worker still dies with the runner (`die_with_parent`), and
+        # `close` stops or kills every worker, so none is left for the interpreter's exit to wait on.
+        self.process = context.Process(target=_worker_main, args=(child, threads, os.getpid()), daemon=False,
                                        name="ccil-bench-worker")
         self.process.start()
         child.close()
@@ -288,7 +291,7 @@ class _Worker:
 
 def _worker_main(conn: Any, threads: int, parent_pid: int) -> None:
     """A worker's life: die with the parent, pin threads, then run jobs one at a time until told to stop."""
-    _die_with_parent(parent_pid)
+    die_with_parent(parent_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole process group; the parent decides
     _init_worker(threads)
     while True:
@@ -323,8 +326,8 @@ def _init_worker(threads: int) -> None:
     torch.set_num_interop_threads(1)
 
 
-def _die_with_parent(parent_pid: int) -> None:
-    """Linux: the kernel SIGKILLs this worker when the runner dies (even by SIGKILL). A runner that died
+def die_with_parent(parent_pid: int) -> None:
+    """Linux: the kernel SIGKILLs this process when its parent dies (even by SIGKILL). A runner that died
     before this call (during the worker's start-up) is seen by the parent pid having changed."""
     try:
         import ctypes

@@ -157,11 +157,14 @@ def _pool(processes: int) -> cf.ProcessPoolExecutor:
     evaluations), one torch thread each."""
     if processes not in _POOLS:
         _POOLS[processes] = cf.ProcessPoolExecutor(processes, mp_context=mp.get_context("spawn"),
-                                                   initializer=_init_worker)
+                                                   initializer=_init_worker, initargs=(os.getpid(),))
     return _POOLS[processes]
 
 
-def _init_worker() -> None:
+def _init_worker(parent_pid: int) -> None:
+    from benchmark.executor import die_with_parent
+
+    die_with_parent(parent_pid)  # a runner's worker killed mid-evaluation takes its evaluation processes along
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ[var] = "1"
     os.environ.setdefault("MUJOCO_GL", "osmesa")

@@ -30,3 +30,18 @@ def test_pool_results_thread_pinning_and_a_crashed_worker():
         assert isinstance(crashed[1], WorkerLost) and "exit code 3" in str(crashed[1])
         assert (crashed[0], crashed[2]) == (1, 3)
         assert dict(pool.map_unordered(_crash_on_two, [7])) == {0: 7}
+
+
+def _processes_of_its_own(x: int) -> list[int]:
+    """What a cell granted 2 cores does when it evaluates a robosuite task: a process pool of its own."""
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    with cf.ProcessPoolExecutor(2, mp_context=mp.get_context("spawn")) as pool:
+        return list(pool.map(abs, [-x, x]))
+
+
+def test_a_worker_may_start_processes_of_its_own():
+    """A daemonic worker may not (multiprocessing refuses): one worker on 2 cores must evaluate in 2."""
+    with LocalPool(workers=1, cores=2) as pool:
+        assert dict(pool.map_unordered(_processes_of_its_own, [3])) == {0: [3, 3]}
