@@ -9,7 +9,9 @@ ratios mean something), with the machine's load before and after:
    target <= 5% of a cell's compute;
 3. a simulated scale-up of the `paper` study: the dry run's estimate on N workers beside its critical path
    (the longest chain of dependent jobs, which no number of workers can beat).
-Every run writes to its own temporary results dir; nothing is written under `results/`.
+Every run writes to its own temporary results dir; nothing is written under `results/`. `smoke`'s cells
+take about 7 s, so a fixed cost per task weighs far more than on a real study's cells: `--study
+benchmark/perf/ray_speed_study.toml` times four cells of `paper`'s size (about 25 s each).
 """
 
 from __future__ import annotations
