@@ -9,10 +9,17 @@ spread headings. Noise: the NoiseModel below (placement jitter, sensor noise, AR
 the target pose and opening), plus robosuite's robot initialization noise (START_JOINT_NOISE rad per
 joint), all drawn from the trial's seed.
 
-Calibration (eval seed 0, as measured at 07:00 UTC on a loaded 2-core machine): the expert 48/48; BC
-(defaults, training seed 0) 12/48 at 5 demos through a study run (`benchmark run`, data seed 0; 13/48
-trained through the Python API on a dataset collected one env at a time). The rest of the issue's calibration (BC at 50 demos, NoiseBC, CCIL with K = 15,
-q = 0.95 from `diagnose Lift --num-demos 50`) was still running when this version was fixed.
+Calibration (the real protocol, 16 x 3 trials; `python -m benchmark run` of a calibration study on
+evaluation seed 1, data seed 0, the defaults: 3000 policy steps; K = 15, q = 0.95 from `diagnose Lift
+--num-demos 50`, fixed before any CCIL agent was evaluated):
+
+    expert 48/48 (eval seed 0)
+    BC at 5 demos        12/48, 16/48   (training seeds 0, 1)
+    BC at 50 demos       45/48, 47/48
+    NoiseBC at 50 demos  46/48          (seed 0)
+    CCIL at 50 demos     44/48          (seed 0; 2080 of 2190 labels kept)
+
+BC at 50 demos is near the ceiling: Lift is the easy control task of the family.
 
 Versions: 1 first.
 """

@@ -16,9 +16,21 @@ conditions are a 4 x 4 grid over it with spread headings. Extra observation: `pe
 robosuite's scene; observed with sensor noise). Noise: the NoiseModel below plus robosuite's robot
 initialization noise, all drawn from the trial's seed.
 
-Calibration (eval seed 0): the expert 41/48 (85%; its failures are time-outs after a missed grasp or
-a nut pushed off the peg's axis). BC, NoiseBC and CCIL not yet measured (the dataset and `diagnose` did
-not finish on the loaded machine before this version was fixed).
+Calibration (the real protocol; a calibration study on evaluation seed 1, data seed 0, the defaults:
+3000 policy steps; K = 14, q = 0.95 from `diagnose NutAssemblySquare --num-demos 80`: local Lipschitz
+p97.5 14.2, label bound p97.5 35 and max 119, fixed before any CCIL agent was evaluated):
+
+    expert 41/48 (eval seed 0; its failures are time-outs after a missed grasp or a nut pushed off the
+                  peg's axis)
+    BC at 10 demos       25/48, 19/48   (training seeds 0, 1; final training loss 0.18, 0.20)
+    BC at 80 demos       18/48,  4/48   (training loss 1.00, 0.89: not fit in 3000 steps)
+    NoiseBC at 80 demos  19/48          (seed 0)
+    CCIL at 80 demos     33/48          (seed 0; 12457 of 13113 labels kept)
+    BC at 80 demos, 12000 steps: 41/48 (seed 1; training loss 0.42 and still falling)
+
+So at the default training length BC gets worse with more data here: 3000 steps do not fit 80 demos
+(13113 transitions). The training length for this task has to be chosen from training-loss curves (not
+from these test counts) before its data ablation means anything.
 
 Versions: 1 first.
 """
