@@ -49,11 +49,12 @@ def build_report(study_name: str, tracking_uri: str | None = None, out: Path | N
             files += save_figure(f.figure, f.name, figures_dir, date)
 
     study_file = P.study_file_pages(record)
-    body = [P.protocol_page(record), *study_file, *tables]
+    protocol = P.protocol_pages(record)
+    body = [*protocol, *study_file, *tables]
     body += [f.figure for f in figures if f.figure is not None]
     skipped = P.skipped_page(figures)
     body += ([skipped] if skipped else []) + [g.figure for g in grids] + [P.closing_page(record)]
-    contents = _contents(figures, grids, len(study_file), len(tables), skipped is not None)
+    contents = _contents(figures, grids, len(protocol), len(study_file), len(tables), skipped is not None)
     pages = [P.title_page(record, date, contents), *body]
     for number, page in enumerate(pages, start=1):
         add_footer(page, f"ccil-bench report: {record.study} - page {number} of {len(pages)}")
@@ -66,12 +67,13 @@ def _span(first: int, count: int) -> str:
     return f"Page {first}" if count == 1 else f"Pages {first}-{first + count - 1}"
 
 
-def _contents(figures: list[FigureOut], grids: list[FigureOut], study_file: int, tables: int,
+def _contents(figures: list[FigureOut], grids: list[FigureOut], protocol: int, study_file: int, tables: int,
               skipped: bool) -> list[str]:
-    lines = ["Page 2: protocol."]
+    lines = [f"{_span(2, protocol)}: protocol."]
+    page = 2 + protocol
     if study_file:
-        lines.append(f"{_span(3, study_file)}: the study file as run.")
-    page = 3 + study_file
+        lines.append(f"{_span(page, study_file)}: the study file as run.")
+    page += study_file
     lines.append(f"{_span(page, tables)}: results tables per task (per agent; per method where several training "
                  "seeds).")
     page += tables

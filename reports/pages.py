@@ -22,23 +22,53 @@ from .tables import format_p as _p
 TABLE_ROWS = 24  # rows per table page
 
 
-def text_page(title: str, blocks: list[tuple[str, list[str]]]) -> Figure:
-    """A page of headed paragraphs; each line is wrapped to the page width."""
-    fig = Figure(figsize=PAGE, dpi=100)
-    fig.text(0.05, 0.93, title, fontsize=16, fontweight="bold", va="top")
-    y = 0.86
+TEXT_TOP, TEXT_BOTTOM = 0.86, 0.04  # where a text page's paragraphs start and must end
+
+
+def _text_lines(blocks: list[tuple[str, list[str]]]) -> list[tuple[str, float, float]]:
+    """The page's items in order: (text, font size, height taken), headings bold-sized, lines wrapped."""
+    items: list[tuple[str, float, float]] = []
     for heading, lines in blocks:
         if heading:
-            fig.text(0.05, y, heading, fontsize=11.5, fontweight="bold", va="top")
-            y -= 0.035
+            items.append((heading, 11.5, 0.035))
         for line in lines:
             for wrapped in textwrap.wrap(line, 150, initial_indent="• ", subsequent_indent="   ") or [""]:
-                fig.text(0.06, y, wrapped, fontsize=9, va="top")
-                y -= 0.024
-        y -= 0.015
-    if y < 0.02:  # a page that overflows is a bug in the caller's split, not something to hide
+                items.append((wrapped, 9, 0.024))
+        items.append(("", 0, 0.015))
+    return items
+
+
+def text_pages(title: str, blocks: list[tuple[str, list[str]]]) -> list[Figure]:
+    """Headed paragraphs, each line wrapped to the page width, on as many pages as they need ("(2/3)")."""
+    pages: list[list[tuple[str, float, float]]] = [[]]
+    y = TEXT_TOP
+    for item in _text_lines(blocks):
+        if y - item[2] < TEXT_BOTTOM and pages[-1]:
+            pages.append([])
+            y = TEXT_TOP
+        pages[-1].append(item)
+        y -= item[2]
+    figures = []
+    for index, items in enumerate(pages, start=1):
+        fig = Figure(figsize=PAGE, dpi=100)
+        suffix = f" ({index}/{len(pages)})" if len(pages) > 1 else ""
+        fig.text(0.05, 0.93, title + suffix, fontsize=16, fontweight="bold", va="top")
+        y = TEXT_TOP
+        for text, size, height in items:
+            if text:
+                fig.text(0.05 if size > 9 else 0.06, y, text, fontsize=size, va="top",
+                         fontweight="bold" if size > 9 else "normal")
+            y -= height
+        figures.append(fig)
+    return figures
+
+
+def text_page(title: str, blocks: list[tuple[str, list[str]]]) -> Figure:
+    """A page of headed paragraphs that must fit on one page (the title page, the closing page)."""
+    pages = text_pages(title, blocks)
+    if len(pages) > 1:  # a page that overflows is a bug in the caller's split, not something to hide
         raise ValueError(f"text page {title!r} overflows")
-    return fig
+    return pages[0]
 
 
 def table_pages(title: str, columns: list[str], rows: list[list[str]], notes: list[str],
@@ -125,7 +155,7 @@ def _task_notes(task: str, version: int) -> list[str]:
     return notes
 
 
-def protocol_page(record: Record) -> Figure:
+def protocol_pages(record: Record) -> list[Figure]:
     lines = []
     for task in sorted(record.agents[names.P_TASK].unique()):
         a = record.agents[record.agents[names.P_TASK] == task]
@@ -162,7 +192,7 @@ def protocol_page(record: Record) -> Figure:
         ("Pairing", ["Every non-BC agent is compared with the BC agent of the same task, number of demonstrations, "
                      "training seed, data seed and evaluation seed (the runner's paired_bc_cell_id tag)."]),
     ]
-    return text_page("Protocol", blocks)
+    return text_pages("Protocol", blocks)
 
 
 STUDY_FILE_LINES = 62  # lines per page of the study file, in a 7.5 pt monospace font

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pandas as pd
+import pytest
 
 from benchmark import names
 from benchmark import statistics as st
@@ -29,3 +30,16 @@ def test_rows_give_means_per_seed_counts_and_both_tests() -> None:
 def test_a_single_seed_has_no_method_level_test() -> None:
     one = _cells()[lambda c: c[names.P_SEED] == 0]
     assert "1 seed; 1 better, 0 worse of 1" in ablation_table(one, ("bc", "ccil"))
+
+
+def test_long_text_flows_onto_numbered_pages_and_a_one_page_text_must_fit() -> None:
+    from reports.pages import text_page, text_pages
+
+    blocks = [("Evaluation", [f"line {i}" for i in range(60)]), ("Methods", ["bc", "ccil"])]
+    pages = text_pages("Protocol", blocks)
+    texts = [[t.get_text() for t in page.texts] for page in pages]
+    assert len(pages) == 2 and texts[0][0] == "Protocol (1/2)" and texts[1][0] == "Protocol (2/2)"
+    assert sum(1 for page in texts for t in page if t.startswith("• line")) == 60  # nothing lost, nothing twice
+    assert "Methods" in texts[1]
+    with pytest.raises(ValueError, match="overflows"):
+        text_page("Record", blocks)
