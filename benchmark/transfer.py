@@ -98,13 +98,14 @@ def _open_study(tracking_uri: str, study: str) -> Any:
     return record
 
 
-DIAGNOSTICS = ("all", "first-seed", "none")  # which cells' label diagnostics (the large artifact) to export
+DIAGNOSTICS = ("all", "figures", "none")  # which cells' label diagnostics (the large artifact) to export
 
 
 def export_study(study: str, tracking_uri: str, out: Path, diagnostics: str = "all") -> Path:
     """Write the study's finished cells to `out` (replacing an earlier export there); returns `out`.
-    `diagnostics`: every cell's label diagnostics, only those of cells of the lowest training seed (the
-    agents the report's label figures show; a record small enough to commit), or none."""
+    `diagnostics`: every cell's label diagnostics; only those of each task's cells at its smallest data
+    size and lowest training seed (the agents the report's label figures show: a record small enough to
+    commit); or none."""
     if diagnostics not in DIAGNOSTICS:
         raise InputError(f"--diagnostics {diagnostics}: allowed: {', '.join(DIAGNOSTICS)}")
     out = Path(out)
@@ -120,11 +121,10 @@ def export_study(study: str, tracking_uri: str, out: Path, diagnostics: str = "a
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
         rows = []
-        first_seed = min(int(run.data.params.get(names.P_SEED, 0)) for run in finished.values())
+        first = _first_cells(finished)
         for cell_id in sorted(finished):
             run = finished[cell_id]
-            keep_diagnostics = diagnostics == "all" or (
-                diagnostics == "first-seed" and int(run.data.params.get(names.P_SEED, 0)) == first_seed)
+            keep_diagnostics = diagnostics == "all" or (diagnostics == "figures" and cell_id in first)
             cell_dir = staging / CELLS_DIR / cell_id
             cell_dir.mkdir(parents=True)
             data = _run_json(client, run)
@@ -156,6 +156,18 @@ def export_study(study: str, tracking_uri: str, out: Path, diagnostics: str = "a
         if staging.exists():
             shutil.rmtree(staging)
     return out
+
+
+def _first_cells(finished: dict[str, Any]) -> set[str]:
+    """Per task, the cells at its smallest data size and lowest training seed."""
+    def key(run: Any) -> tuple[int, int]:
+        return int(run.data.params.get(names.P_NUM_DEMOS, 0)), int(run.data.params.get(names.P_SEED, 0))
+
+    first: dict[str, tuple[int, int]] = {}
+    for run in finished.values():
+        task = run.data.params.get(names.P_TASK, "")
+        first[task] = min(first.get(task, key(run)), key(run))
+    return {c for c, run in finished.items() if key(run) == first[run.data.params.get(names.P_TASK, "")]}
 
 
 def _is_time(metric: str) -> bool:

@@ -16,8 +16,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, required=True,
                         help="the export directory (new, empty, or an earlier export, which is replaced)")
     parser.add_argument("--diagnostics", default="all", choices=DIAGNOSTICS,
-                        help="whose label diagnostics (the large artifact) to write: all cells', those of the "
-                             "lowest training seed (what the report's label figures show), or none")
+                        help="whose label diagnostics (the large artifact) to write: all cells', those at each "
+                             "task's smallest data size and lowest seed (what the report's label figures show), "
+                             "or none")
     parser.add_argument("--tracking-uri", default=None,
                         help="MLflow tracking URI (default: $MLFLOW_TRACKING_URI, else sqlite under --results-dir)")
     parser.add_argument("--results-dir", type=Path, default=Path("results"),

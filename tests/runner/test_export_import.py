@@ -173,19 +173,25 @@ def test_plan_reports_the_records_power_and_time_per_phase(source, imported, cap
     assert "shared dynamics: 1 job(s), total" in out and "1 completed invocation(s)" in out
 
 
-def test_first_seed_diagnostics_keep_the_record_small(tmp_path) -> None:
+def test_figure_diagnostics_keep_the_record_small(tmp_path) -> None:
     from tests.reports.synthetic_study import write_study as write_synthetic
 
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     write_synthetic(uri, tmp_path / "artifacts", "synthetic")  # several seeds, CCIL cells with diagnostics
     out = tmp_path / "small"
-    assert main(["export", "synthetic", "--out", str(out), "--diagnostics", "first-seed", "--tracking-uri", uri]) == 0
+    assert main(["export", "synthetic", "--out", str(out), "--diagnostics", "figures", "--tracking-uri", uri]) == 0
     finished = StudyRecord(uri, "synthetic", create=False).finished_cells()
-    seed = {c: int(run.data.params[names.P_SEED]) for c, run in finished.items()}
+    params = {c: run.data.params for c, run in finished.items()}
+    first = {}
+    for p in params.values():
+        first[p[names.P_TASK]] = min(first.get(p[names.P_TASK], (10**9, 10**9)),
+                                     (int(p[names.P_NUM_DEMOS]), int(p[names.P_SEED])))
     has = {c for c in finished if run_has_diagnostics(uri, finished[c])}
     kept = {c for c in finished if (out / "cells" / c / names.A_DIAGNOSTICS).is_file()}
-    assert kept == {c for c in has if seed[c] == min(seed.values())} and kept and has - kept
-    assert json.loads((out / MANIFEST).read_text())["diagnostics"] == "first-seed"
+    expected = {c for c in has if (int(params[c][names.P_NUM_DEMOS]), int(params[c][names.P_SEED]))
+                == first[params[c][names.P_TASK]]}
+    assert kept == expected and kept and has - kept
+    assert json.loads((out / MANIFEST).read_text())["diagnostics"] == "figures"
 
 
 def run_has_diagnostics(uri: str, run) -> bool:
