@@ -1,6 +1,6 @@
 """A data ablation of an exported record as a Markdown table, for the README and closing notes.
 
-    python -m reports.markdown results/published/paper data_ablation_GraspCube [--paper "100:23,83"]
+    python -m reports.markdown results/published/paper data_ablation_GraspCube
 
 Reads the export's plain files (`benchmark.transfer`: `study.toml` says which cells belong to the
 experiment, `cells.csv` has their counts) and prints one row per data size: each method's mean success
@@ -22,6 +22,13 @@ from benchmark import names
 from benchmark import statistics as st
 
 BC = "bc"
+# The paper's own success rates, BC -> CCIL, by data size: the numbers its text gives (section V; its
+# Fig. 4a plots the rest, without numbers). Shown beside this project's rows of the same experiment.
+PAPER_FIGURES: dict[str, dict[int, str]] = {
+    "data_ablation_GraspCube": {100: "23% -> 83%"},
+    "data_ablation_GearInsertion": {20: "6% -> 17%", 100: "58% -> 72%"},
+    "data_ablation_GraspCoin": {200: "17% -> 48%"},
+}
 
 
 def experiment_cells(export: Path, experiment: str) -> pd.DataFrame:
@@ -79,19 +86,23 @@ def _versus_bc(method: pd.DataFrame, bc: pd.DataFrame) -> str:
     return f"{diff:+.0f} pts, {test}; {better} better, {worse} worse of {len(a)}"
 
 
+def experiment_table(export: Path, experiment: str, methods: tuple[str, ...] | None = None) -> str:
+    """The table of one experiment of an export, its methods in the registry's order, the paper's figures
+    beside it where it gives some."""
+    from baselines.registry import method_names
+
+    cells = experiment_cells(export, experiment)
+    methods = methods or tuple(m for m in method_names() if m in set(cells[names.P_METHOD]))
+    return ablation_table(cells, methods, PAPER_FIGURES.get(experiment))
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("export", type=Path)
     parser.add_argument("experiment")
     parser.add_argument("--methods", nargs="+", default=None, help="default: every registered method, BC first")
-    parser.add_argument("--paper", default=None, help='the paper\'s figures per size, e.g. "100:23% -> 83%"')
     args = parser.parse_args(argv)
-    paper = dict((int(k), v) for k, v in (item.split(":", 1) for item in args.paper.split(";"))) if args.paper else None
-    from baselines.registry import method_names
-
-    cells = experiment_cells(args.export, args.experiment)
-    methods = args.methods or [m for m in method_names() if m in set(cells[names.P_METHOD])]
-    print(ablation_table(cells, tuple(methods), paper))
+    print(experiment_table(args.export, args.experiment, tuple(args.methods) if args.methods else None))
 
 
 if __name__ == "__main__":

@@ -30,3 +30,17 @@ def test_readme_locomotion_table_quotes_the_published_record() -> None:
         lines = [line for line in readme.splitlines() if line.startswith(label) and per_seed in line]
         assert len(lines) == 1, f"README has no {label} row with the record's per-seed returns {per_seed}"
         assert f"{rows['mean_return'].mean():.0f} +- {rows['mean_return'].std(ddof=1):.0f}" in lines[0]
+
+
+PAPER_ABLATIONS = ("data_ablation_GraspCube", "data_ablation_GearInsertion", "data_ablation_GraspCoin")
+
+
+@pytest.mark.parametrize("experiment", PAPER_ABLATIONS)
+def test_readme_paper_tables_are_the_published_record(experiment: str) -> None:
+    from reports.markdown import experiment_table
+
+    table = experiment_table(ROOT / "results" / "published" / "paper", experiment)
+    assert table in (ROOT / "README.md").read_text(), (
+        f"README's {experiment} table differs from the published record: paste `python -m reports.markdown "
+        f"results/published/paper {experiment}`")
+
