@@ -3,7 +3,8 @@
     python -m reports.markdown results/published/paper data_ablation_GraspCube
 
 Reads the export's plain files (`benchmark.transfer`: `study.toml` says which cells belong to the
-experiment, `cells.csv` has their counts) and prints one row per data size: each method's mean success
+experiment, `cells.csv` has their counts), keeps the training seeds whose cells are all finished, and
+prints one row per data size: each method's mean success
 over its training seeds with the per-seed counts, and every other method against BC by the method-level
 test (`benchmark.statistics.seed_t_test`, paired over seeds) and by the paper's per-agent z-test (how many
 of the paired agents it calls better or worse at p < 0.05). The same function builds the README's tables
@@ -91,9 +92,17 @@ def experiment_table(export: Path, experiment: str, methods: tuple[str, ...] | N
     beside it where it gives some."""
     from baselines.registry import method_names
 
-    cells = experiment_cells(export, experiment)
+    cells = complete_seeds(experiment_cells(export, experiment))
     methods = methods or tuple(m for m in method_names() if m in set(cells[names.P_METHOD]))
     return ablation_table(cells, methods, PAPER_FIGURES.get(experiment))
+
+
+def complete_seeds(cells: pd.DataFrame) -> pd.DataFrame:
+    """Only the training seeds whose every cell of the experiment is finished (an interrupted run's last
+    seed is left out until it is whole, so every column and comparison has the same seeds)."""
+    groups = cells.groupby([names.P_METHOD, names.P_NUM_DEMOS])[names.P_SEED].apply(set)
+    whole = set.intersection(*groups) if len(groups) else set()
+    return cells[cells[names.P_SEED].isin(whole)]
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -43,3 +43,12 @@ def test_long_text_flows_onto_numbered_pages_and_a_one_page_text_must_fit() -> N
     assert "Methods" in texts[1]
     with pytest.raises(ValueError, match="overflows"):
         text_page("Record", blocks)
+
+
+def test_an_unfinished_seed_is_left_out_until_it_is_whole() -> None:
+    from reports.markdown import complete_seeds
+
+    cells = _cells()
+    partial = cells[~((cells[names.P_SEED] == 2) & (cells[names.P_METHOD] == "ccil") & (cells[names.P_NUM_DEMOS] == 100))]
+    assert sorted(complete_seeds(partial)[names.P_SEED].unique()) == [0, 1]
+    assert len(complete_seeds(cells)) == len(cells)
