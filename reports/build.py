@@ -53,8 +53,10 @@ def build_report(study_name: str, tracking_uri: str | None = None, out: Path | N
     body = [*protocol, *study_file, *tables]
     body += [f.figure for f in figures if f.figure is not None]
     skipped = P.skipped_page(figures)
-    body += ([skipped] if skipped else []) + [g.figure for g in grids] + [P.closing_page(record)]
-    contents = _contents(figures, grids, len(protocol), len(study_file), len(tables), skipped is not None)
+    closing = P.closing_pages(record)
+    body += ([skipped] if skipped else []) + [g.figure for g in grids] + closing
+    contents = _contents(figures, grids, len(protocol), len(study_file), len(tables), skipped is not None,
+                         len(closing))
     pages = [P.title_page(record, date, contents), *body]
     for number, page in enumerate(pages, start=1):
         add_footer(page, f"ccil-bench report: {record.study} - page {number} of {len(pages)}")
@@ -68,7 +70,7 @@ def _span(first: int, count: int) -> str:
 
 
 def _contents(figures: list[FigureOut], grids: list[FigureOut], protocol: int, study_file: int, tables: int,
-              skipped: bool) -> list[str]:
+              skipped: bool, closing: int) -> list[str]:
     lines = [f"{_span(2, protocol)}: protocol."]
     page = 2 + protocol
     if study_file:
@@ -89,7 +91,7 @@ def _contents(figures: list[FigureOut], grids: list[FigureOut], protocol: int, s
         page += 1
     if grids:
         lines.append(f"{_span(page, len(grids))}: success per initial condition, per task.")
-    lines.append(f"Page {page + len(grids)}: what these statistics can and cannot claim.")
+    lines.append(f"{_span(page + len(grids), closing)}: what these statistics can and cannot claim.")
     return lines
 
 

@@ -335,7 +335,7 @@ def findings(record: Record) -> list[str]:
     return lines
 
 
-def closing_page(record: Record) -> Figure:
+def closing_pages(record: Record) -> list[Figure]:
     seeds = record.agents.groupby(["task", "config", names.P_NUM_DEMOS])[names.P_SEED].nunique()
     most = int(seeds.max()) if len(seeds) else 0
     min_p = 2.0 / 2 ** most if most else 1.0
@@ -365,7 +365,7 @@ def closing_page(record: Record) -> Figure:
             "Results hold for these simulated tasks, initial conditions and noise; they are not real-robot results.",
         ]),
     ]
-    return text_page("What these statistics can and cannot claim", blocks)
+    return text_pages("What these statistics can and cannot claim", blocks)
 
 
 def section_tables(record: Record) -> list[Figure]:
