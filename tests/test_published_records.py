@@ -44,3 +44,17 @@ def test_readme_paper_tables_are_the_published_record(experiment: str) -> None:
         f"README's {experiment} table differs from the published record: paste `python -m reports.markdown "
         f"results/published/paper {experiment}`")
 
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("record", PUBLISHED, ids=lambda p: p.name)
+def test_a_published_record_imports_and_reports(record: Path, tmp_path: Path) -> None:
+    """The whole path a colleague takes: import the committed record into a fresh store, build the PDF."""
+    from pypdf import PdfReader
+
+    from benchmark.cli import main
+
+    assert main(["import", str(record), "--results-dir", str(tmp_path)]) == 0
+    assert main(["report", record.name, "--results-dir", str(tmp_path), "--out", str(tmp_path / "r.pdf")]) == 0
+    text = " ".join(page.extract_text() for page in PdfReader(tmp_path / "r.pdf").pages)
+    assert f"ccil-bench report: {record.name}" in text and "what these statistics can and cannot claim" in text
