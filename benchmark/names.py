@@ -53,6 +53,7 @@ M_CI_LOW = "success_ci_low"  # Wilson 95%
 M_CI_HIGH = "success_ci_high"
 M_TRAIN_SECONDS = "train_seconds"
 M_EVAL_SECONDS = "eval_seconds"
+M_WALL_SECONDS = "wall_seconds"  # on an invocation run: its wall time
 SHARED_PREFIX = "shared_"  # on an invocation run: shared_<phase>_seconds, shared_<phase>_jobs (datasets, stages)
 # CCIL only
 M_NUM_LABELS = "num_labels"

@@ -31,7 +31,7 @@ def phase_seconds(finished: Mapping[str, Any]) -> dict[tuple[str, str, str], lis
 def describe_times(finished: Mapping[str, Any], invocations: Iterable[Any]) -> str:
     """Text for `plan STUDY`: the record's time per phase (cells, median, total) and per invocation."""
     invocations = list(invocations)
-    walls = [float(r.data.metrics["wall_seconds"]) for r in invocations if "wall_seconds" in r.data.metrics]
+    walls = [float(r.data.metrics[names.M_WALL_SECONDS]) for r in invocations if names.M_WALL_SECONDS in r.data.metrics]
     lines = [f"time in the record: {len(finished)} finished cell(s); {len(walls)} completed invocation(s), "
              f"wall time {format_seconds(sum(walls))} in total"]
     for (task, method, phase), seconds in phase_seconds(finished).items():

@@ -214,11 +214,18 @@ class StudyRecord:
     # --- reading ----------------------------------------------------------------------------------
     def cell_runs(self) -> list[Any]:
         """Every cell run of the study, from every invocation."""
+        return self._runs_of_kind(names.RUN_KIND_CELL)
+
+    def invocations(self) -> list[Any]:
+        """Every invocation's parent run (imports included), oldest first."""
+        return sorted(self._runs_of_kind(names.RUN_KIND_PARENT), key=lambda r: (r.info.start_time or 0, r.info.run_id))
+
+    def _runs_of_kind(self, kind: str) -> list[Any]:
         if self.experiment_id is None:
             return []
         runs, token = [], None
         while True:
-            page = self.client.search_runs([self.experiment_id], f"tags.`{names.RUN_KIND}` = '{names.RUN_KIND_CELL}'",
+            page = self.client.search_runs([self.experiment_id], f"tags.`{names.RUN_KIND}` = '{kind}'",
                                            max_results=1000, page_token=token)
             runs.extend(page)
             token = page.token
@@ -347,7 +354,7 @@ class StudyRecord:
             shared[f"{names.SHARED_PREFIX}{phase}_seconds"] = float(sum(values))
             shared[f"{names.SHARED_PREFIX}{phase}_jobs"] = len(values)
         self._log_batch(self.parent_run_id, metrics={"cells_finished": num_finished, "cells_failed": num_failed,
-                                                     "wall_seconds": seconds, **shared})
+                                                     names.M_WALL_SECONDS: seconds, **shared})
         self.client.set_terminated(self.parent_run_id, "FAILED" if num_failed else "FINISHED")
 
     def log_cell(self, cell: Cell, result: CellResult, run_name: str | None = None) -> str:

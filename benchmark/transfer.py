@@ -43,7 +43,6 @@ CELLS_DIR = "cells"
 CELLS_CSV = "cells.csv"
 INVOCATIONS = "invocations.json"
 ARTIFACTS = (names.A_TRIALS_CSV, names.A_DIAGNOSTICS, names.A_CELL_CONFIG)
-WALL_SECONDS = "wall_seconds"  # an invocation's metric (tracking.end_invocation)
 T_IMPORTED_FROM = "ccil_bench.imported_from"  # on an import's parent run: the export directory
 _RUN_KEYS = {"run_name": str, "start_time": int, "end_time": int, "params": dict, "metrics": dict,
              "metric_history": dict, "tags": dict}
@@ -140,7 +139,7 @@ def export_study(study: str, tracking_uri: str, out: Path, diagnostics: str = "a
                          **{k: v for k, v in data["metrics"].items() if k not in data["metric_history"]}})
         invocations = [{"run_name": r.info.run_name, "start_time": r.info.start_time, "end_time": r.info.end_time,
                         "metrics": {k: _number(v) for k, v in sorted(r.data.metrics.items()) if _is_time(k)}}
-                       for r in _invocations(record)]
+                       for r in record.invocations()]
         (staging / INVOCATIONS).write_text(json.dumps(invocations, indent=1, sort_keys=True) + "\n")
         study_file = _study_file(record)
         if study_file:
@@ -171,21 +170,13 @@ def _first_cells(finished: dict[str, Any]) -> set[str]:
 
 
 def _is_time(metric: str) -> bool:
-    return metric == WALL_SECONDS or metric.startswith(names.SHARED_PREFIX)
-
-
-def _invocations(record: Any) -> list[Any]:
-    runs = record.client.search_runs([record.experiment_id],
-                                     f"tags.`{names.RUN_KIND}` = '{names.RUN_KIND_PARENT}'", max_results=10000)
-    return sorted(runs, key=lambda r: (r.info.start_time, r.info.run_id))
+    return metric == names.M_WALL_SECONDS or metric.startswith(names.SHARED_PREFIX)
 
 
 def _study_file(record: Any) -> str:
     """The study file of the newest invocation that logged one ("" if none did)."""
-    parents = record.client.search_runs([record.experiment_id], f"tags.`{names.RUN_KIND}` = '{names.RUN_KIND_PARENT}'",
-                                        max_results=1000)
     with tempfile.TemporaryDirectory() as tmp:
-        for run in sorted(parents, key=lambda r: (r.info.start_time or 0, r.info.run_id), reverse=True):
+        for run in reversed(record.invocations()):
             path = _download(record.client, run.info.run_id, names.A_STUDY_FILE, Path(tmp))
             if path is not None and path.is_file():
                 return path.read_text()

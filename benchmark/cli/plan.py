@@ -56,10 +56,7 @@ def run(args: argparse.Namespace) -> int:
     finished = record.finished_cells() if record is not None else {}
     print(pw.describe_study_power(study, finished, args.trials, args.effect))
     if finished:
-        from benchmark import names
         from benchmark.timing import describe_times
 
-        invocations = record.client.search_runs(
-            [record.experiment_id], f"tags.`{names.RUN_KIND}` = '{names.RUN_KIND_PARENT}'", max_results=1000)
-        print(describe_times(finished, invocations))
+        print(describe_times(finished, record.invocations()))
     return 0
