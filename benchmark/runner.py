@@ -389,6 +389,11 @@ def _first_line(exc: BaseException) -> str:
     return text.splitlines()[0][:300] if text else type(exc).__name__
 
 
+def _shared_phase(node: Node) -> str:
+    """A shared job's phase: "dataset", or the name of the method stage it computes."""
+    return "dataset" if node.key[0] == "dataset" else node.payload.stage
+
+
 def _execute(plan: Plan, study: Study, results_dir: Path, executor: Executor, record: StudyRecord,
              finish: Callable[[Cell, CellResult], None], elsewhere: Callable[[Cell, str], None],
              step: Callable[[str, float | None], None], out: TextIO) -> None:
@@ -442,7 +447,7 @@ def _execute(plan: Plan, study: Study, results_dir: Path, executor: Executor, re
                 result = failed(node.payload, f"worker lost: {type(result).__name__}: {result}")
             finish(node.payload, result)
             return ""
-        phase = "dataset" if kind == "dataset" else node.payload.stage
+        phase = _shared_phase(node)
         if isinstance(result, BaseException):
             step(phase, None)
             return f"{node.label} failed: worker lost: {type(result).__name__}: {result}"
@@ -459,7 +464,7 @@ def _execute(plan: Plan, study: Study, results_dir: Path, executor: Executor, re
         if node.key[0] == "cell":
             finish(node.payload, failed(node.payload, error))
         else:
-            step("dataset" if node.key[0] == "dataset" else node.payload.stage, None)
+            step(_shared_phase(node), None)
 
     def admit(node: Node) -> str:
         if node.key[0] != "cell":
