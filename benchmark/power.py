@@ -179,17 +179,23 @@ def seed_sd_estimate(groups: Sequence[Sequence[float]], n_trials: int) -> tuple[
     variance plus binomial noise: the binomial part (r (1 - r) / (n - 1), unbiased) is subtracted, the
     rest pooled over groups weighted by k - 1, and floored at 0. None without a group of 2 or more seeds.
     """
+    def binomial(r: np.ndarray) -> float:
+        return float((r * (1 - r)).mean()) / (n_trials - 1) if n_trials > 1 else 0.0
+
+    return _pooled_sd(groups, binomial)
+
+
+def _pooled_sd(groups: Sequence[Sequence[float]], noise: Callable[[np.ndarray], float] = lambda v: 0.0
+               ) -> tuple[float, int] | None:
+    """(sqrt of the pooled within-group variance minus each group's `noise` variance, floored at 0,
+    degrees of freedom), weighted by k - 1; groups of fewer than 2 values are skipped; None if none is left."""
     numerator, dof = 0.0, 0
-    for rates in groups:
-        r = np.asarray(rates, dtype=float)
-        if r.size < 2:
-            continue
-        within = float((r * (1 - r)).mean()) / (n_trials - 1) if n_trials > 1 else 0.0
-        numerator += (r.size - 1) * (float(r.var(ddof=1)) - within)
-        dof += r.size - 1
-    if dof == 0:
-        return None
-    return math.sqrt(max(0.0, numerator / dof)), dof
+    for values in groups:
+        v = np.asarray(values, dtype=float)
+        if v.size >= 2:
+            numerator += (v.size - 1) * (float(v.var(ddof=1)) - noise(v))
+            dof += v.size - 1
+    return (math.sqrt(max(0.0, numerator / dof)), dof) if dof else None
 
 
 def format_effect(effect: float | None, base_rate: float) -> str:
@@ -213,6 +219,16 @@ class PlannedComparison:
     base_measured: bool
 
 
+def _seed_groups(study: Study, score_kind: str) -> dict[tuple, list[Any]]:
+    """The study's agent cells scored by `score_kind`, one group per config (task, size, method,
+    hyperparameters, data and evaluation seed): the group's cells are its training seeds."""
+    groups: dict[tuple, list[Any]] = {}
+    for cell in study.cells:
+        if cell.kind == names.CELL_KIND_AGENT and _score_kind(cell.task) == score_kind:
+            groups.setdefault(_group_key(cell), []).append(cell)
+    return groups
+
+
 def _group_key(cell: Any) -> tuple:
     return (cell.task, cell.num_demos, cell.method, json.dumps(dict(cell.config), sort_keys=True, default=str),
             cell.data_seed, cell.eval_seed)
@@ -227,10 +243,8 @@ def study_power(study: Study, finished: Mapping[str, Any], n_trials: int = 48) -
                                                                                          dict[str, tuple[float, int]]]:
     """The study's method-level comparisons, and per task the seed SD (sd, df; df 0 = assumed) that the
     finished cells show. `finished`: cell id -> finished MLflow run (metrics n_success, n_trials)."""
-    agents = [c for c in study.cells if c.kind == names.CELL_KIND_AGENT and _score_kind(c.task) == "success"]
-    groups: dict[tuple, list[Any]] = {}
-    for cell in agents:
-        groups.setdefault(_group_key(cell), []).append(cell)
+    groups = _seed_groups(study, "success")
+    agents = [c for cells in groups.values() for c in cells]
     spread: dict[str, tuple[float, int]] = {}
     for task in sorted({c.task for c in agents}):
         rates = [[_rate(finished[c.cell_id]) for c in cells if c.cell_id in finished]
@@ -281,24 +295,16 @@ def return_seeds_needed(difference_in_sd: float, alpha: float = ALPHA, power: fl
 def return_seed_sd(groups: Sequence[Sequence[float]]) -> tuple[float, int] | None:
     """(SD of the per-seed mean return across seeds, degrees of freedom), pooled over groups (each one
     method config's seeds); None without a group of 2 or more seeds."""
-    numerator, dof = 0.0, 0
-    for values in groups:
-        v = np.asarray(values, dtype=float)
-        if v.size >= 2:
-            numerator += (v.size - 1) * float(v.var(ddof=1))
-            dof += v.size - 1
-    return (math.sqrt(numerator / dof), dof) if dof else None
+    return _pooled_sd(groups)
 
 
 def _return_lines(study: Study, finished: Mapping[str, Any]) -> list[str]:
     """Per return-scored task: the seed spread of mean returns, and what each comparison's seeds detect."""
-    agents = [c for c in study.cells if c.kind == names.CELL_KIND_AGENT and _score_kind(c.task) == "return"]
+    by_config = _seed_groups(study, "return")
     lines = [f"power of the method-level test on returns (paired seed t-test on per-seed mean returns, p < {ALPHA}, "
-             f"power {POWER}, exact by the noncentral t; benchmark.power):"] if agents else []
-    for task in sorted({c.task for c in agents}):
-        groups: dict[tuple, list[Any]] = {}
-        for cell in (c for c in agents if c.task == task):
-            groups.setdefault(_group_key(cell), []).append(cell)
+             f"power {POWER}, exact by the noncentral t; benchmark.power):"] if by_config else []
+    for task in sorted({key[0] for key in by_config}):
+        groups = {key: cells for key, cells in by_config.items() if key[0] == task}
         spread = return_seed_sd([[float(finished[c.cell_id].data.metrics[names.M_MEAN_RETURN])
                                   for c in cells if c.cell_id in finished] for cells in groups.values()])
         head = (f"seed SD of the mean return {spread[0]:.0f} (from the record, {spread[1]} df)" if spread else
