@@ -39,8 +39,8 @@ def experiment_cells(export: Path, experiment: str) -> pd.DataFrame:
     study = load_study(Path(export) / names.A_STUDY_FILE)
     ids = {c.cell_id for c in study.cells if experiment in c.experiments and c.kind == names.CELL_KIND_AGENT}
     if not ids:
-        known = sorted({e for c in study.cells for e in c.experiments})
-        raise ValueError(f"{export}: no agent cells in experiment {experiment!r}; experiments: {', '.join(known)}")
+        raise ValueError(f"{export}: no agent cells in experiment {experiment!r}; experiments: "
+                         f"{', '.join(study.experiment_names())}")
     cells = pd.read_csv(Path(export) / "cells.csv")
     return cells[cells[names.T_CELL_ID].isin(ids)]
 
