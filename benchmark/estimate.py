@@ -71,9 +71,10 @@ def _calibration(history: Sequence[Any]) -> tuple[dict[tuple[str, str], float], 
 
 
 def format_seconds(seconds: float) -> str:
-    seconds = max(0.0, seconds)
+    seconds = round(max(0.0, seconds))  # whole seconds first, so 179.6 s is 3m00s and never 2m60s
     if seconds < 60:
-        return f"{seconds:.0f}s"
+        return f"{seconds}s"
     if seconds < 3600:
-        return f"{seconds // 60:.0f}m{seconds % 60:02.0f}s"
-    return f"{seconds // 3600:.0f}h{seconds % 3600 // 60:02.0f}m"
+        return f"{seconds // 60}m{seconds % 60:02d}s"
+    minutes = round(seconds / 60)
+    return f"{minutes // 60}h{minutes % 60:02d}m"

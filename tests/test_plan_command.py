@@ -6,6 +6,7 @@ import pytest
 
 from benchmark import power as pw
 from benchmark.cli import main
+from benchmark.estimate import format_seconds
 
 
 def test_plan_of_a_design_prints_the_planner_answers(capsys: pytest.CaptureFixture) -> None:
@@ -36,3 +37,9 @@ def test_bad_plan_input_exits_2(argv: list[str], fragment: str, capsys: pytest.C
     assert main(["plan", *argv]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and fragment in err and "allowed" in err
+
+
+@pytest.mark.parametrize("seconds, text", [(0.4, "0s"), (59.6, "1m00s"), (179.6, "3m00s"), (3599.7, "1h00m"),
+                                           (7199, "2h00m"), (5400, "1h30m")])
+def test_durations_never_print_sixty_seconds_or_minutes(seconds: float, text: str) -> None:
+    assert format_seconds(seconds) == text
