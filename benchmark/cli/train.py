@@ -13,7 +13,7 @@ from baselines.registry import get_method, method_names
 from baselines.training import observe
 from benchmark.cli._checks import check_output, check_seed
 from benchmark.cli._training_inputs import add_data_arguments, check_data, parse_sets, task_demos
-from benchmark.progress import ProgressBars
+from benchmark.progress import CURVE_POINTS, LossCurves, ProgressBars
 from tasks.registry import get_task
 
 HELP = "train one agent (bc, noise_bc or ccil) on the first N demos of a task's dataset and write its policy file"
@@ -24,6 +24,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--method", required=True, help=f"one of {method_names()}")
     parser.add_argument("--out", type=Path, required=True, help="the policy file to write (e.g. results/bc.pt)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    parser.add_argument("--curve", type=Path, help="also write the loss curves (mean minibatch loss over each "
+                        f"1/{CURVE_POINTS} of training) as CSV: to choose a training length from training loss")
 
 
 def diagnostics_path(out: Path) -> Path:
@@ -39,6 +41,7 @@ def run(args: argparse.Namespace) -> int:
     seed, data_seed = check_seed(args.seed), check_seed(args.data_seed, "--data-seed")
     data = check_data(task.name, args.num_demos, args.data_source, args.data)
     out = check_output(args.out, "--out", args.overwrite, create_parent=True)
+    curve = check_output(args.curve, "--curve", args.overwrite, create_parent=True) if args.curve else None
 
     resolved = {"task": task.name, "task_version": task.version, "method": method.name,
                 "method_version": method.version, "num_demos": args.num_demos, "seed": seed, "data_seed": data_seed,
@@ -46,13 +49,16 @@ def run(args: argparse.Namespace) -> int:
     print(f"training {method.name} on {task.name}; resolved configuration:\n"
           f"{json.dumps(resolved, indent=2, default=str)}", flush=True)
     demos = task_demos(task.name, args.num_demos, data_seed, args.results_dir, data)
-    bars = ProgressBars()
+    bars, curves = ProgressBars(), LossCurves()
     try:
-        with observe(bars):
+        with observe(bars), observe(curves):
             result = method.fit(demos, config, seed)
     finally:
         bars.close()
     result.policy.save(out)
+    if curve is not None:
+        curves.write_csv(curve)
+        print(f"  loss curves -> {curve}")
     print(f"{method.name} v{method.version} on {task.name} v{task.version}, {demos.num_demos} demos "
           f"({len(demos.obs)} transitions), seed {seed}: trained in {result.train_seconds:.1f} s -> {out}")
     for name, value in result.metrics.items():

@@ -24,7 +24,8 @@ def test_train_ccil_writes_policy_and_diagnostics(results_dir, tmp_path, capsys)
     out = tmp_path / "ccil.pt"
     code = main(["train", "GraspCube", "--method", "ccil", "--num-demos", "2", "--results-dir", str(results_dir),
                  "--set", "train_steps=30", "--set", "dynamics_steps=30", "--set", "hidden_sizes=[32,32]",
-                 "--set", "quantile=0.5", "--set", "lipschitz=4", "--out", str(out)])
+                 "--set", "quantile=0.5", "--set", "lipschitz=4", "--out", str(out),
+                 "--curve", str(tmp_path / "curve.csv")])
     assert code == 0
     policy = load_policy(out)
     assert policy.meta["method"] == "ccil" and policy.meta["config"]["quantile"] == 0.5
@@ -40,6 +41,10 @@ def test_train_ccil_writes_policy_and_diagnostics(results_dir, tmp_path, capsys)
     assert '"quantile": 0.5' in printed.out.split("trained in")[0]
     assert "training dynamics model" in printed.err and "training ccil policy" in printed.err
     assert "30/30" in printed.err
+    # --curve: both training loops, 30 points each (every step of a 30-step loop), steps 1..30
+    rows = [line.split(",") for line in (tmp_path / "curve.csv").read_text().splitlines()[1:]]
+    assert sorted({r[0] for r in rows}) == ["train_loss/ccil_policy", "train_loss/dynamics_model"]
+    assert [int(r[1]) for r in rows if r[0] == "train_loss/ccil_policy"] == list(range(1, 31))
     # the same file again needs --overwrite
     assert main(["train", "GraspCube", "--method", "bc", "--num-demos", "2", "--out", str(out),
                  "--results-dir", str(results_dir)]) == 2
