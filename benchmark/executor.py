@@ -13,12 +13,15 @@ and returns what it made by value.
 
 from __future__ import annotations
 
+import atexit
 import collections
 import importlib
 import multiprocessing
 import multiprocessing.connection
 import os
+import shutil
 import signal
+import socket
 import tempfile
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator, Sequence
@@ -46,13 +49,50 @@ _SCRATCH: dict[tuple[int, str], Path] = {}  # (pid, root) -> that process's scra
 def scratch_dir() -> Path:
     """This worker process's own scratch directory (made on first use; never shared with another process).
 
-    Under $CCIL_BENCH_SCRATCH if set (e.g. a node-local disk), else the system's temporary directory."""
+    Under $CCIL_BENCH_SCRATCH if set (e.g. a node-local disk), else the system's temporary directory.
+    Removed when the process exits normally (`remove_scratch`); a killed process cannot clean up, so
+    the next process to make one on this host removes those of processes that no longer run."""
     key = (os.getpid(), os.environ.get(SCRATCH_ENV) or tempfile.gettempdir())
     if key not in _SCRATCH:
         root = Path(key[1])
         root.mkdir(parents=True, exist_ok=True)
-        _SCRATCH[key] = Path(tempfile.mkdtemp(prefix=f"ccil-bench-worker-{key[0]}-", dir=root))
+        _remove_orphans(root)
+        if not _SCRATCH:
+            atexit.register(remove_scratch)
+        _SCRATCH[key] = Path(tempfile.mkdtemp(prefix=f"{_scratch_prefix()}{key[0]}-", dir=root))
     return _SCRATCH[key]
+
+
+def remove_scratch() -> None:
+    """Remove this process's scratch directories (at exit; a worker's files were returned by value)."""
+    for (pid, _), path in list(_SCRATCH.items()):
+        if pid == os.getpid():
+            shutil.rmtree(path, ignore_errors=True)
+            del _SCRATCH[(pid, _)]
+
+
+def _scratch_prefix() -> str:
+    # the host in the name: a scratch root on a disk several nodes share never mistakes another node's
+    # live process for a dead one of this host
+    return f"ccil-bench-worker-{socket.gethostname()}-"
+
+
+def _remove_orphans(root: Path) -> None:
+    prefix = _scratch_prefix()
+    for path in root.glob(prefix + "*"):
+        pid = path.name[len(prefix):].split("-", 1)[0]
+        if pid.isdigit() and not _running(int(pid)):
+            shutil.rmtree(path, ignore_errors=True)
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
 
 
 @dataclass(frozen=True)
@@ -294,6 +334,13 @@ def _worker_main(conn: Any, threads: int, parent_pid: int) -> None:
     die_with_parent(parent_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole process group; the parent decides
     _init_worker(threads)
+    try:
+        _serve(conn)
+    finally:  # multiprocessing's children skip atexit
+        remove_scratch()
+
+
+def _serve(conn: Any) -> None:
     while True:
         try:
             item = conn.recv()

@@ -45,3 +45,31 @@ def test_a_worker_may_start_processes_of_its_own():
     """A daemonic worker may not (multiprocessing refuses): one worker on 2 cores must evaluate in 2."""
     with LocalPool(workers=1, cores=2) as pool:
         assert dict(pool.map_unordered(_processes_of_its_own, [3])) == {0: [3, 3]}
+
+
+def _scratch_of_this_worker(_: int) -> str:
+    from benchmark.executor import scratch_dir
+
+    (scratch_dir() / "left.bin").write_bytes(b"x")
+    return str(scratch_dir())
+
+
+def test_scratch_directories_do_not_outlive_their_processes(tmp_path, monkeypatch):
+    import socket
+    import subprocess
+    import sys
+
+    monkeypatch.setenv("CCIL_BENCH_SCRATCH", str(tmp_path))
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    host = socket.gethostname()
+    orphan = tmp_path / f"ccil-bench-worker-{host}-{int(dead.stdout)}-abc"  # a killed worker's leftovers
+    (orphan / "jobs").mkdir(parents=True)
+    alive = tmp_path / f"ccil-bench-worker-{host}-{os.getpid()}-abc"  # a running process's: kept
+    alive.mkdir()
+    other_host = tmp_path / f"ccil-bench-worker-{host}x-{int(dead.stdout)}-abc"  # another node's: kept
+    other_host.mkdir()
+    with LocalPool(workers=1, cores=1) as pool:
+        [(_, made)] = list(pool.map_unordered(_scratch_of_this_worker, [0]))
+        assert os.path.isdir(made) and not orphan.exists()
+    assert not os.path.exists(made)  # the worker removed its own when the pool stopped it
+    assert alive.is_dir() and other_host.is_dir()
