@@ -4,9 +4,10 @@ Prints, all measured in this one run (the machine's speed varies several-fold be
 ratios mean something), with the machine's load before and after:
 1. Ray with 2 CPUs over Ray with 1 CPU on the same study (dataset cached, everything else fresh;
    target >= 1.8x);
-2. Ray's overhead per cell over the local pool, both on 2 workers (Ray's start-up, which also starts its
-   worker processes, reported apart; the local pool spawns its workers inside the study's wall time);
-   target <= 5% of a cell's compute;
+2. Ray's overhead per cell over the local pool, both on 2 workers: the ratio of their wall times on the
+   same cells (Ray's start-up, which also starts its worker processes, reported apart; the local pool
+   spawns its workers inside the study's wall time), and how much of it is the cells' own compute
+   running slower inside Ray's workers; target <= 5%;
 3. a simulated scale-up of the `paper` study: the dry run's estimate on N workers beside its critical path
    (the longest chain of dependent jobs, which no number of workers can beat).
 Every run writes to its own temporary results dir; nothing is written under `results/`. `smoke`'s cells
@@ -75,12 +76,13 @@ def main() -> None:
               f"{speedup:.2f}x (target >= 1.8x)")
         _, ray_wall, ray_summary = results["ray2"]
         _, local_wall, local_summary = results["local2"]
-        cells = len(ray_summary.finished_now)
-        per_cell_compute = sum(local_summary.cell_seconds) / max(1, len(local_summary.cell_seconds))
-        overhead = (ray_wall - local_wall) / max(1, cells)
+        # Both run the same cells on 2 workers, so the wall ratio is the overhead per cell (a wall difference
+        # divided by the number of cells would undercount it by the number of workers running in parallel).
+        ray_compute, local_compute = sum(ray_summary.cell_seconds), sum(local_summary.cell_seconds)
         print(f"2. Ray over the local pool (2 workers, start-up apart): {ray_wall:.1f} s vs {local_wall:.1f} s "
-              f"wall = {overhead:+.2f} s per cell = {overhead / per_cell_compute:+.1%} of a cell's "
-              f"{per_cell_compute:.1f} s compute (target <= 5%)")
+              f"wall = {ray_wall / local_wall - 1:+.1%} per cell (target <= 5%); of it, the cells' own compute "
+              f"inside the workers: {ray_compute:.1f} s vs {local_compute:.1f} s = "
+              f"{ray_compute / local_compute - 1:+.1%}")
         paper = load_study("paper")
         print("3. paper, simulated from the dry run's cost model (nothing cached):")
         for workers in args.paper_workers:
