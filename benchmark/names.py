@@ -78,13 +78,14 @@ CCIL_METRICS = (M_NUM_LABELS, M_NUM_LABELS_SELECTED, M_DYNAMICS_TRAIN_MSE, M_LOC
 
 def run_names(cells: Iterable[Cell]) -> dict[str, str]:
     """cell id -> its run name: the cell's label (task, method, demos, seed) and every hyperparameter whose
-    value differs between the study's cells of that method and kind, e.g.
-    `GraspCube ccil demos=100 seed=0 quantile=0.8 generator=backtrack`. Unique within the study (a cell
+    value differs between the study's cells of that task, method and kind, e.g.
+    `GraspCube ccil demos=100 seed=0 quantile=0.8 generator=backtrack` (what is set per task, such as a
+    task's K or training length, is in the run's params, not its name). Unique within the study (a cell
     id prefix settles what the hyperparameters cannot)."""
     cells = list(cells)
-    groups: dict[tuple[str, str], list[Cell]] = {}
+    groups: dict[tuple[str, str, str], list[Cell]] = {}
     for cell in cells:
-        groups.setdefault((cell.method, cell.kind), []).append(cell)
+        groups.setdefault((cell.task, cell.method, cell.kind), []).append(cell)
     out: dict[str, str] = {}
     for group in groups.values():
         keys = list(dict.fromkeys(k for c in group for k in c.config))

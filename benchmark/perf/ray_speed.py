@@ -1,18 +1,20 @@
-"""How fast the Ray executor is: `python -m benchmark.perf.ray_speed [--study smoke] [--paper-workers 1 2 8 32]`.
+"""How fast the Ray executor is: `python -m benchmark.perf.ray_speed [--study STUDY] [--paper-workers 1 2 8 32]`.
 
 Prints, all measured in this one run (the machine's speed varies several-fold between runs, so only the
 ratios mean something), with the machine's load before and after:
 1. Ray with 2 CPUs over Ray with 1 CPU on the same study (dataset cached, everything else fresh;
-   target >= 1.8x);
+   target >= 1.8x), beside the local pool's own 2-over-1 (what the machine allows: on 2 cores the
+   driver and the OS share them with the cells);
 2. Ray's overhead per cell over the local pool, both on 2 workers: the ratio of their wall times on the
    same cells (Ray's start-up, which also starts its worker processes, reported apart; the local pool
    spawns its workers inside the study's wall time), and how much of it is the cells' own compute
    running slower inside Ray's workers; target <= 5%;
 3. a simulated scale-up of the `paper` study: the dry run's estimate on N workers beside its critical path
    (the longest chain of dependent jobs, which no number of workers can beat).
-Every run writes to its own temporary results dir; nothing is written under `results/`. `smoke`'s cells
-take about 7 s, so a fixed cost per task weighs far more than on a real study's cells: `--study
-benchmark/perf/ray_speed_study.toml` times four cells of `paper`'s size (about 25 s each).
+Every run writes to its own temporary results dir; nothing is written under `results/`. The default
+study, `benchmark/perf/ray_speed_study.toml`, is four BC cells of `paper`'s size (about 20 s each);
+`--study smoke` (3 cells of about 7 s: a fixed cost per task weighs far more, and 3 cells on 2 workers
+cannot scale beyond 1.5x) is a quicker check.
 """
 
 from __future__ import annotations
@@ -51,7 +53,8 @@ def timed(study_name: str, results: Path, executor_name: str, workers: int) -> t
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--study", default="smoke", help="study to time (default smoke)")
+    parser.add_argument("--study", default=str(Path(__file__).with_name("ray_speed_study.toml")),
+                        help="study to time (default: four paper-sized cells, benchmark/perf/ray_speed_study.toml)")
     parser.add_argument("--paper-workers", type=int, nargs="+", default=[1, 2, 8, 32, 128])
     args = parser.parse_args()
     print(f"before: {load()}")
@@ -66,14 +69,16 @@ def main() -> None:
             return root / name
 
         results = {}
-        for name, executor, workers in (("ray1", "ray", 1), ("ray2", "ray", 2), ("local2", "local", 2)):
+        for name, executor, workers in (("ray1", "ray", 1), ("ray2", "ray", 2), ("local1", "local", 1),
+                                        ("local2", "local", 2)):
             results[name] = timed(args.study, fresh(name), executor, workers)
             startup, wall, summary = results[name]
             print(f"  {executor} on {workers} worker(s): start-up {startup:.1f} s, study {wall:.1f} s wall, "
                   f"{len(summary.finished_now)} cells, {sum(summary.cell_seconds):.1f} s of cell compute")
         speedup = results["ray1"][1] / results["ray2"][1]
+        local_speedup = results["local1"][1] / results["local2"][1]
         print(f"1. Ray 2 CPUs over 1 CPU: {results['ray1'][1]:.1f} s / {results['ray2'][1]:.1f} s = "
-              f"{speedup:.2f}x (target >= 1.8x)")
+              f"{speedup:.2f}x (target >= 1.8x); the local pool's 2 workers over 1: {local_speedup:.2f}x")
         _, ray_wall, ray_summary = results["ray2"]
         _, local_wall, local_summary = results["local2"]
         # Both run the same cells on 2 workers, so the wall ratio is the overhead per cell (a wall difference

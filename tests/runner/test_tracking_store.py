@@ -102,4 +102,8 @@ def test_run_names_are_unique_in_every_shipped_study_and_show_varied_hyperparame
     paper = load_study("paper").cells
     paper_names = names.run_names(paper)
     ccil = [paper_names[c.cell_id] for c in paper if c.method == "ccil" and c.kind == names.CELL_KIND_AGENT]
-    assert all("quantile=" in n and "lipschitz=" in n for n in ccil)
+    # GraspCube's CCIL cells sweep K and q: their names show both; a setting fixed per task (each task's
+    # own K and q, the robosuite tasks' training length) is in the params, not in every name
+    assert all("quantile=" in n and "lipschitz=" in n for n in ccil if n.startswith("GraspCube "))
+    assert not any("lipschitz=" in n for n in ccil if n.startswith("GearInsertion "))
+    assert not any("train_steps=" in n for n in paper_names.values())
