@@ -79,15 +79,23 @@ class Versus:
             return rs.WELCH_TEST if self.by_return else st.EXACT_TEST
         return st.SEED_T_TEST
 
+    def seed_counts(self) -> str:
+        """How many seeds' agents their own test (z-test; Welch's t for returns) finds better and worse than
+        their BC agent at p < 0.05: 'z/seed 2+ 0- of 5' (the README tables' "better / worse" counts)."""
+        def signed(c: st.AgentComparison | rs.AgentReturnComparison) -> tuple[float, float]:
+            return (c.difference, c.p) if isinstance(c, rs.AgentReturnComparison) else (c.z, c.p_z)
+
+        better = sum(1 for c in self.per_seed if signed(c)[1] < 0.05 and signed(c)[0] > 0)
+        worse = sum(1 for c in self.per_seed if signed(c)[1] < 0.05 and signed(c)[0] < 0)
+        return f"{'W' if self.by_return else 'z'}/seed {better}+ {worse}- of {len(self.per_seed)}"
+
     def label(self, p_adjusted: float | None = None) -> str:
         """Stars naming their test: 'z **** / B ***' (one seed; 'W ***', Welch's t, for returns); 't ns' (the
-        seed t-test) over a line of each seed's z-test (or Welch) stars, 'z/seed **** ***' (several seeds)."""
+        seed t-test) over the per-seed counts, 'z/seed 2+ 0- of 5' (several seeds)."""
         p = self.p if p_adjusted is None else p_adjusted
         if self.agent is not None:
             return f"W {st.stars(p)}" if self.by_return else f"z {self.agent.stars_z} / B {st.stars(p)}"
-        if self.by_return:
-            return f"t {st.stars(p)}\nW/seed {' '.join(c.stars for c in self.per_seed)}"
-        return f"t {st.stars(p)}\nz/seed {' '.join(c.stars_z for c in self.per_seed)}"
+        return f"t {st.stars(p)}\n{self.seed_counts()}"
 
 
 def _by_return(record: Record, cell_ids: Sequence[str]) -> bool:

@@ -36,7 +36,8 @@ MAX_SCATTER = 4000  # labels drawn per scatter (a fixed subsample): enough to se
 STAR_NOTE = ("Stars: z = the paper's pooled two-proportion z-test (unadjusted, as in the paper); B = Boschloo's "
              "exact test, Holm-adjusted over this figure's {m} comparisons with BC; with several training seeds "
              "sf = exact sign-flip test on per-seed paired differences (Holm-adjusted), the seed being the unit, "
-             "and z/seed = each seed's agent against its own BC by the z-test (claims about single agents). "
+             "and z/seed 2+ 0- of 5 = how many seeds' agents the z-test finds better (+) or worse (-) than their own BC "
+             "at p<0.05 (claims about single agents). "
              "**** p<0.001, *** p<0.01, ** p<0.05, * p<0.1, ns otherwise.")
 
 
@@ -553,7 +554,7 @@ def lipschitz_quantile_grid(record: Record) -> Figure:
             elif v.agent is not None:
                 z = f"z {v.agent.stars_z}"
             else:
-                z = "z/seed " + " ".join(c.stars_z for c in v.per_seed)
+                z = v.seed_counts()
             exact = f"{'B' if v is not None and v.agent is not None else 'sf'} {st.stars(p)}" if p is not None else "no BC"
             ax.text(j, i, f"{est.rate:.0%}\n{z}\n{exact}", ha="center", va="center", fontsize=8)
             if p is None or p >= 0.05:

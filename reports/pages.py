@@ -42,12 +42,18 @@ def text_pages(title: str, blocks: list[tuple[str, list[str]]]) -> list[Figure]:
     """Headed paragraphs, each line wrapped to the page width, on as many pages as they need ("(2/3)")."""
     pages: list[list[tuple[str, float, float]]] = [[]]
     y = TEXT_TOP
-    for item in _text_lines(blocks):
-        if y - item[2] < TEXT_BOTTOM and pages[-1]:
+    items = _text_lines(blocks)
+    for i, item in enumerate(items):
+        text, size, height = item
+        if not text and (not pages[-1] or y - height < TEXT_BOTTOM):
+            continue  # a blank line neither opens a page nor ends one
+        # a heading keeps its first line with it (no heading alone at the foot of a page)
+        needed = height + (items[i + 1][2] if size > 9 and i + 1 < len(items) else 0.0)
+        if y - needed < TEXT_BOTTOM and pages[-1]:
             pages.append([])
             y = TEXT_TOP
         pages[-1].append(item)
-        y -= item[2]
+        y -= height
     figures = []
     for index, items in enumerate(pages, start=1):
         fig = Figure(figsize=PAGE, dpi=100)

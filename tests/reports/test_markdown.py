@@ -45,6 +45,17 @@ def test_long_text_flows_onto_numbered_pages_and_a_one_page_text_must_fit() -> N
         text_page("Record", blocks)
 
 
+@pytest.mark.parametrize("lines", range(20, 40))
+def test_no_page_is_empty_and_no_heading_is_left_at_the_foot_of_a_page(lines: int) -> None:
+    from reports.pages import text_pages
+
+    blocks = [("First", [f"line {i}" for i in range(lines)]), ("Second", ["one", "two"])]
+    for page in text_pages("Closing", blocks):
+        texts = [t.get_text() for t in page.texts][1:]  # the page title first
+        assert any(t.startswith("• ") for t in texts)  # no page without content
+        assert texts[-1] not in ("First", "Second")  # a heading has its first line below it
+
+
 def test_an_unfinished_seed_is_left_out_until_it_is_whole() -> None:
     from reports.markdown import complete_seeds
 

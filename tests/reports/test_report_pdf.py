@@ -69,6 +69,26 @@ def test_pairing_and_config_choice(synthetic_store: str) -> None:
     assert seeds.agent is None and m.n_seeds == 3 and m.p_sign_flip == pytest.approx(0.25)
     assert m.p_value == pytest.approx(ttest_rel(m.rates_a, m.rates_b).pvalue)  # the seed t-test
     assert len(seeds.per_seed) == 3 and seeds.label().startswith(f"t {m.stars}\nz/seed ")
+    # the per-seed counts: each seed's agent against its own BC agent by the z-test, at p < 0.05
+    z = [(stat, p) for stat, p in (proportions_ztest([int(x.sum()), int(y.sum())], [48, 48])
+                                   for x, y in zip(m_outcomes(record, coin, "ccil"), m_outcomes(record, coin, "bc"),
+                                                   strict=True))]
+    better, worse = sum(p < 0.05 and s > 0 for s, p in z), sum(p < 0.05 and s < 0 for s, p in z)
+    assert seeds.label().endswith(f"z/seed {better}+ {worse}- of 3")
+
+
+def m_outcomes(record, cells, method: str) -> list:
+    """Per seed (ascending), the outcomes of `method`'s agent paired with the CCIL agents in `cells`."""
+    agents = record.agents
+    out = []
+    for _, row in cells.sort_values(names.P_SEED).iterrows():
+        if method == "ccil":
+            out.append(record.outcomes(row[names.T_CELL_ID]))
+            continue
+        bc = agents[(agents[names.P_TASK] == row[names.P_TASK]) & (agents[names.P_METHOD] == "bc")
+                    & (agents[names.P_NUM_DEMOS] == row[names.P_NUM_DEMOS]) & (agents[names.P_SEED] == row[names.P_SEED])]
+        out.append(record.outcomes(bc[names.T_CELL_ID].iloc[0]))
+    return out
 
 
 def test_grid_prefers_the_named_experiment(synthetic_store: str) -> None:
