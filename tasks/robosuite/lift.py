@@ -9,17 +9,22 @@ spread headings. Noise: the NoiseModel below (placement jitter, sensor noise, AR
 the target pose and opening), plus robosuite's robot initialization noise (START_JOINT_NOISE rad per
 joint), all drawn from the trial's seed.
 
-Calibration (the real protocol, 16 x 3 trials; `python -m benchmark run` of a calibration study on
-evaluation seed 1, data seed 0, the defaults: 3000 policy steps; K = 15, q = 0.95 from `diagnose Lift
---num-demos 50`, fixed before any CCIL agent was evaluated):
+Calibration (the real protocol, 16 x 3 trials on evaluation seed 1, data seed 0: `python -m benchmark run
+calibration`; K = 15, q = 0.95 from `diagnose Lift --num-demos 50`, fixed before any CCIL agent was
+evaluated), successes of 48, training seeds 0 / 1:
 
-    expert 48/48 (eval seed 0)
-    BC at 5 demos        12/48, 16/48   (training seeds 0, 1)
-    BC at 50 demos       45/48, 47/48
-    NoiseBC at 50 demos  46/48          (seed 0)
-    CCIL at 50 demos     44/48          (seed 0; 2080 of 2190 labels kept)
+    policy steps            3000 (the default)    24000 (paper.toml; from BC's loss curve)
+    expert                  48 (eval seed 0)      48
+    BC at 3 demos                 -               3 / 9
+    BC at 5 demos           12 / 16               29 / 20
+    BC at 50 demos          45 / 47               44 / 37
+    NoiseBC at 50 demos     46                    43
+    CCIL at 50 demos        44                    39    (2080 of 2190 labels kept)
 
-BC at 50 demos is near the ceiling: Lift is the easy control task of the family.
+BC's training loss at 50 demos (seed 0, `train --curve`): 0.21 at 3000 steps, 0.036 at 12,000, flat
+from 19,200 (0.0132; 0.0135 at 24,000), hence 24,000. Trained that long, BC at 5 demos is no longer well
+below the expert (29/48 on seed 0), so the ablation starts at 3 demos. Lift is the easy control task
+of the family: BC at 50 demos is near the ceiling.
 
 Versions: 1 first.
 """

@@ -16,21 +16,23 @@ conditions are a 4 x 4 grid over it with spread headings. Extra observation: `pe
 robosuite's scene; observed with sensor noise). Noise: the NoiseModel below plus robosuite's robot
 initialization noise, all drawn from the trial's seed.
 
-Calibration (the real protocol; a calibration study on evaluation seed 1, data seed 0, the defaults:
-3000 policy steps; K = 14, q = 0.95 from `diagnose NutAssemblySquare --num-demos 80`: local Lipschitz
-p97.5 14.2, label bound p97.5 35 and max 119, fixed before any CCIL agent was evaluated):
+Calibration (the real protocol, 16 x 3 trials on evaluation seed 1, data seed 0: `python -m benchmark run
+calibration`; K = 14, q = 0.95 from `diagnose NutAssemblySquare --num-demos 80`: local Lipschitz p97.5
+14.2, label bound p97.5 35 and max 119, fixed before any CCIL agent was evaluated), successes of 48,
+training seeds 0 / 1:
 
-    expert 41/48 (eval seed 0; its failures are time-outs after a missed grasp or a nut pushed off the
-                  peg's axis)
-    BC at 10 demos       25/48, 19/48   (training seeds 0, 1; final training loss 0.18, 0.20)
-    BC at 80 demos       18/48,  4/48   (training loss 1.00, 0.89: not fit in 3000 steps)
-    NoiseBC at 80 demos  19/48          (seed 0)
-    CCIL at 80 demos     33/48          (seed 0; 12457 of 13113 labels kept)
-    BC at 80 demos, 12000 steps: 41/48 (seed 1; training loss 0.42 and still falling)
+    policy steps            3000 (the default)    24000 (paper.toml; from BC's loss curve)
+    expert                  41 (eval seed 0)      42     (failures: time-outs after a missed grasp, or
+                                                         a nut pushed off the peg's axis)
+    BC at 10 demos          25 / 19               16 / 20
+    BC at 80 demos          18 /  4               35 / 37
+    NoiseBC at 80 demos     19                    24
+    CCIL at 80 demos        33                    41     (12457 of 13113 labels kept)
 
-So at the default training length BC gets worse with more data here: 3000 steps do not fit 80 demos
-(13113 transitions). The training length for this task has to be chosen from training-loss curves (not
-from these test counts) before its data ablation means anything.
+At 3000 steps BC got worse with more data: its training loss at 80 demos (13,113 transitions) was
+1.00 / 0.89 against 0.18 / 0.20 at 10. BC's loss curve at 80 demos (seed 0, `train --curve`): 1.00 at
+3000 steps, 0.39 at 12,000, 0.235 at 24,000, still falling slowly (6% over the last 2400 steps); 24,000
+steps is where the paper study trains it, and there BC gains 19 and 17 of 48 from 10 to 80 demos.
 
 Versions: 1 first.
 """
