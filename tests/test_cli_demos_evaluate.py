@@ -65,9 +65,11 @@ def test_unwritable_out_as_file_parent(tmp_path, capsys):
 
 def test_interrupted_demos_leave_no_file(tmp_path):
     out = tmp_path / "big.hdf5"
+    # Ctrl-C's default disposition in the child: a test run started in the background by a script
+    # inherits SIGINT ignored (as the shell sets it), and Python then keeps ignoring it
     proc = subprocess.Popen([sys.executable, "-m", "benchmark", "demos", "GraspCube", "--num", "400",
                              "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            cwd=os.getcwd())
+                            cwd=os.getcwd(), preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     # Interrupt only once collection is under way (the progress bar is drawn): a fixed sleep raced the
     # child's imports on a loaded machine, and the signal then killed it before its handler existed.
     seen, deadline = b"", time.monotonic() + 120
