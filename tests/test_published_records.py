@@ -32,7 +32,8 @@ def test_readme_locomotion_table_quotes_the_published_record() -> None:
         assert f"{rows['mean_return'].mean():.0f} +- {rows['mean_return'].std(ddof=1):.0f}" in lines[0]
 
 
-PAPER_ABLATIONS = ("data_ablation_GraspCube", "data_ablation_GearInsertion", "data_ablation_GraspCoin")
+PAPER_ABLATIONS = ("data_ablation_GraspCube", "data_ablation_GearInsertion", "data_ablation_GraspCoin",
+                   "data_ablation_Lift", "data_ablation_NutAssemblySquare")
 
 
 @pytest.mark.parametrize("experiment", PAPER_ABLATIONS)
