@@ -65,10 +65,10 @@ def scratch_dir() -> Path:
 
 def remove_scratch() -> None:
     """Remove this process's scratch directories (at exit; a worker's files were returned by value)."""
-    for (pid, _), path in list(_SCRATCH.items()):
-        if pid == os.getpid():
+    for key, path in list(_SCRATCH.items()):
+        if key[0] == os.getpid():
             shutil.rmtree(path, ignore_errors=True)
-            del _SCRATCH[(pid, _)]
+            del _SCRATCH[key]
 
 
 def _scratch_prefix() -> str:

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -53,6 +53,14 @@ def stars(p_value: float) -> str:
         if p_value < threshold:
             return mark
     return NOT_SIGNIFICANT
+
+
+def better_worse(tests: Iterable[tuple[float, float]], level: float = 0.05) -> tuple[int, int]:
+    """Of per-agent tests given as (signed statistic or difference, p), how many find the agent better and
+    how many worse than its reference at p < `level` (the per-seed counts of tables and figures)."""
+    tests = list(tests)
+    return (sum(1 for stat, p in tests if p < level and stat > 0),
+            sum(1 for stat, p in tests if p < level and stat < 0))
 
 
 def _check_counts(n_success: int, n_trials: int) -> None:

@@ -76,9 +76,7 @@ def _versus_bc(method: pd.DataFrame, bc: pd.DataFrame) -> str:
     n = int(paired[names.M_N_TRIALS].iloc[0])
     a, b = paired[names.M_N_SUCCESS].astype(int).to_numpy(), paired[f"{names.M_N_SUCCESS}_bc"].astype(int).to_numpy()
     diff = 100 * (a.mean() - b.mean()) / n
-    z = [st.two_proportion_ztest(int(x), n, int(y), n) for x, y in zip(a, b, strict=True)]
-    better = sum(1 for (stat, p) in z if p < 0.05 and stat > 0)
-    worse = sum(1 for (stat, p) in z if p < 0.05 and stat < 0)
+    better, worse = st.better_worse(st.two_proportion_ztest(int(x), n, int(y), n) for x, y in zip(a, b, strict=True))
     if len(a) < 2:
         test = "1 seed"
     else:
