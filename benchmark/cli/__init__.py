@@ -24,6 +24,7 @@ COMMANDS: dict[str, str] = {
     "ui": "ui",
     "train": "train",
     "diagnose": "diagnose",
+    "agreement": "agreement",
     "plan": "plan",
     "export": "export",
     "import": "import_record",

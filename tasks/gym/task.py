@@ -89,6 +89,13 @@ class GymTask:
         raise InputError(f"task {self.name!r}: the gym family has no scripted expert; train on a data file "
                          "(a data source, e.g. --data PATH)")
 
+    def replay(self, obs: Any, actions: Any, next_obs: Any) -> Any:
+        """The one-step replay error of recorded transitions in this env (`tasks.gym.replay`): does a data
+        file agree with this env version?"""
+        from tasks.gym.replay import replay
+
+        return replay(self.name, obs, actions, next_obs)
+
     def env_args(self) -> dict[str, Any]:
         """robomimic's env_args (type 2 = gym) plus this family's protocol."""
         return {"env_name": self.name, "type": 2, "env_kwargs": {}, "gym_id": self.name,
