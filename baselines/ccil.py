@@ -24,8 +24,8 @@ import numpy as np
 import torch
 
 from baselines.config import PolicyConfig, hp
-from baselines.dynamics import DynamicsModel, fit_dynamics
-from baselines.labels import GENERATORS, Labels, backtrack, disturbed_action
+from baselines.dynamics import DynamicsModel, SoftLipschitz, fit_dynamics
+from baselines.labels import GENERATORS, Labels, backtrack, backward_euler, disturbed_action
 from baselines.method import FitResult, Method, Stage, StageAnalysis, check_demos
 from baselines.mlp_policy import fit_policy
 from baselines.selection import SELECTIONS, select
@@ -47,7 +47,8 @@ METRICS = (M_NUM_LABELS, M_NUM_LABELS_SELECTED, M_DYNAMICS_TRAIN_MSE, M_LOCAL_L_
            M_LOCAL_L_P97_5)
 
 _DYNAMICS_FIELDS = ("lipschitz", "dynamics_hidden_sizes", "dynamics_steps", "dynamics_batch_size",
-                    "dynamics_lr", "dynamics_weight_decay")
+                    "dynamics_lr", "dynamics_weight_decay", "dynamics_epochs", "soft_lipschitz",
+                    "soft_lipschitz_weight", "soft_lipschitz_eps", "soft_lipschitz_samples")
 
 
 @dataclass
@@ -60,6 +61,16 @@ class CCILConfig(PolicyConfig):
                                     "coordinates (each of its n layers capped at K^(1/n)); inf = unconstrained")
     dynamics_hidden_sizes: tuple[int, ...] = hp((512, 512), "dynamics MLP hidden layer widths (ReLU)")
     dynamics_steps: int = hp(3000, "dynamics model gradient steps")
+    dynamics_epochs: int = hp(0, "dynamics epochs instead of dynamics_steps when > 0 (shuffled passes in full "
+                                 "minibatches without replacement, the CCIL reference's fit_model); 0 = steps",
+                              added=True)
+    soft_lipschitz: float = hp(math.inf, "K of the soft sampled Lipschitz penalty on the dynamics model (the "
+                                         "reference's soft_sampling constraint; standardised coordinates, as "
+                                         "`lipschitz`); inf = no penalty", added=True)
+    soft_lipschitz_weight: float = hp(5e-4, "weight of the soft Lipschitz penalty in the dynamics loss", added=True)
+    soft_lipschitz_eps: float = hp(3e-4, "soft Lipschitz penalty: std of the sampled input perturbations",
+                                   added=True)
+    soft_lipschitz_samples: int = hp(5, "soft Lipschitz penalty: perturbations per training row", added=True)
     dynamics_batch_size: int = hp(512, "dynamics minibatch size")
     dynamics_lr: float = hp(1e-3, "dynamics Adam learning rate")
     dynamics_weight_decay: float = hp(1e-5, "dynamics Adam weight decay")
@@ -67,8 +78,17 @@ class CCILConfig(PolicyConfig):
     label_selection: str = hp("quantile", f"which labels to keep, one of {list(SELECTIONS)}: quantile keeps "
                                           "the floor(q*n) smallest bounds, low/high one 2-means cluster, all all")
     quantile: float = hp(0.8, "q in [0, 1] for label_selection = quantile (0: no labels, i.e. BC)")
-    action_noise: float = hp(0.1, "disturbed_action: noise std in standardised action units")
-    labels_per_transition: int = hp(1, "disturbed_action: labels generated per expert transition")
+    action_noise: float = hp(0.1, "disturbed_action, backward_euler: noise std in standardised action units")
+    labels_per_transition: int = hp(1, "disturbed_action, backward_euler: labels generated per expert transition")
+    euler_iterations: int = hp(50, "backward_euler: fixed-point iterations at most (1 without noise: backtrack)",
+                               added=True)
+    euler_tolerance: float = hp(math.inf, "backward_euler: drop labels whose residual ||s_G + f(s_G, a_G) - s*|| "
+                                          "(standardised) exceeds this; inf = keep all", added=True)
+    label_epsilon: float = hp(math.inf, "label_selection = absolute: keep labels with ||s_G - s*|| < epsilon in "
+                                        "observation units (the reference's epsilon)", added=True)
+    normalize_with_labels: bool = hp(False, "policy normalisation statistics from every training row, labels "
+                                            "included (d3rlpy's scalers, fitted on the dataset the policy trains "
+                                            "on), instead of the expert rows only", added=True)
 
     def validate(self) -> None:
         super().validate()
@@ -84,11 +104,34 @@ class CCILConfig(PolicyConfig):
         self._check("quantile", 0 <= self.quantile <= 1, "a number in [0, 1]")
         self._check("action_noise", 0 <= self.action_noise < math.inf, "a finite number >= 0")
         self._check("labels_per_transition", self.labels_per_transition >= 1, "an integer >= 1")
+        self._check("dynamics_epochs", self.dynamics_epochs >= 0, "an integer >= 0 (0: dynamics_steps)")
+        self._check("soft_lipschitz", self.soft_lipschitz > 0, "a number > 0, or inf (no penalty)")
+        self._check("soft_lipschitz_weight", 0 <= self.soft_lipschitz_weight < math.inf, "a finite number >= 0")
+        self._check("soft_lipschitz_eps", 0 < self.soft_lipschitz_eps < math.inf, "a finite number > 0")
+        self._check("soft_lipschitz_samples", self.soft_lipschitz_samples >= 1, "an integer >= 1")
+        self._check("euler_iterations", self.euler_iterations >= 1, "an integer >= 1")
+        self._check("euler_tolerance", self.euler_tolerance > 0, "a number > 0, or inf (keep every label)")
+        self._check("label_epsilon", self.label_epsilon > 0, "a number > 0, or inf")
+
+    def policy_steps(self, rows: int) -> int:
+        """With epochs, an upper bound: every generated label kept (rows expert rows, one label set each)."""
+        return super().policy_steps(rows * (1 + self.labels_per_transition) if self.train_epochs else rows)
+
+    def soft(self) -> SoftLipschitz:
+        return SoftLipschitz(self.soft_lipschitz, self.soft_lipschitz_weight, self.soft_lipschitz_eps,
+                             self.soft_lipschitz_samples)
+
+    def dynamics_steps_on(self, rows: int) -> int:
+        """The dynamics model's optimizer steps on `rows` transitions."""
+        from baselines.training import schedule_steps
+
+        return schedule_steps(rows, self.dynamics_batch_size, self.dynamics_steps, self.dynamics_epochs)
 
     def dynamics_key(self) -> dict[str, Any]:
-        """The hyperparameters the dynamics model depends on (JSON-able; the data and seed come on top)."""
-        full = self.to_dict()
-        return {name: full[name] for name in _DYNAMICS_FIELDS}
+        """The hyperparameters the dynamics model depends on (JSON-able; the data and seed come on top; the
+        `added` ones only where they differ from their default, see baselines.config)."""
+        identity = self.identity()
+        return {name: identity[name] for name in _DYNAMICS_FIELDS if name in identity}
 
 
 def train_dynamics(demos: Demos, config: CCILConfig | dict[str, Any] | None, seed: int) -> DynamicsModel:
@@ -101,12 +144,16 @@ def train_dynamics(demos: Demos, config: CCILConfig | dict[str, Any] | None, see
     return fit_dynamics(demos.obs, demos.actions, demos.next_obs, demos.obs_layout, demos.act_layout,
                         hidden_sizes=config.dynamics_hidden_sizes, lipschitz=config.lipschitz,
                         steps=config.dynamics_steps, batch_size=config.dynamics_batch_size, lr=config.dynamics_lr,
-                        weight_decay=config.dynamics_weight_decay, seed=seed, meta=meta)
+                        weight_decay=config.dynamics_weight_decay, seed=seed, meta=meta,
+                        epochs=config.dynamics_epochs, soft=config.soft())
 
 
 def generate_labels(model: DynamicsModel, demos: Demos, config: CCILConfig, seed: int) -> Labels:
     if config.generator == "backtrack":
         return backtrack(model, demos)
+    if config.generator == "backward_euler":
+        return backward_euler(model, demos, config.action_noise, config.labels_per_transition,
+                              config.euler_iterations, config.euler_tolerance, generator(seed, STREAM_LABELS))
     return disturbed_action(model, demos, config.action_noise, config.labels_per_transition,
                             generator(seed, STREAM_LABELS))
 
@@ -140,12 +187,14 @@ def fit(demos: Demos, config: CCILConfig, seed: int, *, stages: dict[str, Any]) 
         raise InputError(f"ccil: the dynamics model passed was trained with {dynamics.meta.get('key')}, "
                          f"but the config asks for {config.dynamics_key()}")
     labels = generate_labels(dynamics, demos, config, seed)
+    state_distance = np.linalg.norm(labels.states.astype(np.float64) - labels.source_states.astype(np.float64), axis=1)
     selected, clusters = select(config.label_selection, config.quantile, labels.local_lipschitz,
-                                labels.distance, labels.bound)
+                                labels.distance, labels.bound, state_distance, config.label_epsilon)
     obs = np.concatenate([demos.obs, labels.states[selected]])
     actions = np.concatenate([demos.actions, labels.actions[selected]])
     policy = fit_policy(obs, actions, demos.obs_layout, demos.act_layout, config, seed,
-                        METHOD.meta(demos, config, seed), stats_from=len(demos.obs))
+                        METHOD.meta(demos, config, seed),
+                        stats_from=None if config.normalize_with_labels else len(demos.obs))
     metrics = {M_NUM_LABELS: float(len(labels)), M_NUM_LABELS_SELECTED: float(selected.sum())}
     metrics |= summary_metrics(labels.local_lipschitz, dynamics.train_mse)
     diagnostics = {
@@ -162,7 +211,7 @@ DYNAMICS = "dynamics"
 DYNAMICS_STAGE = Stage(
     name=DYNAMICS, key=lambda config: config.dynamics_key(), run=train_dynamics,
     save=lambda model, path: model.save(path), load=DynamicsModel.load,
-    cost_steps=lambda config: config.dynamics_steps, analyse=analyse_dynamics)
+    cost_steps=lambda config, rows: config.dynamics_steps_on(rows), analyse=analyse_dynamics)
 LABEL_SECONDS_PER_DEMO = 0.05  # labels, Jacobian bounds, selection (measured on the project's 2-core machine)
 METHOD = Method("ccil", 2, CCILConfig, fit, doc=__doc__.splitlines()[0], stages=(DYNAMICS_STAGE,),
                 seconds_per_demo=LABEL_SECONDS_PER_DEMO, needs_next_obs=True)

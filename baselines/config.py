@@ -3,6 +3,11 @@
 A method's config is a dataclass whose fields carry their help text in `metadata["help"]`. `from_dict`
 accepts what a TOML study, a JSON file or `--set KEY=VALUE` gives (numbers, strings such as "inf" or
 "256,256", lists) and raises `InputError` naming the field, the value and what is allowed.
+
+Identity: `to_dict()` is every hyperparameter (what a run records); `identity()` is what cell ids and stage
+keys hash. A hyperparameter added after results were recorded is declared `hp(..., added=True)` with a
+default that keeps the old behaviour; `identity()` leaves it out while it has that default, so the ids of
+every cell recorded before it existed stay the same (and so do their cached products).
 """
 
 from __future__ import annotations
@@ -15,12 +20,13 @@ from typing import Any, ClassVar, Self
 from tasks.errors import InputError
 
 
-def hp(default: Any, help: str) -> Any:
-    """A hyperparameter field with its documentation."""
+def hp(default: Any, help: str, *, added: bool = False) -> Any:
+    """A hyperparameter field with its documentation; `added`: left out of `identity()` at its default."""
+    metadata = {"help": help, "added": added}
     if isinstance(default, tuple | list):
         value = tuple(default)
-        return field(default_factory=lambda: value, metadata={"help": help})
-    return field(default=default, metadata={"help": help})
+        return field(default_factory=lambda: value, metadata=metadata)
+    return field(default=default, metadata=metadata)
 
 
 @dataclass
@@ -56,13 +62,20 @@ class MethodConfig:
             out[f.name] = value
         return out
 
+    def identity(self) -> dict[str, Any]:
+        """`to_dict()` without the `added` hyperparameters that have their default (see the module docstring)."""
+        full = self.to_dict()
+        for f in fields(self):
+            if f.metadata.get("added") and getattr(self, f.name) == _default(f):
+                del full[f.name]
+        return full
+
     @classmethod
     def help(cls) -> dict[str, str]:
         """Field name -> (default) help text."""
         out = {}
         for f in fields(cls):
-            default = f.default if f.default is not MISSING else f.default_factory()  # type: ignore[misc]
-            out[f.name] = f"{f.metadata.get('help', '')} (default {default!r})"
+            out[f.name] = f"{f.metadata.get('help', '')} (default {_default(f)!r})"
         return out
 
     def validate(self) -> None:
@@ -76,6 +89,10 @@ class MethodConfig:
 
     def _check_choice(self, name: str, choices: tuple[str, ...]) -> None:
         self._check(name, getattr(self, name) in choices, f"one of {list(choices)}")
+
+
+def _default(f: Any) -> Any:
+    return f.default if f.default is not MISSING else f.default_factory()
 
 
 def _coerce(method: str, name: str, kind: Any, value: Any) -> Any:
@@ -142,7 +159,11 @@ class PolicyConfig(MethodConfig):
 
     hidden_sizes: tuple[int, ...] = hp((256, 256), "policy MLP hidden layer widths (ReLU)")
     train_steps: int = hp(3000, "policy gradient steps, the same for every method (equal compute)")
-    batch_size: int = hp(512, "policy minibatch size (sampled with replacement)")
+    train_epochs: int = hp(0, "policy epochs instead of train_steps when > 0: shuffled passes over the training "
+                              "rows in full minibatches without replacement (d3rlpy's schedule, the CCIL reference's: "
+                              "a method with more rows, CCIL with its labels, takes more steps); 0 = train_steps",
+                           added=True)
+    batch_size: int = hp(512, "policy minibatch size (sampled with replacement; without, per epoch)")
     lr: float = hp(1e-3, "policy Adam learning rate")
     weight_decay: float = hp(0.0, "policy Adam weight decay")
     position_weight: float = hp(10.0, "pose loss weight of squared position error (normalised coordinates)")
@@ -156,9 +177,16 @@ class PolicyConfig(MethodConfig):
         self._check("hidden_sizes", len(self.hidden_sizes) >= 1 and all(h > 0 for h in self.hidden_sizes),
                     "one or more positive integers")
         self._check("train_steps", self.train_steps >= 1, "an integer >= 1")
+        self._check("train_epochs", self.train_epochs >= 0, "an integer >= 0 (0: train_steps)")
         self._check("batch_size", self.batch_size >= 1, "an integer >= 1")
         self._check("lr", 0 < self.lr < math.inf, "a finite number > 0")
         self._check("weight_decay", 0 <= self.weight_decay < math.inf, "a finite number >= 0")
         for name in ("position_weight", "rotation_weight", "opening_weight"):
             self._check(name, 0 <= getattr(self, name) < math.inf, "a finite number >= 0")
         self._check_choice("action_head", ACTION_HEADS)
+
+    def policy_steps(self, rows: int) -> int:
+        """The policy's optimizer steps on `rows` training rows (expert rows plus any labels)."""
+        from baselines.training import schedule_steps
+
+        return schedule_steps(rows, self.batch_size, self.train_steps, self.train_epochs)

@@ -6,11 +6,22 @@ s' - s standardised by the deltas' mean/std (a delta dim that never varies is fi
 K bounds f in exactly these coordinates (networks.py), and the local Lipschitz coefficient of a label is
 ||J_f||_2 w.r.t. these inputs, so bound = ||J_f|| * distance is in f's output units when the distance is
 measured in the same standardised input coordinates.
+
+Two Lipschitz constraints, usable together: the hard cap `lipschitz` (networks.py: every layer's spectral
+norm capped, the paper's Eq. 3) and the soft sampled penalty (`SoftLipschitz`, the CCIL reference's
+`soft_sampling` constraint): for each training row z and `samples` draws xi ~ N(0, I), z' = z + eps * xi,
+the loss gains weight * mean(relu(||f(z') - f(z)|| - K ||z' - z||)), i.e. it penalises sampled difference
+quotients above K near the data. Here z, z' and f are the standardised coordinates above, so K means
+what the cap's K means. (The reference computes the same quotient in mixed units, the normalised output
+at z against the raw next state at z', and compares with K times ||xi|| instead of ||z' - z||; with its
+weight 5e-4 the term is small either way.)
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -20,10 +31,37 @@ import torch
 from baselines.files import mlp_from_tensors, mlp_shapes, normalizer_shapes, read_mlp_model, write_mlp_model
 from baselines.networks import MLP, forward_and_jacobian_norm, jacobian_spectral_norm
 from baselines.normalization import Normalizer
-from baselines.training import STREAM_DYNAMICS_BATCHES, STREAM_DYNAMICS_INIT, generator, train
+from baselines.training import (
+    STREAM_DYNAMICS_BATCHES,
+    STREAM_DYNAMICS_INIT,
+    STREAM_DYNAMICS_PENALTY,
+    generator,
+    train,
+)
 from tasks.layout import Layout
 
 KIND = "dynamics"
+
+
+@dataclass(frozen=True)
+class SoftLipschitz:
+    """The soft sampled Lipschitz penalty (see the module docstring); `bound` = inf: none."""
+
+    bound: float = math.inf
+    weight: float = 5e-4
+    eps: float = 3e-4
+    samples: int = 5
+
+    @property
+    def active(self) -> bool:
+        return math.isfinite(self.bound) and self.weight > 0
+
+    def penalty(self, f: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor, rng: torch.Generator) -> torch.Tensor:
+        """weight * mean over rows and draws of relu(||f(z + eps xi) - f(z)|| - bound * ||eps xi||)."""
+        step = torch.randn((len(z) * self.samples, z.shape[1]), generator=rng) * self.eps
+        z_rep = z.repeat_interleave(self.samples, dim=0)
+        rise = torch.linalg.vector_norm(f(z_rep + step) - f(z_rep), dim=-1)
+        return self.weight * torch.relu(rise - self.bound * torch.linalg.vector_norm(step, dim=-1)).mean()
 
 
 class DynamicsModel:
@@ -108,8 +146,10 @@ class DynamicsModel:
 
 def fit_dynamics(obs: np.ndarray, actions: np.ndarray, next_obs: np.ndarray, obs_layout: Layout,
                  act_layout: Layout, *, hidden_sizes: tuple[int, ...], lipschitz: float, steps: int,
-                 batch_size: int, lr: float, weight_decay: float, seed: int, meta: dict[str, Any]) -> DynamicsModel:
-    """Train f on the transitions (MSE on the standardised delta), then freeze its Lipschitz cap."""
+                 batch_size: int, lr: float, weight_decay: float, seed: int, meta: dict[str, Any],
+                 epochs: int = 0, soft: SoftLipschitz | None = None) -> DynamicsModel:
+    """Train f on the transitions (MSE on the standardised delta, plus the soft penalty if `soft` is
+    active), then freeze its Lipschitz cap. `epochs` > 0: that many epochs instead of `steps`."""
     s = torch.as_tensor(obs, dtype=torch.float32)
     a = torch.as_tensor(actions, dtype=torch.float32)
     s_next = torch.as_tensor(next_obs, dtype=torch.float32)
@@ -122,12 +162,19 @@ def fit_dynamics(obs: np.ndarray, actions: np.ndarray, next_obs: np.ndarray, obs
     target = delta_norm.normalize(s_next - s) * delta_norm.mask
     denominator = float(delta_norm.mask.sum().clamp(min=1))
 
+    soft = soft if soft is not None and soft.active else None
+    penalty_rng = generator(seed, STREAM_DYNAMICS_PENALTY) if soft is not None else None
+
     def loss_of_batch(indices: torch.Tensor) -> torch.Tensor:
-        return ((model._f(z[indices]) - target[indices]) ** 2).sum(-1).mean() / denominator
+        loss = ((model._f(z[indices]) - target[indices]) ** 2).sum(-1).mean() / denominator
+        if soft is not None:
+            loss = loss + soft.penalty(model._f, z[indices], penalty_rng)
+        return loss
 
     net.train()
     train(net.parameters(), loss_of_batch, len(s), steps=steps, batch_size=batch_size, lr=lr,
-          weight_decay=weight_decay, batches=generator(seed, STREAM_DYNAMICS_BATCHES), what="dynamics model", after_step=net.project)
+          weight_decay=weight_decay, batches=generator(seed, STREAM_DYNAMICS_BATCHES), what="dynamics model",
+          after_step=net.project, epochs=epochs)
     net.freeze()
     model.meta["train_mse"] = model.mse(s, a, s_next)
     return model

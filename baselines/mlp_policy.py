@@ -136,6 +136,7 @@ def fit_policy(obs: np.ndarray, actions: np.ndarray, obs_layout: Layout, act_lay
 
     net.train()
     train(net.parameters(), loss_of_batch, len(obs), steps=config.train_steps, batch_size=config.batch_size,
-          lr=config.lr, weight_decay=config.weight_decay, batches=batches, what=f"{meta.get('method', '')} policy")
+          lr=config.lr, weight_decay=config.weight_decay, batches=batches, what=f"{meta.get('method', '')} policy",
+          epochs=config.train_epochs)
     net.eval()
     return policy

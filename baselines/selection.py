@@ -4,7 +4,9 @@
 earlier label). `low` / `high` / `all` use two clusters of the labels in (local Lipschitz coefficient,
 label distance), each feature scaled by its standard deviation, by deterministic 2-means (Lloyd's
 algorithm started from the labels with the smallest and the largest bound); cluster 0 (`low`) is the one
-with the smaller mean bound.
+with the smaller mean bound. `absolute` keeps the labels whose state lies closer than epsilon to the state
+it aims at, ||s_G - s*|| < epsilon in observation units (the CCIL reference's `epsilon` filter; strict, as
+its `<`), whatever their bound.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import math
 
 import numpy as np
 
-SELECTIONS = ("quantile", "low", "high", "all")
+SELECTIONS = ("quantile", "low", "high", "all", "absolute")
 
 
 def select_quantile(bounds: np.ndarray, q: float) -> np.ndarray:
@@ -50,9 +52,16 @@ def two_means(local_lipschitz: np.ndarray, distance: np.ndarray, bound: np.ndarr
     return assign
 
 
+def select_absolute(state_distance: np.ndarray, epsilon: float) -> np.ndarray:
+    """Boolean mask of the labels whose state distance is below epsilon."""
+    return np.asarray(state_distance) < epsilon
+
+
 def select(selection: str, quantile: float, local_lipschitz: np.ndarray, distance: np.ndarray,
-           bound: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(selected mask, cluster index) per label."""
+           bound: np.ndarray, state_distance: np.ndarray | None = None,
+           epsilon: float = math.inf) -> tuple[np.ndarray, np.ndarray]:
+    """(selected mask, cluster index) per label; `state_distance` (||s_G - s*||, observation units) and
+    `epsilon` for `absolute`."""
     clusters = two_means(local_lipschitz, distance, bound)
     if selection == "quantile":
         selected = select_quantile(bound, quantile)
@@ -62,6 +71,10 @@ def select(selection: str, quantile: float, local_lipschitz: np.ndarray, distanc
         selected = clusters == 1
     elif selection == "all":
         selected = np.ones(len(bound), dtype=bool)
+    elif selection == "absolute":
+        if state_distance is None:
+            raise ValueError("label_selection 'absolute' needs the labels' state distances")
+        selected = select_absolute(state_distance, epsilon)
     else:
         raise ValueError(f"label_selection {selection!r} not in {SELECTIONS}")
     return selected, clusters

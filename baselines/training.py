@@ -1,5 +1,6 @@
-"""The one training loop (Adam, a fixed number of steps, minibatches sampled with replacement) and the
-seed streams that make training reproducible bit for bit."""
+"""The one training loop (Adam; a fixed number of steps of minibatches sampled with replacement, or a
+number of epochs, each a shuffled pass of full minibatches without replacement) and the seed streams that
+make training reproducible bit for bit."""
 
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ STREAM_POLICY_BATCHES = 2
 STREAM_DYNAMICS_INIT = 3
 STREAM_DYNAMICS_BATCHES = 4
 STREAM_LABELS = 5
+STREAM_DYNAMICS_PENALTY = 6  # the soft Lipschitz penalty's input perturbations
 
 # Magnitudes below this are set to zero after every step: far below anything that changes a float32 result
 # of the standardised networks, and far enough above float32's smallest normal (1.2e-38) that products of
@@ -53,10 +55,24 @@ def generator(seed: int, stream: int) -> torch.Generator:
     return torch.Generator().manual_seed(int(state[0]) << 32 | int(state[1]))
 
 
+def epoch_batches(num_examples: int, batch_size: int) -> int:
+    """Minibatches per epoch: floor(n / batch_size) full ones, the remainder left out of that epoch
+    (d3rlpy's RoundIterator, the CCIL reference's `fit_model`); one batch of all n if n < batch_size."""
+    return max(1, num_examples // batch_size)
+
+
+def schedule_steps(num_examples: int, batch_size: int, steps: int, epochs: int) -> int:
+    """The optimizer steps of a schedule: `steps`, or with `epochs` > 0 that many epochs."""
+    return epochs * epoch_batches(num_examples, batch_size) if epochs > 0 else steps
+
+
 def train(parameters: Iterable[torch.nn.Parameter], loss_of_batch: Callable[[torch.Tensor], torch.Tensor],
           num_examples: int, *, steps: int, batch_size: int, lr: float, weight_decay: float,
-          batches: torch.Generator, what: str, after_step: Callable[[], None] | None = None) -> float:
-    """Run `steps` Adam steps on `loss_of_batch(indices)`; returns the last loss.
+          batches: torch.Generator, what: str, after_step: Callable[[], None] | None = None,
+          epochs: int = 0) -> float:
+    """Run `steps` Adam steps on `loss_of_batch(indices)`; returns the last loss. With `epochs` > 0
+    instead: `epochs` passes, each over a fresh permutation of the examples in `epoch_batches` full
+    minibatches (without replacement within an epoch); `steps` is then unused.
 
     `after_step` runs after every optimizer step (the Lipschitz projection); near-subnormal weights,
     gradients and Adam moments are set to zero (see `flush_subnormals`); then the observers run (see
@@ -68,17 +84,29 @@ def train(parameters: Iterable[torch.nn.Parameter], loss_of_batch: Callable[[tor
     optimizer = torch.optim.Adam(parameters, lr=lr, weight_decay=weight_decay)
     observers = _OBSERVERS.get()
     with single_threaded():  # the numbers may not depend on the thread count (baselines.numerics)
-        return _train_loop(parameters, optimizer, observers, loss_of_batch, num_examples, steps, batch_size, lr,
-                           batches, what, after_step)
+        if epochs > 0:
+            indices = _epoch_indices(num_examples, batch_size, epochs, batches)
+            steps = epochs * epoch_batches(num_examples, batch_size)
+        else:
+            indices = (torch.randint(num_examples, (batch_size,), generator=batches) for _ in range(steps))
+        return _train_loop(parameters, optimizer, observers, loss_of_batch, indices, steps, lr, what, after_step)
+
+
+def _epoch_indices(num_examples: int, batch_size: int, epochs: int, batches: torch.Generator) -> Iterator[torch.Tensor]:
+    size = min(batch_size, num_examples)
+    for _ in range(epochs):
+        order = torch.randperm(num_examples, generator=batches)
+        for b in range(epoch_batches(num_examples, batch_size)):
+            yield order[b * size:(b + 1) * size]
 
 
 def _train_loop(parameters: list[torch.nn.Parameter], optimizer: torch.optim.Optimizer, observers: tuple,
-                loss_of_batch: Callable[[torch.Tensor], torch.Tensor], num_examples: int, steps: int,
-                batch_size: int, lr: float, batches: torch.Generator, what: str,
-                after_step: Callable[[], None] | None) -> float:
+                loss_of_batch: Callable[[torch.Tensor], torch.Tensor], batch_indices: Iterable[torch.Tensor],
+                steps: int, lr: float, what: str, after_step: Callable[[], None] | None) -> float:
     loss_value = math.nan
-    for step in range(steps):
-        indices = torch.randint(num_examples, (batch_size,), generator=batches)
+    # The minibatch indices are drawn lazily, each just before its step: a loss that draws from the same
+    # generator (NoiseBC's noise) interleaves with them exactly as before.
+    for step, indices in enumerate(batch_indices):
         loss = loss_of_batch(indices)
         loss_value = loss.item()
         if not math.isfinite(loss_value):

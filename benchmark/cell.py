@@ -202,7 +202,7 @@ def _agent_cell(job: CellJob) -> CellResult:
         np.savez_compressed(out / names.A_DIAGNOSTICS, **fit.diagnostics)
 
     eval_start = time.perf_counter()
-    evaluation = evaluate(fit.policy, cell.task, cell.eval_seed)
+    evaluation = evaluate(fit.policy, cell.task, cell.eval_seed, noise=(cell.eval_noise, cell.eval_noise_size))
     eval_seconds = time.perf_counter() - eval_start
     _write_trials(evaluation.trials, out / names.A_TRIALS_CSV)
     metrics = {names.M_N_TRIALS: evaluation.n_trials, names.M_TRAIN_SECONDS: fit.train_seconds,
@@ -257,7 +257,8 @@ def _record_video(policy: Any, cell: Cell, num_trials: int, path: Path) -> str:
     try:
         from benchmark.protocol import record_rollout, video_trials
 
-        record_rollout(policy, cell.task, cell.eval_seed, video_trials(cell.task, cell.eval_seed, num_trials), path)
+        record_rollout(policy, cell.task, cell.eval_seed, video_trials(cell.task, cell.eval_seed, num_trials), path,
+                       noise=(cell.eval_noise, cell.eval_noise_size))
         return ""
     except Exception as exc:  # no OpenGL, no ffmpeg: the cell's numbers stand without a video
         path.unlink(missing_ok=True)

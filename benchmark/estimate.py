@@ -35,15 +35,18 @@ def estimate_seconds(todo: Sequence[Cell], datasets: Sequence[tuple[str, int]],
     def config(cell: Cell) -> Any:
         return get_method(cell.method).config_cls.from_dict(cell.config)
 
+    def rows(cell: Cell) -> int:  # an upper bound of the transitions: every demo to the time limit
+        return cell.num_demos * max(1, get_task(cell.task).max_steps)
+
     rates, evals = _calibration(history)
     total = sum(get_task(task).default_num_demos * DATASET_SECONDS_PER_DEMO for task, _ in datasets)
-    total += sum(get_method(c.method).stage(stage).cost_steps(config(c)) / STAGE_STEPS_PER_SECOND
+    total += sum(get_method(c.method).stage(stage).cost_steps(config(c), rows(c)) / STAGE_STEPS_PER_SECOND
                  for c, stage in stages)
     for cell in todo:
         if cell.kind != names.CELL_KIND_AGENT:
             total += 5.0  # load the model, one batched Jacobian pass
             continue
-        steps = cell.config.get("train_steps", DEFAULT_TRAIN_STEPS)
+        steps = config(cell).policy_steps(rows(cell))
         per_step = rates.get((cell.task, cell.method), 1.0 / POLICY_STEPS_PER_SECOND)
         total += steps * per_step + evals.get(cell.task, EVAL_SECONDS)
         total += protocol.video_trials * VIDEO_SECONDS_PER_TRIAL
@@ -62,7 +65,8 @@ def _calibration(history: Sequence[Any]) -> tuple[dict[tuple[str, str], float], 
             continue
         key = (params.get(names.P_TASK, ""), params.get(names.P_METHOD, ""))
         steps = float(params.get("train_steps", DEFAULT_TRAIN_STEPS))
-        if names.M_TRAIN_SECONDS in metrics and steps > 0:
+        epochs = float(params.get("train_epochs", 0))  # an epochs schedule: its steps are not in the params
+        if names.M_TRAIN_SECONDS in metrics and steps > 0 and epochs == 0:
             per_step.setdefault(key, []).append(metrics[names.M_TRAIN_SECONDS] / steps)
         if names.M_EVAL_SECONDS in metrics:
             evals.setdefault(key[0], []).append(metrics[names.M_EVAL_SECONDS])

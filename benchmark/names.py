@@ -33,6 +33,8 @@ P_SEED = "seed"
 P_DATA_SEED = "data_seed"
 P_EVAL_SEED = "eval_seed"
 P_CELL_KIND = "cell_kind"  # one of the CELL_KIND_* values
+P_EVAL_NOISE = "eval_noise"  # the protocol's evaluation noise (tasks.eval_noise): none | mix
+P_EVAL_NOISE_SIZE = "eval_noise_size"  # its size n (0 for none)
 CELL_KIND_AGENT = "agent"  # a trained and evaluated policy
 CELL_KIND_DYNAMICS = "dynamics"  # a dynamics model only (the local-coefficient figure's sweep over K)
 # Hyperparameters are logged under their own names (as in the method's config dataclass), e.g.

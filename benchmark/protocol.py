@@ -7,6 +7,10 @@ reset for each batch with a seed derived from (task, eval_seed) and sees env id 
 in the plan (num_envs = the plan's length). Same policy, task and seed: the same outcomes, whatever the
 number of processes (a batch always steps the same trials together). A trial row records `steps`, `success` where
 the env reports it, and `return` for tasks scored by return.
+
+Evaluation noise (`noise`, a study's `[protocol] eval_noise` / `eval_noise_size`; default none): the env of
+every trial wrapped by `tasks.eval_noise` (`mix`: observations and actions mixed with samples of their
+spaces, the CCIL reference's evaluation), seeded per trial from its reset seed.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from tasks.errors import InputError
+from tasks.eval_noise import check_eval_noise, with_eval_noise
 from tasks.family import TaskSpec, TrialSpec
 from tasks.policy import Policy
 from tasks.registry import get_task
@@ -53,6 +58,7 @@ class Evaluation:
     trials: tuple[Trial, ...]
     policy: str = ""
     score_kind: str = "success"
+    noise: tuple[str, float] = ("none", 0.0)  # the evaluation noise (kind, size)
 
     @property
     def n_trials(self) -> int:
@@ -80,7 +86,8 @@ class Evaluation:
     def to_dict(self) -> dict:
         """The JSON object of `python -m benchmark evaluate --json`."""
         out = {"task": self.task, "task_version": self.task_version, "policy": self.policy,
-               "seed": self.seed, "score_kind": self.score_kind, "n_trials": self.n_trials,
+               "seed": self.seed, "eval_noise": self.noise[0], "eval_noise_size": self.noise[1],
+               "score_kind": self.score_kind, "n_trials": self.n_trials,
                "n_success": self.n_success, "success_rate": self.success_rate, "per_ic": self.per_ic,
                "trials": [t.row() for t in self.trials]}
         if self.score_kind == "return":
@@ -92,15 +99,16 @@ def policy_seed(task: str, eval_seed: int) -> int:
     return derive_seed("policy", task, eval_seed)
 
 
-_ENVS: dict[str, list] = {}
+_ENVS: dict[tuple[str, str, float], list] = {}
+NO_NOISE = ("none", 0.0)
 
 
-def _environments(spec: TaskSpec, n: int) -> list:
+def _environments(spec: TaskSpec, n: int, noise: tuple[str, float] = NO_NOISE) -> list:
     """The plan's environments of a task, reused across evaluations in this process (allocating a MuJoCo
     data costs about a millisecond each). Safe: a reset with a seed restores everything a trial depends
     on (tests/tasks/test_env.py::test_reset_does_not_depend_on_history, and repeated evaluations)."""
-    envs = _ENVS.setdefault(spec.gym_id, [])
-    envs.extend(spec.make_env() for _ in range(n - len(envs)))
+    envs = _ENVS.setdefault((spec.gym_id, *noise), [])
+    envs.extend(with_eval_noise(spec.make_env(), *noise) for _ in range(n - len(envs)))
     return envs[:n]
 
 
@@ -136,11 +144,12 @@ def eval_processes(spec: TaskSpec, processes: int | None = None) -> int:
     return min(n, len(batches(spec, spec.eval_plan(0))))
 
 
-def _run_batches(task: str, policy: Policy, eval_seed: int, work: Sequence[Sequence[int]]) -> list[tuple[int, Any]]:
+def _run_batches(task: str, policy: Policy, eval_seed: int, work: Sequence[Sequence[int]],
+                 noise: tuple[str, float] = NO_NOISE) -> list[tuple[int, Any]]:
     """Run the given batches of the plan (in this process or a worker): (plan index, episode) pairs."""
     spec = get_task(task)
     plan = spec.eval_plan(eval_seed)
-    envs = _environments(spec, max(len(b) for b in work))
+    envs = _environments(spec, max(len(b) for b in work), noise)
     out = []
     for batch in work:
         episodes = _run(spec, policy, [plan[i] for i in batch], eval_seed, envs=envs[:len(batch)], env_ids=batch,
@@ -179,27 +188,29 @@ def _close_pools() -> None:
 
 
 def evaluate(policy: Policy, task: str, eval_seed: int, policy_name: str = "",
-             processes: int | None = None) -> Evaluation:
+             processes: int | None = None, noise: tuple[str, float] = NO_NOISE) -> Evaluation:
     """Run every trial of the task's evaluation plan under `policy`, its batches spread over
     `eval_processes(spec, processes)` processes (the policy is pickled to the workers); the trial rows
-    are the same for any number of processes."""
+    are the same for any number of processes. `noise`: (kind, size) of the evaluation noise."""
+    noise = (str(noise[0]), float(noise[1]))
+    check_eval_noise(*noise)
     spec = get_task(task)
     plan = spec.eval_plan(eval_seed)
     work = batches(spec, plan)
     n = eval_processes(spec, processes)
     if n == 1:
-        results = _run_batches(spec.name, policy, eval_seed, work)
+        results = _run_batches(spec.name, policy, eval_seed, work, noise)
     else:
         pool = _pool(n)
         # One future per batch: a process that finishes its batch early takes the next (trials differ in
         # length: failures run to the time limit), instead of a fixed share that one slow batch holds up.
-        futures = [pool.submit(_run_batches, spec.name, policy, eval_seed, [batch]) for batch in work]
+        futures = [pool.submit(_run_batches, spec.name, policy, eval_seed, [batch], noise) for batch in work]
         results = [pair for future in futures for pair in future.result()]
     episodes = [episode for _, episode in sorted(results, key=lambda pair: pair[0])]
     by_return = spec.score_kind == "return"
     trials = tuple(Trial(t.ic, t.trial, e.success, e.steps, e.ret if by_return else None)
                    for t, e in zip(plan, episodes, strict=True))
-    return Evaluation(spec.name, spec.version, int(eval_seed), trials, policy_name, spec.score_kind)
+    return Evaluation(spec.name, spec.version, int(eval_seed), trials, policy_name, spec.score_kind, noise)
 
 
 def video_trials(task: str, eval_seed: int, num: int) -> list[tuple[int, int]]:
@@ -209,7 +220,7 @@ def video_trials(task: str, eval_seed: int, num: int) -> list[tuple[int, int]]:
 
 
 def record_rollout(policy: Policy, task: str, eval_seed: int, trials: Sequence[tuple[int, int]],
-                   path: str | Path, **render_kwargs: Any) -> Path:
+                   path: str | Path, noise: tuple[str, float] = NO_NOISE, **render_kwargs: Any) -> Path:
     """Re-run the given (ic, trial) trials of `evaluate` exactly, rendering them one after another into a
     video file (mp4 by ffmpeg). `render_kwargs` go to the family's env (chopsticks: width, height, camera)."""
     import imageio.v2 as imageio
@@ -221,7 +232,7 @@ def record_rollout(policy: Policy, task: str, eval_seed: int, trials: Sequence[t
     with imageio.get_writer(path, fps=spec.control_hz, macro_block_size=8) as writer:
         for key in trials:
             index = keys.index(tuple(key))
-            env = spec.make_env(render_mode="rgb_array", **render_kwargs)
+            env = with_eval_noise(spec.make_env(render_mode="rgb_array", **render_kwargs), *noise)
             try:
                 (episode,) = _run(spec, policy, [plan[index]], eval_seed, envs=[env], env_ids=[index],
                                   num_envs=len(plan), render=True)

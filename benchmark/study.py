@@ -12,6 +12,8 @@ A study is one TOML file (see `benchmark/studies/quick.toml` for a commented exa
     eval_seed = 0                  # the protocol's trial noise: the same for every cell (paired comparisons)
     [protocol]
     video_trials = 2               # trials in each cell's rollout video (0: no video)
+    eval_noise = "mix"             # evaluation noise (tasks.eval_noise): none (default) | mix
+    eval_noise_size = 0.01         # its size n: o * (1 - n) + n * a sample of the space (actions likewise)
     [hyperparameters.ccil]         # fixed hyperparameters of a method, for every experiment
     train_steps = 3000
     [grid.ccil]                    # swept hyperparameters: every value is a non-empty list
@@ -62,7 +64,7 @@ _STUDY_KEYS = {
     "description": "free text",
     "data_seed": "int >= 0: the dataset every cell cuts its demos from",
     "eval_seed": "int >= 0: the protocol's trial noise, shared by all cells",
-    "protocol": "table: video_trials",
+    "protocol": "table: video_trials, eval_noise, eval_noise_size",
     "data": "table: source, path, path_env, where (a fixed data file instead of the expert)",
     "hyperparameters": "table of method -> table of fixed hyperparameters",
     "grid": "table of method -> table of hyperparameter -> non-empty list",
@@ -78,7 +80,9 @@ _EXPERIMENT_KEYS = {
     "hyperparameters": "table of method -> table of fixed hyperparameters",
     "grid": "table of method -> table of hyperparameter -> non-empty list",
 }
-_PROTOCOL_KEYS = {"video_trials": "int in 0..48: trials in each cell's rollout video"}
+_PROTOCOL_KEYS = {"video_trials": "int in 0..48: trials in each cell's rollout video",
+                  "eval_noise": "the evaluation noise: none (default) or mix (tasks.eval_noise)",
+                  "eval_noise_size": "its size n in (0, 1] (mix: o * (1 - n) + n * a sample of the space)"}
 _DATA_KEYS = {
     "source": "the data source: expert (default), ccil_pickle, minari, robomimic",
     "path": "the data file (a Minari dataset directory or id), relative to the current directory",
@@ -90,9 +94,16 @@ _NAME_RE = re.compile(r"^[A-Za-z0-9_-]+$")
 
 @dataclass(frozen=True)
 class Protocol:
-    """Protocol settings that do not change results (the 16 x 3 trials are fixed by benchmark.protocol)."""
+    """Protocol settings: `video_trials` does not change results (the trials are fixed by
+    benchmark.protocol); the evaluation noise does, and is part of every cell's identity and record."""
 
     video_trials: int = 2
+    eval_noise: str = "none"
+    eval_noise_size: float = 0.0
+
+    @property
+    def noise(self) -> tuple[str, float]:
+        return (self.eval_noise, self.eval_noise_size)
 
 
 @dataclass(frozen=True)
@@ -115,6 +126,8 @@ class Cell:
     data: Mapping[str, Any] = dataclasses.field(default_factory=dict)  # a file's DataRef fields; {}: expert
     experiments: tuple[str, ...] = ()
     paired_bc_cell_id: str = ""
+    eval_noise: str = "none"  # the protocol's evaluation noise (tasks.eval_noise) and its size
+    eval_noise_size: float = 0.0
 
     def resolved(self) -> dict[str, Any]:
         """The cell's resolved configuration, as written to its `cell_config.json` artifact."""
@@ -279,7 +292,7 @@ class _Parser:
         eval_seed = self.integer(raw.get("eval_seed", 0), "eval_seed")
         protocol_raw = self.table(raw.get("protocol", {}), "protocol")
         self.check_keys(protocol_raw, _PROTOCOL_KEYS, "protocol")
-        protocol = Protocol(**{k: self.integer(v, f"protocol.{k}", 0, 48) for k, v in protocol_raw.items()})
+        protocol = self.protocol(protocol_raw)
 
         self.data_table(self.table(raw.get("data", {}), "data"))
         methods = {m: get_method(m) for m in METHODS}
@@ -307,7 +320,8 @@ class _Parser:
                 raise self.error(f"{where}.name", f"experiment {exp_name!r} appears twice")
             seen_names.add(exp_name)
             where = f"experiment {exp_name!r}"
-            for cell in self.experiment(exp, where, methods, tasks, study_fixed, study_grid, data_seed, eval_seed):
+            for cell in self.experiment(exp, where, methods, tasks, study_fixed, study_grid, data_seed, eval_seed,
+                                        protocol.noise):
                 known = cells.get(cell.cell_id)
                 if known is None:
                     cells[cell.cell_id] = dataclasses.replace(cell, experiments=(exp_name,))
@@ -316,6 +330,23 @@ class _Parser:
         return Study(name=name, path=self.path, description=description, data_seed=data_seed,
                      eval_seed=eval_seed, protocol=protocol, cells=tuple(pair_with_bc(list(cells.values()))),
                      text=text)
+
+    def protocol(self, table: dict[str, Any]) -> Protocol:
+        """`[protocol]`: video trials and the evaluation noise (checked by `tasks.eval_noise`)."""
+        from tasks.eval_noise import check_eval_noise
+
+        video = self.integer(table.get("video_trials", Protocol.video_trials), "protocol.video_trials", 0, 48)
+        kind = table.get("eval_noise", "none")
+        size = table.get("eval_noise_size", 0.0)
+        if isinstance(size, bool) or not isinstance(size, int | float):
+            raise self.error("protocol.eval_noise_size", f"got {size!r}; allowed: {_PROTOCOL_KEYS['eval_noise_size']}")
+        if not isinstance(kind, str):
+            raise self.error("protocol.eval_noise", f"got {kind!r}; allowed: {_PROTOCOL_KEYS['eval_noise']}")
+        try:
+            check_eval_noise(kind, float(size))
+        except InputError as exc:
+            raise self.error("protocol", str(exc)) from None
+        return Protocol(video, kind, float(size))
 
     def data_table(self, table: dict[str, Any]) -> None:
         """`[data]`: the source and where its path comes from (`--data`, then $path_env, then path)."""
@@ -365,7 +396,8 @@ class _Parser:
         return out
 
     def experiment(self, exp: dict[str, Any], where: str, methods: Mapping[str, Any], tasks: Mapping[str, Any],
-                   study_fixed: dict, study_grid: dict, data_seed: int, eval_seed: int) -> list[Cell]:
+                   study_fixed: dict, study_grid: dict, data_seed: int, eval_seed: int,
+                   eval_noise: tuple[str, float] = ("none", 0.0)) -> list[Cell]:
         kind = exp.get("kind", names.CELL_KIND_AGENT)
         with_stage = {m: spec for m, spec in methods.items() if kind in {s.name for s in spec.stages}}
         kinds = [names.CELL_KIND_AGENT, *sorted({s.name for spec in methods.values() for s in spec.stages})]
@@ -405,7 +437,7 @@ class _Parser:
             for config in self.configs(method, spec, (study_fixed, study_grid), (fixed, grid), where):
                 for task, n, seed in itertools.product(task_list, demos_list, seed_list):
                     cells.append(make_cell(kind, tasks[task], spec, n, seed, data_seed, eval_seed, config,
-                                           self.refs[task]))
+                                           self.refs[task], eval_noise))
         return cells
 
     def configs(self, method: str, spec: Any, study_level: tuple[dict, dict], exp_level: tuple[dict, dict],
@@ -430,11 +462,13 @@ class _Parser:
 
 
 def make_cell(kind: str, task: Any, method: Any, num_demos: int, seed: int, data_seed: int, eval_seed: int,
-              config: Any, data: Any = None) -> Cell:
+              config: Any, data: Any = None, eval_noise: tuple[str, float] = ("none", 0.0)) -> Cell:
     """One cell, with its id derived from everything that determines its results. A stage's id hashes the
     cell's identity (task, method, demos, seeds, and a file's source and digest) with `stage.key(config)`
     under the stage's name: every cell with the same stage id shares one product. `data` is the study's
-    `tasks.sources.DataRef` (None or the expert: the identity, and so the id, as before file sources)."""
+    `tasks.sources.DataRef` (None or the expert: the identity, and so the id, as before file sources).
+    The id hashes `config.identity()` (hyperparameters added after records existed are left out at their
+    defaults) and the evaluation noise only when there is one: ids made before either existed stay valid."""
     resolved = config.to_dict()
     identity: dict[str, Any] = {
         "schema": CELL_ID_SCHEMA, "task": task.name, "task_version": task.version, "method": method.name,
@@ -446,7 +480,10 @@ def make_cell(kind: str, task: Any, method: Any, num_demos: int, seed: int, data
     stage_keys = {stage.name: to_jsonable(stage.key(config)) for stage in method.stages}
     stage_ids = {name: stable_hash({**identity, name: key}) for name, key in stage_keys.items()}
     if kind == names.CELL_KIND_AGENT:
-        cell_id = stable_hash({**identity, "kind": kind, "eval_seed": eval_seed, "config": resolved})
+        evaluated = {"kind": kind, "eval_seed": eval_seed, "config": config.identity()}
+        if eval_noise[0] != "none":
+            evaluated["eval_noise"] = [eval_noise[0], float(eval_noise[1])]
+        cell_id = stable_hash({**identity, **evaluated})
     else:
         # Only what the stage's product depends on: a quantile in the file must not make a new cell.
         stage_ids = {kind: stage_ids[kind]}
@@ -454,7 +491,9 @@ def make_cell(kind: str, task: Any, method: Any, num_demos: int, seed: int, data
     return Cell(kind=kind, task=task.name, task_version=task.version, method=method.name,
                 method_version=method.version, num_demos=num_demos, seed=seed, data_seed=data_seed,
                 eval_seed=eval_seed, config=resolved, cell_id=cell_id, stage_ids=stage_ids,
-                data=dataclasses.asdict(data) if file_data else {})
+                data=dataclasses.asdict(data) if file_data else {},
+                **({"eval_noise": eval_noise[0], "eval_noise_size": float(eval_noise[1])} if kind == names.CELL_KIND_AGENT
+                   else {}))
 
 
 def pair_with_bc(cells: list[Cell]) -> list[Cell]:

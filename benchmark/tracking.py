@@ -75,6 +75,8 @@ def cell_params(cell: Cell) -> dict[str, str]:
         names.P_METHOD_VERSION: cell.method_version, names.P_NUM_DEMOS: cell.num_demos, names.P_SEED: cell.seed,
         names.P_DATA_SEED: cell.data_seed, names.P_EVAL_SEED: cell.eval_seed, names.P_CELL_KIND: cell.kind,
     }
+    if cell.kind == names.CELL_KIND_AGENT:  # what the agent was evaluated under, noise-free ones included
+        params |= {names.P_EVAL_NOISE: cell.eval_noise, names.P_EVAL_NOISE_SIZE: cell.eval_noise_size}
     hyper = cell.config
     if cell.kind != names.CELL_KIND_AGENT:  # a stage alone: the hyperparameters its product depends on
         from baselines.registry import get_method
@@ -338,7 +340,8 @@ class StudyRecord:
                                      run_name=f"{study.name} {time.strftime('%Y-%m-%d %H:%M:%S')}")
         self.parent_run_id = run.info.run_id
         params = {"study": study.name, "data_seed": study.data_seed, "eval_seed": study.eval_seed,
-                  "video_trials": study.protocol.video_trials, "n_cells": len(study.cells), "n_todo": num_todo,
+                  "video_trials": study.protocol.video_trials, "eval_noise": study.protocol.eval_noise,
+                  "eval_noise_size": study.protocol.eval_noise_size, "n_cells": len(study.cells), "n_todo": num_todo,
                   "workers": workers}
         self._log_batch(self.parent_run_id, params=params)
         self.client.log_text(self.parent_run_id, study.text, names.A_STUDY_FILE)

@@ -19,6 +19,7 @@ from benchmark import names
 from benchmark.cli._checks import check_output, check_seed
 from benchmark.protocol import Evaluation, evaluate, record_rollout, video_trials
 from tasks.errors import InputError
+from tasks.eval_noise import EVAL_NOISES, check_eval_noise
 from tasks.family import TaskSpec
 from tasks.policy import Policy
 from tasks.registry import get_task
@@ -33,6 +34,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--policy", required=True, help="'expert' or the path of a trained policy file")
     parser.add_argument("--seed", type=int, default=0, help="evaluation seed (default 0)")
     parser.add_argument("--json", action="store_true", help="print one JSON object with every trial")
+    parser.add_argument("--eval-noise", default="none", choices=EVAL_NOISES,
+                        help="evaluation noise (default none; mix: the CCIL reference's, see tasks/eval_noise.py)")
+    parser.add_argument("--eval-noise-size", type=float, default=0.0, help="its size n (mix: e.g. 0.01)")
     parser.add_argument("--video", type=Path, default=None,
                         help=f"also write an mp4 of {VIDEO_TRIALS} trials (trial 0 of conditions spread over the plan)")
     parser.add_argument("--eval-file", type=Path, default=None,
@@ -64,6 +68,8 @@ def load(task: TaskSpec, policy: str) -> Policy:
 def run(args: argparse.Namespace) -> int:
     task = get_task(args.task)
     seed = check_seed(args.seed)
+    noise = (args.eval_noise, args.eval_noise_size)
+    check_eval_noise(*noise)
     if args.video is not None:
         check_output(args.video, "--video", args.overwrite)
     policy = load(task, args.policy)  # the policy's own checks first: its errors say most
@@ -74,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
         eval_file = Path(args.policy).with_name(f"{Path(args.policy).stem}.seed{seed}.eval_info.json")
         check_output(eval_file, "--eval-file", overwrite=True)
     start = time.perf_counter()
-    result = evaluate(policy, task.name, seed, policy_name=args.policy)
+    result = evaluate(policy, task.name, seed, policy_name=args.policy, noise=noise)
     seconds = time.perf_counter() - start
     if args.json:
         print(json.dumps(result.to_dict()))
@@ -85,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"mean return {result.to_dict()['mean_return']:.1f} over {result.n_trials} episodes")
         print("per initial condition:", " ".join(str(r["n_success"]) for r in result.per_ic))
     if args.video is not None:
-        record_rollout(policy, task.name, seed, video_trials(task.name, seed, VIDEO_TRIALS), args.video)
+        record_rollout(policy, task.name, seed, video_trials(task.name, seed, VIDEO_TRIALS), args.video, noise=noise)
         if not args.json:
             print(f"wrote {args.video}")
     if eval_file is not None:
@@ -115,6 +121,7 @@ def eval_info(result: Evaluation, task: TaskSpec, policy: str, meta: dict, secon
         "per_ic": result.per_ic,
         "video_paths": [] if video is None else [str(Path(video).resolve())],
         "task": task.name, "task_version": task.version, "eval_seed": result.seed,
+        "eval_noise": result.noise[0], "eval_noise_size": result.noise[1],
         "policy": {"name": policy, "path": None if path is None else str(path),
                    "sha256": None if path is None else hashlib.sha256(path.read_bytes()).hexdigest(),
                    "method": meta.get("method"), "method_version": meta.get("method_version")},
