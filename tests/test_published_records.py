@@ -59,3 +59,14 @@ def test_a_published_record_imports_and_reports(record: Path, tmp_path: Path) ->
     assert main(["report", record.name, "--results-dir", str(tmp_path), "--out", str(tmp_path / "r.pdf")]) == 0
     text = " ".join(page.extract_text() for page in PdfReader(tmp_path / "r.pdf").pages)
     assert f"ccil-bench report: {record.name}" in text and "what these statistics can and cannot claim" in text
+
+
+def test_the_published_paper_cells_are_cells_of_the_paper_study_today() -> None:
+    """Hyperparameters added since the record was made (left out of ids at their defaults) must not move a
+    cell id: every published cell is still a cell of the shipped study, so a rerun resumes it."""
+    import json
+
+    from benchmark.study import load_study
+
+    published = set(json.loads((ROOT / "results" / "published" / "paper" / "manifest.json").read_text())["cells"])
+    assert published <= {c.cell_id for c in load_study("paper").cells}
