@@ -86,3 +86,28 @@ def test_the_return_planner_matches_a_simulation_of_the_seed_t_test() -> None:
     assert abs(rejects(0.0) - 0.05) < 0.015
     assert return_seeds_needed(1.0) == 18  # the planner's answer for a gain of one seed SD
     assert return_detectable_difference(18, 1.0) <= 1.0 < return_detectable_difference(17, 1.0)
+
+
+def test_the_authors_study_runs_both_configurations_under_the_authors_noise(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(ENV, str(_pickle(tmp_path / "hopper.pkl")))
+    study = load_study("locomotion_authors")
+    assert len(study.cells) == 30 and {c.task for c in study.cells} == {"Hopper-v5"}
+    assert {(c.eval_noise, c.eval_noise_size) for c in study.cells} == {("mix", 0.01)}
+    by_id = {c.cell_id: c for c in study.cells}
+    for exp, epochs in (("project", 0), ("authors", 200)):
+        cells = [c for c in study.cells if c.experiments == (exp,)]
+        assert len(cells) == 15 and {c.config["train_epochs"] for c in cells} == {epochs}
+        assert sorted({c.seed for c in cells}) == [0, 1, 2, 3, 4]
+        for c in cells:  # each method is compared with the BC of its own configuration
+            if c.method != "bc":
+                assert by_id[c.paired_bc_cell_id].experiments == (exp,)
+    authors = {k: v for c in study.cells if c.method == "ccil" and c.experiments == ("authors",)
+               for k, v in c.config.items()}
+    assert authors | {"lipschitz": "inf", "soft_lipschitz": 2.0, "soft_lipschitz_weight": 5e-4,
+                      "soft_lipschitz_eps": 3e-4, "soft_lipschitz_samples": 5, "dynamics_epochs": 200,
+                      "generator": "backtrack", "label_selection": "absolute", "label_epsilon": 10.0,
+                      "normalize_with_labels": True, "action_head": "tanh"} == authors
+    # the project's cells are the `locomotion` study's configuration, evaluated under noise: new ids
+    plain = {c.cell_id for c in load_study("locomotion").cells}
+    assert plain.isdisjoint(by_id)
