@@ -115,6 +115,109 @@ def detectable_effect(design: Design, power: float = POWER, test: str = st.SEED_
                           power)
 
 
+# --- the pooled test (the declared primary claims): levels of a factor pooled within each replicate --------
+
+@dataclass(frozen=True)
+class PooledDesign:
+    """k paired replicates, each at every level of the pooled factor (a data size): the reference's rate per
+    level, n trials per agent, the SD of p across seeds, and `rho`, the correlation of one seed's effect
+    across the levels (0: a seed is as good at one size as chance makes it; near 1: a good seed is good at
+    every size, which the per-replicate mean keeps together)."""
+
+    replicates: int
+    base_rates: tuple[float, ...]
+    n_trials: int = 48
+    seed_sd: float = DEFAULT_SEED_SD
+    rho: float = 0.0
+
+    def __post_init__(self) -> None:
+        if (self.replicates < 2 or not self.base_rates or self.n_trials < 1 or not self.seed_sd >= 0
+                or not 0 <= self.rho <= 1 or not all(0 <= r <= 1 for r in self.base_rates)):
+            raise ValueError(f"need replicates >= 2, base rates in 0..1, n_trials >= 1, seed_sd >= 0, rho in 0..1: "
+                             f"{self}")
+
+
+def simulate_pooled_rates(design: PooledDesign, effect: float, replications: int = REPLICATIONS,
+                          seed: int = SIMULATION_SEED) -> tuple[np.ndarray, np.ndarray]:
+    """Rates [replications, replicates, levels] of method a (the reference + effect at every level) and of the
+    reference. Each method's seed effect at a level is sqrt(rho) * (the seed's own, shared by its levels) +
+    sqrt(1 - rho) * (the level's own), times seed_sd; trials are binomial (common random numbers)."""
+    rng = np.random.default_rng(seed)
+    levels = len(design.base_rates)
+    shared = rng.standard_normal((2, replications, design.replicates, 1))
+    own = rng.standard_normal((2, replications, design.replicates, levels))
+    u = rng.random((2, replications, design.replicates, levels))
+    z = math.sqrt(design.rho) * shared + math.sqrt(1.0 - design.rho) * own
+    base = np.asarray(design.base_rates, dtype=float)
+    p_a = np.clip(base + effect + design.seed_sd * z[0], 0.0, 1.0)
+    p_b = np.clip(base + design.seed_sd * z[1], 0.0, 1.0)
+    n = design.n_trials
+    return binom.ppf(u[0], n, p_a) / n, binom.ppf(u[1], n, p_b) / n
+
+
+POOLED_TESTS = (st.POOLED_T_TEST, st.SIGN_FLIP_TEST)
+
+
+def pooled_p_values(test: str, rates_a: np.ndarray, rates_b: np.ndarray, n_trials: int) -> np.ndarray:
+    """The pooled test's p-values (or its sign-flip companion's), one per leading row of [..., k, levels]."""
+    if test == st.POOLED_T_TEST:
+        return np.asarray(st.pooled_t_test(rates_a, rates_b, n_trials))
+    if test == st.SIGN_FLIP_TEST:
+        return np.asarray(st.sign_flip_test(st.pooled_differences(rates_a, rates_b)))
+    raise ValueError(f"unknown test {test!r}; allowed: {', '.join(POOLED_TESTS)}")
+
+
+def pooled_rejection_rate(design: PooledDesign, effect: float, test: str = st.POOLED_T_TEST, alpha: float = ALPHA,
+                          replications: int = REPLICATIONS, seed: int = SIMULATION_SEED) -> float:
+    """Share of replications with p < alpha (in the effect's direction when effect != 0): the level at 0."""
+    a, b = simulate_pooled_rates(design, effect, replications, seed)
+    reject = pooled_p_values(test, a, b, design.n_trials) < alpha
+    if effect != 0:
+        reject &= np.sign(st.pooled_differences(a, b).mean(axis=-1)) == np.sign(effect)
+    return float(reject.mean())
+
+
+def pooled_difference_sd(base_rates: Sequence[float], n_trials: int = 48, seed_sd: float = DEFAULT_SEED_SD,
+                         rho: float = 0.0) -> float:
+    """The SD of one replicate's pooled difference under `simulate_pooled_rates`' model without clipping: each
+    method's seed part 2 seed_sd^2 (1 + (L - 1) rho) / L, plus both agents' binomial noise averaged over the
+    L levels. What a planner assumes before a record shows the spread."""
+    rates = np.asarray(base_rates, dtype=float)
+    levels = rates.size
+    seed_part = 2.0 * seed_sd ** 2 * (1.0 + (levels - 1) * rho) / levels
+    binomial = 2.0 * float((rates * (1.0 - rates)).sum()) / n_trials / levels ** 2
+    return math.sqrt(seed_part + binomial)
+
+
+def t_detectable_difference(replicates: int, sd: float, alpha: float = ALPHA, power: float = POWER) -> float:
+    """The smallest mean paired difference a two-sided t-test over `replicates` paired replicates finds with
+    `power` when the replicates' differences have SD `sd` (exact, by the noncentral t)."""
+    from statsmodels.stats.power import TTestPower
+
+    if replicates < 2:
+        raise ValueError(f"a paired t-test needs at least 2 replicates, got {replicates}")
+    return float(TTestPower().solve_power(effect_size=None, nobs=replicates, alpha=alpha, power=power)) * sd
+
+
+def t_replicates_needed(difference: float, sd: float, alpha: float = ALPHA, power: float = POWER,
+                        max_replicates: int = MAX_SEEDS) -> int | None:
+    """The fewest paired replicates whose t-test finds a mean difference `difference` at SD `sd` with `power`;
+    None beyond max_replicates."""
+    if difference <= 0:
+        raise ValueError(f"the difference must be > 0, got {difference}")
+    if sd <= 0:
+        return 2
+    if t_detectable_difference(max_replicates, sd, alpha, power) > difference:
+        return None
+    from statsmodels.stats.power import TTestPower
+
+    k = TTestPower().solve_power(effect_size=difference / sd, nobs=None, alpha=alpha, power=power)
+    k = max(2, math.ceil(float(k) - 1e-9))
+    while k > 2 and t_detectable_difference(k - 1, sd, alpha, power) <= difference:  # the root's rounding
+        k -= 1
+    return k
+
+
 # --- one agent against its BC agent (the per-agent tables) -----------------------------------------------
 
 @lru_cache(maxsize=16)

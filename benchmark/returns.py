@@ -141,6 +141,19 @@ def compare_methods(a: np.ndarray | Sequence, b: np.ndarray | Sequence, n_boot: 
     return dataclasses.replace(comparison, p_value=p, ci_low=low, ci_high=high)
 
 
+def compare_pooled(a: np.ndarray | Sequence, b: np.ndarray | Sequence, level: float = 0.95) -> st.PooledComparison:
+    """The pooled test on mean returns [replicates, levels] of a and of its reference b: per replicate the mean
+    over the levels of the paired differences (`statistics.pooled_differences`), then the paired t over
+    replicates (`seed_t`, no binomial floor) with its interval, and the exact sign-flip test beside it."""
+    d = st.pooled_differences(a, b)
+    if d.ndim != 1 or d.size < 2:
+        raise ValueError(f"a pooled comparison needs at least 2 replicates, got {d.size}")
+    x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    p, low, high = seed_t(x.mean(axis=-1), y.mean(axis=-1), level)
+    return st.PooledComparison(int(d.size), int(x.shape[-1]), tuple(float(v) for v in d), float(d.mean()), low, high,
+                               p, float(st.sign_flip_test(d)))
+
+
 def cell_metrics(returns: Sequence[float], reference: tuple[float, float] | None) -> dict[str, float]:
     """A return-scored cell's metrics (names.RETURN_METRICS; the D4RL score only with reference returns)."""
     from benchmark import names

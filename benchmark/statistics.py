@@ -290,3 +290,66 @@ def compare_methods(outcomes_a: np.ndarray | Sequence, outcomes_b: np.ndarray | 
         boot_low=float(boot_low),
         boot_high=float(boot_high),
     )
+
+
+# --- pooled over a factor (the data sizes of an ablation): the declared primary claims ------------------
+
+POOLED_T_TEST = "pooled t"  # paired t over replicates of the per-replicate mean difference over a factor
+
+
+def pooled_differences(a: np.ndarray | Sequence, b: np.ndarray | Sequence) -> np.ndarray:
+    """Per replicate, the mean over the pooled factor of the paired differences a - b.
+
+    `a[..., r, l]`, `b[..., r, l]`: the scores (success rates, mean returns) of replicate r at level l of the
+    factor (a data size; or task and size pooled together), paired: the same replicate at the same level
+    shares its data and trial noise. Returns [..., replicates]. The mean is taken within each replicate, so
+    whatever ties a replicate's agents together across levels (a seed whose effect persists over the sizes)
+    stays inside one number, and the replicates stay independent: the test over them holds its level under
+    any dependence across the factor.
+    """
+    x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if x.shape != y.shape or x.ndim < 2 or x.shape[-1] < 1:
+        raise ValueError(f"need paired scores [..., replicates, levels], got shapes {x.shape} and {y.shape}")
+    return (x - y).mean(axis=-1)
+
+
+def pooled_t_test(rates_a: np.ndarray | Sequence, rates_b: np.ndarray | Sequence, n_trials: int) -> float | np.ndarray:
+    """Two-sided p of the pooled test on success rates [..., replicates, levels]: the seed t-test
+    (`seed_t_test`) on each replicate's mean over the levels (a mean rate of levels x n_trials trials, which
+    sets the binomial variance floor where all replicates' differences happen to be equal)."""
+    a, b = np.asarray(rates_a, dtype=float), np.asarray(rates_b, dtype=float)
+    pooled_differences(a, b)  # the shape check
+    return seed_t_test(a.mean(axis=-1), b.mean(axis=-1), n_trials * a.shape[-1])
+
+
+@dataclass(frozen=True)
+class PooledComparison:
+    """Method a against its reference b, pooled over a factor within each replicate, tested over replicates."""
+
+    n_replicates: int
+    n_levels: int
+    differences: tuple[float, ...]  # per replicate: the mean over the levels of a - b
+    mean_difference: float
+    ci_low: float  # 95% interval inverting the t-test over replicates
+    ci_high: float
+    p_value: float  # paired t over replicates
+    p_sign_flip: float  # its exact sign-flip companion (smallest possible p: 2 / 2**replicates)
+
+    @property
+    def sd(self) -> float:
+        """The SD of the per-replicate pooled differences (what the design's power depends on)."""
+        return float(np.std(self.differences, ddof=1))
+
+
+def compare_pooled(rates_a: np.ndarray | Sequence, rates_b: np.ndarray | Sequence, n_trials: int,
+                   level: float = 0.95) -> PooledComparison:
+    """The pooled test on success rates [replicates, levels] of a and of its reference b (see
+    `pooled_differences`), its interval and its sign-flip companion."""
+    a, b = np.asarray(rates_a, dtype=float), np.asarray(rates_b, dtype=float)
+    d = pooled_differences(a, b)
+    if d.ndim != 1 or d.size < 2:
+        raise ValueError(f"a pooled comparison needs at least 2 replicates, got shape {a.shape}")
+    mean_a, mean_b, n = a.mean(axis=-1), b.mean(axis=-1), n_trials * a.shape[-1]
+    low, high = seed_t_interval(mean_a, mean_b, n, level)
+    return PooledComparison(int(d.size), int(a.shape[-1]), tuple(float(x) for x in d), float(d.mean()), low, high,
+                            float(seed_t_test(mean_a, mean_b, n)), float(sign_flip_test(d)))

@@ -112,3 +112,68 @@ def test_agent_planner_is_exact_for_fisher_and_bounds_boschloo() -> None:
     print(f"\none agent of {N_TRIALS} trials against BC at 20%: detects +{100 * gain:.0f} pts with power 0.8 "
           f"(at BC 6%: +{100 * pw.agent_detectable_effect(N_TRIALS, N_TRIALS, 0.06):.0f}, at 50%: "
           f"+{100 * pw.agent_detectable_effect(N_TRIALS, N_TRIALS, 0.5):.0f})")
+
+
+# --- the pooled test of the declared claims (benchmark.statistics.pooled_t_test) --------------------------
+
+POOLED_BASE = (0.58, 0.60, 0.65, 0.60, 0.62)  # BC's rates at GraspCube's five sizes in the paper record
+POOLED_GAIN = 0.054  # a uniform gain at every size, the issue's +5.4 points
+
+
+def _naive_pooled_p(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The mutation the pooled test must not be: a t-test over all replicates x levels differences as if
+    independent (it ignores which replicate each difference belongs to)."""
+    from scipy.stats import t as student_t
+
+    d = (a - b).reshape(a.shape[0], -1)
+    se = d.std(axis=1, ddof=1) / np.sqrt(d.shape[1])
+    return 2 * student_t.sf(np.abs(d.mean(axis=1)) / np.where(se > 0, se, np.inf), d.shape[1] - 1)
+
+
+@pytest.fixture(scope="module")
+def pooled_table() -> dict[tuple[int, float], dict[str, float]]:
+    out = {}
+    for k in (5, 10):
+        for rho in (0.0, 0.5, 0.8):
+            design = pw.PooledDesign(k, POOLED_BASE, N_TRIALS, SEED_SD, rho)
+            a, b = pw.simulate_pooled_rates(design, 0.0)
+            out[(k, rho)] = {
+                "level": pw.pooled_rejection_rate(design, 0.0),
+                "level sign-flip": pw.pooled_rejection_rate(design, 0.0, st.SIGN_FLIP_TEST),
+                "power": pw.pooled_rejection_rate(design, POOLED_GAIN),
+                "power sign-flip": pw.pooled_rejection_rate(design, POOLED_GAIN, st.SIGN_FLIP_TEST),
+                "level ignoring replicates": float(np.mean(_naive_pooled_p(a, b) < pw.ALPHA)),
+            }
+    print(f"\npooled test over {len(POOLED_BASE)} sizes (BC at {', '.join(f'{r:.0%}' for r in POOLED_BASE)}), "
+          f"{pw.REPLICATIONS} replications, {N_TRIALS} trials per agent, seed SD {SEED_SD}, "
+          f"gain +{100 * POOLED_GAIN:.1f} pts at every size; rho = persistence of a seed's effect across sizes:")
+    for (k, rho), row in out.items():
+        print(f"  {k:2d} replicates, rho {rho:.1f}: " + "; ".join(f"{name} {v:.3f}" for name, v in row.items()))
+    return out
+
+
+def test_pooled_test_holds_its_level_with_and_without_persistence(pooled_table) -> None:
+    for (k, rho), row in pooled_table.items():
+        assert row["level"] <= 0.07, f"{k} replicates, rho {rho}"
+        assert row["level sign-flip"] <= 0.07, f"{k} replicates, rho {rho}"
+    assert pooled_table[(10, 0.0)]["level"] >= 0.035  # not trivially conservative
+
+
+def test_pooled_test_has_power_and_ignoring_replicates_does_not_hold_the_level(pooled_table) -> None:
+    for rho in (0.0, 0.5, 0.8):
+        assert pooled_table[(10, rho)]["power"] > pooled_table[(5, rho)]["power"] > 0.1
+        assert pooled_table[(5, rho)]["power sign-flip"] == 0.0  # 5 replicates: smallest p 2/32 > 0.05
+    # persistence makes the replicate mean vary more: less power, never a broken level
+    assert pooled_table[(10, 0.0)]["power"] > pooled_table[(10, 0.8)]["power"]
+    assert pooled_table[(10, 0.8)]["level ignoring replicates"] > 0.12
+
+
+def test_pooled_planner_matches_the_simulation() -> None:
+    """The planner's analytic spread and noncentral t give the simulated power 0.8 (within Monte Carlo error)."""
+    for k, rho in ((5, 0.5), (10, 0.0)):
+        sd = pw.pooled_difference_sd(POOLED_BASE, N_TRIALS, SEED_SD, rho)
+        gain = pw.t_detectable_difference(k, sd)
+        power = pw.pooled_rejection_rate(pw.PooledDesign(k, POOLED_BASE, N_TRIALS, SEED_SD, rho), gain)
+        assert 0.75 <= power <= 0.86, (k, rho, power)
+        needed = pw.t_replicates_needed(gain, sd)
+        assert needed == k
