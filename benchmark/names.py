@@ -123,6 +123,7 @@ T_MACHINE = "machine"
 T_NUMERICS = "numerics"  # JSON: what could change the numbers in the worker (baselines.numerics.describe)
 T_PLATFORM = "numerics.platform"  # the identity contract's key (baselines.numerics.platform_fingerprint)
 T_EXPERIMENTS = "ccil_bench.experiments"  # comma-separated names of the study's experiments the cell belongs to
+T_ANALYSIS = "ccil_bench.analysis"  # the identity of the study file's [analysis] the cell was run under
 T_VIDEO_ERROR = "ccil_bench.video_error"  # why no rollout video was recorded (rendering unavailable)
 T_STUDY_FILE = "ccil_bench.study_file"  # on the parent run: the study file's path
 T_HEARTBEAT = "ccil_bench.heartbeat"  # on a live parent run: its driver's clock (unix seconds), renewed often

@@ -3,7 +3,10 @@
 A study is one TOML file (see `benchmark/studies/quick.toml` for a commented example):
 
     name = "quick"                 # the MLflow experiment
-    data_seed = 0                  # which expert dataset (tasks.datasets) every cell cuts its demos from
+    data_seed = 0                  # which expert dataset (tasks.datasets) every cell cuts its demos from;
+                                   # "per_seed": training seed r cuts its demos from dataset r (replicates
+                                   # over data draws as well)
+    reference = "bc"               # the method every other agent cell is paired with and compared to
     [data]                         # optional: a fixed file instead of the expert (tasks.sources)
     source = "ccil_pickle"         # expert (default) | ccil_pickle | minari | robomimic
     path = "hopper.pkl"            # the file (a Minari dataset directory or id); `run --data PATH` wins
@@ -25,12 +28,18 @@ A study is one TOML file (see `benchmark/studies/quick.toml` for a commented exa
     num_demos = [20, 50, 100]
     seeds = [0, 1]                 # training seeds
     [experiment.hyperparameters.ccil]   # and [experiment.grid.ccil]: override the study-level tables
+    [[analysis.claim]]             # the primary claims, fixed before the run (see benchmark/analysis.py)
+    name = "ccil_over_sizes"
+    methods = ["ccil"]
+    experiments = ["data_ablation"]
 
 A cell is one trained and evaluated agent (or one dynamics model). Its id is a hash of its full resolved
 configuration (every hyperparameter after the method's defaults are filled in) and the versions of its
 task and method, so a rerun recognises finished cells, and a changed default or version makes new cells.
-Experiments that ask for the same cell share it. Every non-BC agent cell is paired with the BC cell of
-the same task, num_demos, seed, data_seed and eval_seed (the same trial noise: a paired comparison).
+Experiments that ask for the same cell share it. Every agent cell of another method is paired with the
+reference method's cell (`reference`, default BC) of the same task, num_demos, seed, data_seed and
+eval_seed (the same trial noise: a paired comparison). The `[analysis]` table declares the primary claims;
+it does not enter any cell id.
 
 Everything is validated before any work starts; a bad file raises `InputError` naming the file, the
 field, the bad value and what is allowed.
@@ -50,17 +59,20 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from benchmark import analysis as an
 from benchmark import names
 from tasks.errors import InputError
 
 STUDIES_DIR = Path(__file__).resolve().parent / "studies"
 CELL_ID_SCHEMA = 1  # bump when the meaning of a cell's identity changes
-BC = "bc"
+PER_SEED = "per_seed"  # data_seed: each training seed on its own dataset draw
 
 _STUDY_KEYS = {
     "name": "the study's name (the MLflow experiment), letters, digits, '_', '-'",
     "description": "free text",
-    "data_seed": "int >= 0: the dataset every cell cuts its demos from",
+    "data_seed": f"int >= 0: the dataset every cell cuts its demos from, or {PER_SEED!r}: seed r on dataset r",
+    "reference": "the method the others are paired with and compared to (default 'bc')",
+    "analysis": "table: the primary claims, [[analysis.claim]] (benchmark/analysis.py)",
     "eval_seed": "int >= 0: the protocol's trial noise, shared by all cells",
     "protocol": "table: video_trials",
     "data": "table: source, path, path_env, where (a fixed data file instead of the expert)",
@@ -135,12 +147,14 @@ class Study:
     name: str
     path: Path
     description: str
-    data_seed: int
+    data_seed: int | str  # an int, or PER_SEED
     eval_seed: int
     protocol: Protocol
     cells: tuple[Cell, ...]
     text: str  # the file's contents, logged with every invocation
     scope: tuple[str, ...] = ()  # experiments this invocation runs (`run --experiment`); (): all of them
+    reference: str = an.DEFAULT_REFERENCE
+    analysis: an.Analysis = an.Analysis()
 
     def experiment_names(self) -> list[str]:
         return list(dict.fromkeys(e for c in self.cells for e in c.experiments))
@@ -275,7 +289,9 @@ class _Parser:
         description = raw.get("description", "")
         if not isinstance(description, str):
             raise self.error("description", f"must be a string, got {description!r}")
-        data_seed = self.integer(raw.get("data_seed", 0), "data_seed")
+        data_seed = raw.get("data_seed", 0)
+        if data_seed != PER_SEED:
+            data_seed = self.integer(data_seed, "data_seed")
         eval_seed = self.integer(raw.get("eval_seed", 0), "eval_seed")
         protocol_raw = self.table(raw.get("protocol", {}), "protocol")
         self.check_keys(protocol_raw, _PROTOCOL_KEYS, "protocol")
@@ -283,6 +299,10 @@ class _Parser:
 
         self.data_table(self.table(raw.get("data", {}), "data"))
         methods = {m: get_method(m) for m in METHODS}
+        reference = raw.get("reference", an.DEFAULT_REFERENCE)
+        if reference not in methods:
+            raise self.error("reference", f"unknown method {reference!r}; allowed: {', '.join(methods)}")
+        declared = an.parse(raw.get("analysis"), reference, self.error)
         tasks = {t: get_task(t) for t in task_names()}
         study_fixed = self.method_tables(raw.get("hyperparameters", {}), "hyperparameters", methods, grid=False)
         study_grid = self.method_tables(raw.get("grid", {}), "grid", methods, grid=True)
@@ -313,9 +333,11 @@ class _Parser:
                     cells[cell.cell_id] = dataclasses.replace(cell, experiments=(exp_name,))
                 elif exp_name not in known.experiments:
                     cells[cell.cell_id] = dataclasses.replace(known, experiments=(*known.experiments, exp_name))
+        paired = tuple(pair_with_reference(list(cells.values()), reference))
+        declared = an.check(declared, paired, lambda task: tasks[task].score_kind, self.error)
         return Study(name=name, path=self.path, description=description, data_seed=data_seed,
-                     eval_seed=eval_seed, protocol=protocol, cells=tuple(pair_with_bc(list(cells.values()))),
-                     text=text)
+                     eval_seed=eval_seed, protocol=protocol, cells=paired, text=text, reference=reference,
+                     analysis=declared)
 
     def data_table(self, table: dict[str, Any]) -> None:
         """`[data]`: the source and where its path comes from (`--data`, then $path_env, then path)."""
@@ -365,7 +387,7 @@ class _Parser:
         return out
 
     def experiment(self, exp: dict[str, Any], where: str, methods: Mapping[str, Any], tasks: Mapping[str, Any],
-                   study_fixed: dict, study_grid: dict, data_seed: int, eval_seed: int) -> list[Cell]:
+                   study_fixed: dict, study_grid: dict, data_seed: int | str, eval_seed: int) -> list[Cell]:
         kind = exp.get("kind", names.CELL_KIND_AGENT)
         with_stage = {m: spec for m, spec in methods.items() if kind in {s.name for s in spec.stages}}
         kinds = [names.CELL_KIND_AGENT, *sorted({s.name for spec in methods.values() for s in spec.stages})]
@@ -404,8 +426,8 @@ class _Parser:
             spec = methods[method]
             for config in self.configs(method, spec, (study_fixed, study_grid), (fixed, grid), where):
                 for task, n, seed in itertools.product(task_list, demos_list, seed_list):
-                    cells.append(make_cell(kind, tasks[task], spec, n, seed, data_seed, eval_seed, config,
-                                           self.refs[task]))
+                    cells.append(make_cell(kind, tasks[task], spec, n, seed, seed if data_seed == PER_SEED
+                                           else data_seed, eval_seed, config, self.refs[task]))
         return cells
 
     def configs(self, method: str, spec: Any, study_level: tuple[dict, dict], exp_level: tuple[dict, dict],
@@ -457,16 +479,17 @@ def make_cell(kind: str, task: Any, method: Any, num_demos: int, seed: int, data
                 data=dataclasses.asdict(data) if file_data else {})
 
 
-def pair_with_bc(cells: list[Cell]) -> list[Cell]:
-    """Give each non-BC agent cell the id of its BC cell (same task, demos, seeds; same shared
-    hyperparameters such as training steps where BC has a grid). No BC cell in the study: no pair."""
+def pair_with_reference(cells: list[Cell], reference: str = an.DEFAULT_REFERENCE) -> list[Cell]:
+    """Give each agent cell of another method the id of its reference cell (same task, demos, seeds; same
+    shared hyperparameters such as training steps where the reference has a grid), as `paired_bc_cell_id`
+    (the record's name for it). No reference cell in the study: no pair."""
 
     def key(c: Cell) -> tuple:
         return (c.task, c.num_demos, c.seed, c.data_seed, c.eval_seed)
 
     bc_cells: dict[tuple, list[Cell]] = {}
     for c in cells:
-        if c.kind == names.CELL_KIND_AGENT and c.method == BC:
+        if c.kind == names.CELL_KIND_AGENT and c.method == reference:
             bc_cells.setdefault(key(c), []).append(c)
 
     def agreement(c: Cell, bc: Cell) -> int:
@@ -475,7 +498,7 @@ def pair_with_bc(cells: list[Cell]) -> list[Cell]:
     out = []
     for c in cells:
         candidates = bc_cells.get(key(c), [])
-        if c.kind == names.CELL_KIND_AGENT and c.method != BC and candidates:
+        if c.kind == names.CELL_KIND_AGENT and c.method != reference and candidates:
             best = max(candidates, key=lambda bc: agreement(c, bc))  # first of the best: expansion order
             c = dataclasses.replace(c, paired_bc_cell_id=best.cell_id)
         out.append(c)

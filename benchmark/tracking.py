@@ -198,6 +198,7 @@ class StudyRecord:
 
         self.uri = uri
         self.study_name = study_name
+        self.analysis = ""  # the invocation's study analysis identity (start_invocation)
         self.client = MlflowClient(tracking_uri=uri)
         experiment = self.client.get_experiment_by_name(study_name)
         if experiment is None and create:
@@ -332,8 +333,11 @@ class StudyRecord:
                 self.client.set_tag(run.info.run_id, names.T_EXPERIMENTS, value)
 
     def start_invocation(self, study: Study, workers: int, num_todo: int) -> str:
+        self.analysis = study.analysis.identity
         tags = {names.RUN_KIND: names.RUN_KIND_PARENT, names.T_STUDY: study.name,
                 names.T_STUDY_FILE: str(study.path), names.T_HEARTBEAT: f"{time.time():.0f}", **environment_tags()}
+        if self.analysis:
+            tags[names.T_ANALYSIS] = self.analysis
         run = self.client.create_run(self.experiment_id, tags=tags,
                                      run_name=f"{study.name} {time.strftime('%Y-%m-%d %H:%M:%S')}")
         self.parent_run_id = run.info.run_id
@@ -368,6 +372,8 @@ class StudyRecord:
             names.T_PAIRED_BC_CELL_ID: cell.paired_bc_cell_id, names.T_EXPERIMENTS: ",".join(cell.experiments),
             **environment_tags(), **result.tags,
         }
+        if self.analysis:  # the claims declared when the cell ran: a report tells a later change from them
+            tags[names.T_ANALYSIS] = self.analysis
         if result.error:
             tags[names.T_ERROR] = result.error[:5000]
         start_ms = int(result.started_at * 1000) if result.started_at else None

@@ -1,0 +1,399 @@
+"""A study's declared analysis: its primary claims, fixed in the study file before the run, and their tests.
+
+    reference = "bc"                  # top level: the method every comparison is against (default "bc")
+    [analysis]                        # optional defaults for every claim below
+    alpha = 0.05
+    family = "primary"
+    [[analysis.claim]]
+    name = "ccil_over_sizes"
+    methods = ["ccil", "noise_bc"]    # each compared with the reference
+    reference = "bc"                  # default: the study's reference
+    experiments = ["data_ablation"]   # whose agent cells the claim uses (one config per method)
+    pooled_over = "num_demos"         # the factor averaged within each replicate (the ablation's sizes)
+    per_task = true                   # one test per task ...
+    overall = true                    # ... and one over all the claim's tasks (default: when it has several)
+    test = "pooled_t"                 # or "sign_flip" (its exact companion, reported beside it either way)
+    alpha = 0.05
+    family = "primary"                # Holm's adjusted p is taken over every test of the claims in a family
+
+A replicate is one training seed on its data seed (`data_seed = "per_seed"`: seed r on data seed r, so a
+claim covers which demonstrations were drawn as well). The test (`statistics.compare_pooled`, for returns
+`returns.compare_pooled`): per replicate, the mean over the pooled levels (a task's sizes; for `overall`,
+every task's sizes) of the paired differences method - reference, then the paired t over replicates, which
+holds its level however a seed's effect persists across the sizes (tests/test_statistics_simulation.py).
+Only replicates with every pair finished count. A claim's cells are recorded with the analysis's identity
+(`identity`, the cell runs' `ccil_bench.analysis` tag), so a report can tell a claim declared before the
+first cell from one written after; `exploratory` derives the same tests for a record that declared none,
+labelled post hoc.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from benchmark import power as pw
+from benchmark import returns as rs
+from benchmark import statistics as st
+
+DEFAULT_REFERENCE = "bc"
+DEFAULT_FAMILY = "primary"
+EXPLORATORY_FAMILY = "exploratory"
+TESTS = {"pooled_t": st.POOLED_T_TEST, "sign_flip": st.SIGN_FLIP_TEST}
+POOLED_FACTORS = ("num_demos",)
+ALL_TASKS = "all tasks"
+
+_ANALYSIS_KEYS = {
+    "alpha": "float in (0, 0.5]: the default significance level of every claim",
+    "family": "the default family of every claim (Holm's adjustment is over a family's tests)",
+    "claim": "array of tables [[analysis.claim]]",
+}
+_CLAIM_KEYS = {
+    "name": "the claim's name (unique in the analysis)",
+    "methods": "non-empty list of methods, each compared with the reference",
+    "reference": "the method they are compared with (default: the study's reference)",
+    "experiments": "non-empty list of the study's agent experiments whose cells the claim uses",
+    "pooled_over": f"the factor averaged within each replicate: {', '.join(POOLED_FACTORS)}",
+    "per_task": "bool: one test per task (default true)",
+    "overall": "bool: one test over all the claim's tasks (default: true when it has several)",
+    "test": f"{', '.join(TESTS)} (default pooled_t)",
+    "alpha": "float in (0, 0.5] (default: [analysis].alpha, else 0.05)",
+    "family": "the family whose tests Holm's adjustment is over (default: [analysis].family, else 'primary')",
+}
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One declared claim: its methods against the reference, pooled over a factor, per task and/or overall."""
+
+    name: str
+    methods: tuple[str, ...]
+    reference: str
+    experiments: tuple[str, ...]
+    pooled_over: str = "num_demos"
+    per_task: bool = True
+    overall: bool | None = None  # None: when the claim has several tasks
+    test: str = "pooled_t"
+    alpha: float = pw.ALPHA
+    family: str = DEFAULT_FAMILY
+
+
+@dataclass(frozen=True)
+class Analysis:
+    claims: tuple[Claim, ...] = ()
+    identity: str = ""  # a hash of the table as written (with the study's reference); "": none declared
+    declared: bool = True  # False: derived after the fact (`exploratory`)
+
+
+def identity(raw_analysis: Mapping[str, Any] | None, reference: str) -> str:
+    """The analysis's identity, recorded on every cell run: what it declares, not how the file spells it."""
+    from benchmark.study import stable_hash, to_jsonable
+
+    if not raw_analysis:
+        return ""
+    return stable_hash({"reference": reference, "analysis": to_jsonable(raw_analysis)})
+
+
+def parse(raw: Any, reference: str, error: Callable[[str, str], Exception]) -> Analysis:
+    """The `[analysis]` table, checked field by field (`error(where, message)` makes the exception to raise);
+    what needs the expanded study (experiments, methods, replicates) is checked by `check`."""
+    if raw is None:
+        return Analysis()
+    if not isinstance(raw, dict):
+        raise error("analysis", f"must be a table, got {raw!r}")
+    _keys(raw, _ANALYSIS_KEYS, "analysis", error)
+    alpha = _alpha(raw.get("alpha", pw.ALPHA), "analysis.alpha", error)
+    family = _name(raw.get("family", DEFAULT_FAMILY), "analysis.family", error)
+    claims_raw = raw.get("claim")
+    if not isinstance(claims_raw, list) or not claims_raw:
+        raise error("analysis.claim", "missing; give at least one [[analysis.claim]] block")
+    claims: list[Claim] = []
+    for i, c in enumerate(claims_raw):
+        where = f"analysis.claim[{i}]"
+        if not isinstance(c, dict):
+            raise error(where, f"must be a table, got {c!r}")
+        _keys(c, _CLAIM_KEYS, where, error)
+        for key in ("name", "methods", "experiments"):
+            if key not in c:
+                raise error(f"{where}.{key}", f"missing; {_CLAIM_KEYS[key]}")
+        name = _name(c["name"], f"{where}.name", error)
+        if name in {x.name for x in claims}:
+            raise error(f"{where}.name", f"claim {name!r} appears twice")
+        where = f"analysis.claim {name!r}"
+        ref = _name(c.get("reference", reference), f"{where}.reference", error)
+        methods = tuple(_names(c["methods"], f"{where}.methods", error))
+        if ref in methods:
+            raise error(f"{where}.methods", f"{ref!r} is the claim's reference; list the methods compared with it")
+        pooled = c.get("pooled_over", POOLED_FACTORS[0])
+        if pooled not in POOLED_FACTORS:
+            raise error(f"{where}.pooled_over", f"got {pooled!r}; allowed: {', '.join(POOLED_FACTORS)}")
+        test = c.get("test", "pooled_t")
+        if test not in TESTS:
+            raise error(f"{where}.test", f"got {test!r}; allowed: {', '.join(TESTS)}")
+        flags = {}
+        for key in ("per_task", "overall"):
+            if key in c and not isinstance(c[key], bool):
+                raise error(f"{where}.{key}", f"got {c[key]!r}; allowed: true, false")
+            flags[key] = c.get(key)
+        if flags["per_task"] is False and flags["overall"] is False:
+            raise error(where, "per_task and overall are both false: the claim tests nothing")
+        claims.append(Claim(name, methods, ref, tuple(_names(c["experiments"], f"{where}.experiments", error)),
+                            pooled, flags["per_task"] is not False, flags["overall"], test,
+                            _alpha(c.get("alpha", alpha), f"{where}.alpha", error),
+                            _name(c.get("family", family), f"{where}.family", error)))
+    alphas: dict[str, float] = {}
+    for claim in claims:
+        if alphas.setdefault(claim.family, claim.alpha) != claim.alpha:
+            raise error(f"analysis.claim {claim.name!r}.alpha", f"{claim.alpha} differs from the {alphas[claim.family]} "
+                        f"of another claim of family {claim.family!r}; one family, one alpha")
+    return Analysis(tuple(claims), identity(raw, reference))
+
+
+def check(analysis: Analysis, cells: Sequence[Any], score_kind: Callable[[str], str],
+          error: Callable[[str, str], Exception]) -> Analysis:
+    """Each claim against the expanded study: its experiments are agent experiments holding its methods and
+    reference, one config per method and cell, at least 2 replicates, and an overall test only over tasks
+    scored alike. Returns the analysis with `overall` resolved."""
+    from benchmark import names
+
+    out = []
+    for claim in analysis.claims:
+        where = f"analysis.claim {claim.name!r}"
+        mine = []
+        for experiment in claim.experiments:
+            of = [c for c in cells if experiment in c.experiments]
+            if not of:
+                known = sorted({e for c in cells for e in c.experiments})
+                raise error(f"{where}.experiments", f"no experiment {experiment!r}; allowed: {', '.join(known)}")
+            if any(c.kind != names.CELL_KIND_AGENT for c in of):
+                raise error(f"{where}.experiments", f"{experiment!r} is not an agent experiment (kind 'agent')")
+            present = {c.method for c in of}
+            for method in (claim.reference, *claim.methods):
+                if method not in present:
+                    raise error(f"{where}.methods" if method != claim.reference else f"{where}.reference",
+                                f"{method!r} is not a method of experiment {experiment!r} "
+                                f"({', '.join(sorted(present))})")
+            mine += [c for c in of if c.method in (claim.reference, *claim.methods)]
+        seen: dict[tuple, Any] = {}
+        for c in mine:
+            key = (c.method, *_pair_key(c))
+            if key in seen and seen[key].cell_id != c.cell_id:
+                raise error(f"{where}.experiments", f"{c.method} has several configs at {c.task} demos={c.num_demos} "
+                            f"seed={c.seed}: a claim compares one config per method (not a grid experiment)")
+            seen[key] = c
+        replicates = {(c.seed, c.data_seed) for c in mine}
+        if len(replicates) < 2:
+            raise error(f"{where}.experiments", f"{len(replicates)} replicate (training seed): a claim about a "
+                        "method needs at least 2")
+        tasks = sorted({c.task for c in mine})
+        overall = claim.overall if claim.overall is not None else len(tasks) > 1
+        kinds = {score_kind(t) for t in tasks}
+        if overall and len(kinds) > 1:
+            raise error(f"{where}.overall", f"its tasks are scored differently ({', '.join(sorted(kinds))}): "
+                        "pool tasks scored alike only")
+        out.append(dataclasses.replace(claim, overall=overall))
+    return dataclasses.replace(analysis, claims=tuple(out))
+
+
+def read(study_text: str) -> Analysis:
+    """The analysis of a study file's text as recorded (structure checked only: the record, not this checkout's
+    registries, says what ran). InputError if it cannot be read."""
+    import tomllib
+
+    from tasks.errors import InputError
+
+    try:
+        raw = tomllib.loads(study_text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"the recorded study file is not valid TOML: {exc}") from None
+    return parse(raw.get("analysis"), raw.get("reference", DEFAULT_REFERENCE),
+                 lambda where, message: InputError(f"the recorded study file: {where}: {message}"))
+
+
+# --- evaluation ---------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class CellScore:
+    """One finished agent cell's score, as the claims need it (from a record or an export)."""
+
+    cell_id: str
+    task: str
+    method: str
+    num_demos: int
+    seed: int
+    data_seed: int
+    eval_seed: int
+    experiments: tuple[str, ...]
+    score: float  # success rate, or mean return
+    n_trials: int
+    kind: str = "success"  # or "return"
+
+
+@dataclass(frozen=True)
+class ClaimTest:
+    """One test of a claim: one method against the reference on one task (or all the claim's tasks)."""
+
+    claim: str
+    family: str
+    method: str
+    reference: str
+    task: str  # a task, or ALL_TASKS
+    kind: str  # "success" (differences in rate) or "return"
+    levels: tuple[tuple[str, int], ...]  # the pooled (task, num_demos)
+    replicates: tuple[tuple[int, int], ...]  # (training seed, data seed) with every pair finished
+    data_seeds: tuple[int, ...]
+    eval_seeds: tuple[int, ...]
+    test: str
+    alpha: float
+    comparison: st.PooledComparison | None  # None: fewer than 2 complete replicates
+    p_adjusted: float = math.nan
+    family_size: int = 0
+    detectable: float | None = None  # the smallest mean pooled gain detected with power 0.8 at this spread
+
+    @property
+    def p(self) -> float:
+        if self.comparison is None:
+            return math.nan
+        return self.comparison.p_sign_flip if self.test == st.SIGN_FLIP_TEST else self.comparison.p_value
+
+    @property
+    def covers(self) -> str:
+        """What the replicates vary: training seeds only, or the demonstrations drawn as well."""
+        if len(set(self.data_seeds)) > 1:
+            return f"training seeds and data draws (data seeds {_ints(self.data_seeds)})"
+        seeds = _ints(self.data_seeds)
+        return f"training seeds only (every replicate on data seed {seeds}, evaluation seed {_ints(self.eval_seeds)})"
+
+
+def _ints(values: Iterable[int]) -> str:
+    return ", ".join(str(v) for v in sorted(set(values)))
+
+
+def _pair_key(c: Any) -> tuple:
+    return (c.task, c.num_demos, c.seed, c.data_seed, c.eval_seed)
+
+
+def evaluate(analysis: Analysis, scores: Sequence[CellScore]) -> list[ClaimTest]:
+    """Every test of every claim, in the analysis's order, Holm-adjusted within each family over its tests that
+    could be computed (the family size is their number, every claim of the family counted)."""
+    tests: list[ClaimTest] = []
+    for claim in analysis.claims:
+        mine = [s for s in scores if set(s.experiments) & set(claim.experiments)]
+        tasks = sorted({s.task for s in mine})
+        overall = claim.overall if claim.overall is not None else len(tasks) > 1
+        for method in claim.methods:
+            scopes = [(t, [t]) for t in tasks] if claim.per_task else []
+            scopes += [(ALL_TASKS, tasks)] if overall and tasks else []
+            for label, scope in scopes:
+                tests.append(_test(claim, method, scope, [s for s in mine if s.task in scope], label))
+    by_family: dict[str, list[int]] = {}
+    for i, t in enumerate(tests):
+        if t.comparison is not None:
+            by_family.setdefault(t.family, []).append(i)
+    for members in by_family.values():
+        adjusted = st.holm([tests[i].p for i in members])
+        for i, p in zip(members, adjusted, strict=True):
+            tests[i] = dataclasses.replace(tests[i], p_adjusted=p, family_size=len(members))
+    return tests
+
+
+def _test(claim: Claim, method: str, scope: list[str], scores: list[CellScore], task: str) -> ClaimTest:
+    by_key: dict[tuple, CellScore] = {}
+    for s in scores:
+        if s.method in (method, claim.reference):
+            key = (s.method, *_pair_key(s))
+            if key in by_key and by_key[key].cell_id != s.cell_id:
+                raise ValueError(f"claim {claim.name!r}: {s.method} has several cells at {s.task} "
+                                 f"demos={s.num_demos} seed={s.seed}; a claim compares one config per method")
+            by_key[key] = s
+    levels = sorted({(s.task, s.num_demos) for s in by_key.values()})
+    eval_seeds = sorted({s.eval_seed for s in by_key.values()})
+    replicates = []
+    for rep in sorted({(s.seed, s.data_seed) for s in by_key.values()}):
+        if all((m, t, n, rep[0], rep[1], e) in by_key for t, n in levels for m in (method, claim.reference)
+               for e in eval_seeds):
+            replicates.append(rep)
+    kind = next((s.kind for s in by_key.values()), "success")
+    base = ClaimTest(claim.name, claim.family, method, claim.reference, task, kind, tuple(levels), tuple(replicates),
+                     tuple(sorted({d for _, d in replicates})), tuple(eval_seeds), TESTS[claim.test], claim.alpha, None)
+    if len(replicates) < 2 or len(eval_seeds) != 1:
+        return base
+
+    def grid(m: str) -> np.ndarray:
+        return np.array([[by_key[(m, t, n, r, d, eval_seeds[0])].score for t, n in levels] for r, d in replicates])
+
+    a, b = grid(method), grid(claim.reference)
+    if kind == "return":
+        comparison = rs.compare_pooled(a, b)
+        floor = 0.0
+    else:
+        n_trials = min(s.n_trials for s in by_key.values())
+        comparison = st.compare_pooled(a, b, n_trials)
+        floor = pw.pooled_difference_sd(b.mean(axis=0), n_trials, 0.0)  # binomial noise alone
+    sd = max(comparison.sd, floor)
+    detectable = None
+    if claim.test != "sign_flip" or 2.0 / 2 ** len(replicates) < claim.alpha:
+        detectable = pw.t_detectable_difference(len(replicates), sd, claim.alpha) if sd > 0 else 0.0
+    return dataclasses.replace(base, comparison=comparison, detectable=detectable)
+
+
+def exploratory(scores: Sequence[CellScore], reference: str = DEFAULT_REFERENCE,
+                method_order: Sequence[str] = ()) -> Analysis:
+    """The same tests for a record that declared none, chosen after the fact (so: exploratory, never primary):
+    every agent experiment with the reference, one config per method and at least 2 complete replicates,
+    each other method against the reference pooled over the sizes per task and over all tasks scored alike."""
+    experiments: dict[str, list[CellScore]] = {}
+    for s in scores:
+        for e in s.experiments:
+            experiments.setdefault(e, []).append(s)
+    kept: dict[str, list[str]] = {}
+    for name, cells in sorted(experiments.items()):
+        methods = {s.method for s in cells}
+        keys = [(s.method, *_pair_key(s)) for s in cells]
+        if reference not in methods or len(methods) < 2 or len(set(keys)) != len(keys):
+            continue
+        claim = Claim(name, tuple(sorted(methods - {reference})), reference, (name,), family=EXPLORATORY_FAMILY)
+        if any(_test(claim, m, sorted({s.task for s in cells}), cells, "").comparison is not None
+               for m in claim.methods):
+            kept.setdefault(cells[0].kind, []).append(name)
+    order = {m: i for i, m in enumerate(method_order)}
+    claims = []
+    for kind, names_ in sorted(kept.items()):
+        methods = sorted({s.method for s in scores if set(s.experiments) & set(names_)} - {reference},
+                         key=lambda m: (order.get(m, len(order)), m))
+        claims.append(Claim(EXPLORATORY_FAMILY if len(kept) == 1 else f"{EXPLORATORY_FAMILY}_{kind}", tuple(methods),
+                            reference, tuple(names_), family=EXPLORATORY_FAMILY))
+    return Analysis(tuple(claims), "", declared=False)
+
+
+def _keys(table: Mapping[str, Any], allowed: Mapping[str, str], where: str,
+          error: Callable[[str, str], Exception]) -> None:
+    for key in table:
+        if key not in allowed:
+            raise error(f"{where}.{key}", f"unknown field; allowed: {', '.join(allowed)}")
+
+
+def _alpha(value: Any, where: str, error: Callable[[str, str], Exception]) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not 0 < value <= 0.5:
+        raise error(where, f"got {value!r}; allowed: a number in (0, 0.5]")
+    return float(value)
+
+
+def _name(value: Any, where: str, error: Callable[[str, str], Exception]) -> str:
+    if not isinstance(value, str) or not value or not all(ch.isalnum() or ch in "_-" for ch in value):
+        raise error(where, f"got {value!r}; allowed: letters, digits, '_' and '-'")
+    return value
+
+
+def _names(value: Any, where: str, error: Callable[[str, str], Exception]) -> list[str]:
+    if not isinstance(value, list) or not value:
+        raise error(where, f"must be a non-empty list, got {value!r}")
+    out = [_name(v, where, error) for v in value]
+    if len(set(out)) != len(out):
+        raise error(where, f"repeated values in {value!r}")
+    return out
