@@ -234,6 +234,21 @@ class CellScore:
     kind: str = "success"  # or "return"
 
 
+def cell_score(cell: Any, experiments: Sequence[str], metrics: Mapping[str, float], kind: str) -> CellScore:
+    """A cell's score from its metrics (n_success / n_trials, or mean_return); `cell` has the cell's fields
+    (a study Cell, or a record row as a namespace)."""
+    from benchmark import names
+
+    if kind == "return":
+        episodes = float(metrics.get(names.M_N_TRIALS, math.nan))
+        score, n = float(metrics[names.M_MEAN_RETURN]), int(episodes) if math.isfinite(episodes) else 0
+    else:
+        n = int(metrics[names.M_N_TRIALS])
+        score = float(metrics[names.M_N_SUCCESS]) / n
+    return CellScore(str(cell.cell_id), str(cell.task), str(cell.method), int(cell.num_demos), int(cell.seed),
+                     int(cell.data_seed), int(cell.eval_seed), tuple(experiments), score, n, kind)
+
+
 @dataclass(frozen=True)
 class ClaimTest:
     """One test of a claim: one method against the reference on one task (or all the claim's tasks)."""
@@ -335,7 +350,9 @@ def _test(claim: Claim, method: str, scope: list[str], scores: list[CellScore], 
         n_trials = min(s.n_trials for s in by_key.values())
         comparison = st.compare_pooled(a, b, n_trials)
         floor = pw.pooled_difference_sd(b.mean(axis=0), n_trials, 0.0)  # binomial noise alone
-    sd = max(comparison.sd, floor)
+    # The observed spread, which shared trial noise makes smaller than two independent agents' binomial noise;
+    # only where every replicate's difference is the same (no spread seen) does the binomial noise stand in.
+    sd = comparison.sd if comparison.sd > 1e-12 else floor
     detectable = None
     if claim.test != "sign_flip" or 2.0 / 2 ** len(replicates) < claim.alpha:
         detectable = pw.t_detectable_difference(len(replicates), sd, claim.alpha) if sd > 0 else 0.0

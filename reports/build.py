@@ -11,6 +11,7 @@ from urllib.parse import unquote, urlparse
 from benchmark import names
 
 from . import pages as P
+from .claims import claims_pages
 from .figures import FigureOut, draw_figures, ic_grids
 from .pdf import add_footer, report_date, save_figure, write_pdf
 from .record import Record, load_record
@@ -48,6 +49,7 @@ def build_report(study_name: str, tracking_uri: str | None = None, out: Path | N
         if f.figure is not None:
             files += save_figure(f.figure, f.name, figures_dir, date)
 
+    claims, claims_contents = claims_pages(record)  # first: what the study declared before the run
     study_file = P.study_file_pages(record)
     protocol = P.protocol_pages(record)
     body = [*protocol, *study_file, *tables]
@@ -55,9 +57,9 @@ def build_report(study_name: str, tracking_uri: str | None = None, out: Path | N
     skipped = P.skipped_page(figures)
     closing = P.closing_pages(record)
     body += ([skipped] if skipped else []) + [g.figure for g in grids] + closing
-    contents = _contents(figures, grids, len(protocol), len(study_file), len(tables), skipped is not None,
-                         len(closing))
-    pages = [P.title_page(record, date, contents), *body]
+    contents = claims_contents + _contents(figures, grids, len(protocol), len(study_file), len(tables),
+                                           skipped is not None, len(closing), first=2 + len(claims))
+    pages = [P.title_page(record, date, contents), *claims, *body]
     for number, page in enumerate(pages, start=1):
         add_footer(page, f"ccil-bench report: {record.study} - page {number} of {len(pages)}")
     write_pdf(pages, out, f"ccil-bench report: {record.study}", date)
@@ -70,9 +72,9 @@ def _span(first: int, count: int) -> str:
 
 
 def _contents(figures: list[FigureOut], grids: list[FigureOut], protocol: int, study_file: int, tables: int,
-              skipped: bool, closing: int) -> list[str]:
-    lines = [f"{_span(2, protocol)}: protocol."]
-    page = 2 + protocol
+              skipped: bool, closing: int, first: int = 2) -> list[str]:
+    lines = [f"{_span(first, protocol)}: protocol."]
+    page = first + protocol
     if study_file:
         lines.append(f"{_span(page, study_file)}: the study file as run.")
     page += study_file

@@ -227,6 +227,7 @@ def load_record(study: str, tracking_uri: str) -> Record:
                names.T_PAIRED_BC_CELL_ID: run.data.tags.get(names.T_PAIRED_BC_CELL_ID, ""),
                # the study's experiments the cell belongs to (one run may serve several)
                "experiments": tuple(sorted(e for e in run.data.tags.get(names.T_EXPERIMENTS, "").split(",") if e)),
+               names.T_ANALYSIS: run.data.tags.get(names.T_ANALYSIS, ""),  # the [analysis] it was run under
                "end_time": int(run.info.end_time or run.info.start_time or 0)}
         for key in (*names.CELL_PARAMS, *hyper):
             row[key] = _param_value(key, run.data.params.get(key))
