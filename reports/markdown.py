@@ -103,12 +103,45 @@ def complete_seeds(cells: pd.DataFrame) -> pd.DataFrame:
     return cells[cells[names.P_SEED].isin(whole)]
 
 
+def export_scores(export: Path) -> list:
+    """Every finished agent cell of an export as the claims need it (benchmark.analysis.CellScore): its
+    experiments from the export's study file, its score from cells.csv."""
+    from benchmark import analysis as an
+    from benchmark.study import load_study
+    from tasks.registry import get_task
+
+    study = load_study(Path(export) / names.A_STUDY_FILE)
+    cells = pd.read_csv(Path(export) / "cells.csv").set_index(names.T_CELL_ID)
+    return [an.cell_score(c, c.experiments, cells.loc[c.cell_id], get_task(c.task).score_kind)
+            for c in study.cells if c.kind == names.CELL_KIND_AGENT and c.cell_id in cells.index]
+
+
+def exploratory_table(export: Path) -> str:
+    """The pooled tests of an export's data ablations, chosen after the fact (benchmark.analysis.exploratory),
+    as the report's claims page shows them: a Markdown table for the README's exploratory section."""
+    from baselines.registry import method_names
+    from benchmark import analysis as an
+    from benchmark.study import load_study
+
+    from .claims import COLUMNS, test_row
+
+    scores = export_scores(export)
+    reference = load_study(Path(export) / names.A_STUDY_FILE).reference
+    tests = an.evaluate(an.exploratory(scores, reference, method_names()), scores)
+    lines = ["| " + " | ".join(COLUMNS) + " |", "|" + " --- |" * len(COLUMNS)]
+    return "\n".join(lines + ["| " + " | ".join(test_row(t)) + " |" for t in tests])
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("export", type=Path)
-    parser.add_argument("experiment")
+    parser.add_argument("experiment", help="an experiment of the export, or 'exploratory': the pooled tests of its "
+                        "data ablations, post hoc")
     parser.add_argument("--methods", nargs="+", default=None, help="default: every registered method, BC first")
     args = parser.parse_args(argv)
+    if args.experiment == "exploratory":
+        print(exploratory_table(args.export))
+        return
     print(experiment_table(args.export, args.experiment, tuple(args.methods) if args.methods else None))
 
 

@@ -46,6 +46,23 @@ def test_readme_paper_tables_are_the_published_record(experiment: str) -> None:
         f"results/published/paper {experiment}`")
 
 
+def test_readme_exploratory_table_is_the_published_record_pooled_post_hoc() -> None:
+    """The README's exploratory section quotes the pooled tests of the committed paper record, and says so: the
+    record's study file declared no analysis, so the tests are exploratory, never primary."""
+    from reports.markdown import exploratory_table
+
+    table = exploratory_table(ROOT / "results" / "published" / "paper")
+    readme = (ROOT / "README.md").read_text()
+    assert table in readme, ("README's exploratory table differs from the published record: paste `python -m "
+                             "reports.markdown results/published/paper exploratory`")
+    section = readme[readme.index("#### Exploratory, post hoc"):readme.index(table)]
+    assert "Not a primary claim" in section
+    rows = {tuple(cell.strip() for cell in line.split("|")[2:4]): line for line in table.splitlines()[2:]}
+    # the values the README's prose quotes, from the exact counts
+    assert "+5.75 pts" in rows[("ccil - bc", "GraspCube")] and "+11.92 pts" in rows[("ccil - bc", "GraspCoin")]
+    assert "(of 8)" in rows[("ccil - bc", "all tasks")]
+    assert "+5.75" in readme and "+11.92" in readme and "smallest p x 15 = 0.157" in readme
+
 
 @pytest.mark.slow
 @pytest.mark.parametrize("record", PUBLISHED, ids=lambda p: p.name)
@@ -59,3 +76,6 @@ def test_a_published_record_imports_and_reports(record: Path, tmp_path: Path) ->
     assert main(["report", record.name, "--results-dir", str(tmp_path), "--out", str(tmp_path / "r.pdf")]) == 0
     text = " ".join(page.extract_text() for page in PdfReader(tmp_path / "r.pdf").pages)
     assert f"ccil-bench report: {record.name}" in text and "what these statistics can and cannot claim" in text
+    # the published records declared no [analysis]: their first page after the title is exploratory
+    second = PdfReader(tmp_path / "r.pdf").pages[1].extract_text()
+    assert "Exploratory (post hoc)" in second and "Primary claims" not in second
