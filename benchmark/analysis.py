@@ -414,3 +414,58 @@ def _names(value: Any, where: str, error: Callable[[str, str], Exception]) -> li
     if len(set(out)) != len(out):
         raise error(where, f"repeated values in {value!r}")
     return out
+
+
+# --- what the declared claims can detect (`plan STUDY`) --------------------------------------------------------
+
+ASSUMED_RHO = 0.5  # before a record shows the spread: a seed's effect half shared across the sizes
+
+
+def describe_power(study: Any, finished: Mapping[str, Any], n_trials: int = 48, effect: float = 0.15) -> str:
+    """Text for `plan STUDY`: per test of the study's declared claims, the replicates the design has, the
+    smallest pooled gain they detect with power 0.8 (before the Holm adjustment), and the replicates a pooled
+    gain of `effect` needs, at the spread of the per-replicate pooled differences the record shows (else
+    assumed: seed SD 0.10, rho 0.5, BC at 50%, or for returns in units of that SD)."""
+    from benchmark import names
+    from tasks.registry import get_task
+
+    if not study.analysis.claims:
+        return "primary claims: none declared (no [analysis] in the study file): every test is secondary"
+
+    def kind(task: str) -> str:
+        return get_task(task).score_kind
+
+    agents = [c for c in study.cells if c.kind == names.CELL_KIND_AGENT]
+    design = [CellScore(c.cell_id, c.task, c.method, c.num_demos, c.seed, c.data_seed, c.eval_seed, c.experiments,
+                        0.0, n_trials, kind(c.task)) for c in agents]
+    record = [cell_score(c, c.experiments, finished[c.cell_id].data.metrics, kind(c.task)) for c in agents
+              if c.cell_id in finished]
+    seen = {(t.claim, t.method, t.task): t for t in evaluate(study.analysis, record)}
+    lines = [f"power of the declared claims (pooled t over replicates, power {pw.POWER}, at each claim's alpha before "
+             "Holm's adjustment; benchmark.analysis):"]
+    for t in evaluate(study.analysis, design):
+        k = len(t.replicates)
+        head = f"  {t.claim}: {t.method} - {t.reference} on {t.task} ({len(t.levels)} pooled cells, {k} replicates)"
+        got = seen.get((t.claim, t.method, t.task))
+        if got is not None and got.comparison is not None and got.comparison.sd > 0:
+            sd, where = got.comparison.sd, f"the record's spread ({got.comparison.n_replicates} replicates)"
+        elif t.kind == "return":
+            sd, where = 1.0, "no spread in the record yet: in SDs of the per-replicate pooled difference"
+        else:
+            sd = pw.pooled_difference_sd([pw.DEFAULT_BASE_RATE] * len(t.levels), n_trials, pw.DEFAULT_SEED_SD,
+                                         ASSUMED_RHO)
+            where = f"assumed spread (seed SD {pw.DEFAULT_SEED_SD:.2f}, rho {ASSUMED_RHO}, BC at 50%)"
+        scale, unit = (1.0, " SD" if where.startswith("no spread") else "") if t.kind == "return" else (100.0, " pts")
+        wanted = effect if t.kind != "return" else 1.0
+        detects = pw.t_detectable_difference(k, sd, t.alpha) if k >= 2 else None
+        needed = pw.t_replicates_needed(wanted, sd, t.alpha)
+        if detects is None:
+            reach = "fewer than 2 replicates"
+        elif t.kind != "return" and detects > 1.0:
+            reach = "detects no gain up to +100 pts"
+        else:
+            reach = f"detects +{scale * detects:.1f}{unit}"
+        lines.append(f"{head}: SD of the pooled difference {scale * sd:.2f}{unit} ({where}); {reach}"
+                     + f"; +{scale * wanted:.0f}{unit} needs " + (f"{needed} replicates" if needed else
+                                                                   f"more than {pw.MAX_SEEDS} replicates"))
+    return "\n".join(lines)

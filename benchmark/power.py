@@ -205,17 +205,18 @@ def t_replicates_needed(difference: float, sd: float, alpha: float = ALPHA, powe
     None beyond max_replicates."""
     if difference <= 0:
         raise ValueError(f"the difference must be > 0, got {difference}")
-    if sd <= 0:
+    if sd <= 0 or t_detectable_difference(2, sd, alpha, power) <= difference:
         return 2
     if t_detectable_difference(max_replicates, sd, alpha, power) > difference:
         return None
-    from statsmodels.stats.power import TTestPower
-
-    k = TTestPower().solve_power(effect_size=difference / sd, nobs=None, alpha=alpha, power=power)
-    k = max(2, math.ceil(float(k) - 1e-9))
-    while k > 2 and t_detectable_difference(k - 1, sd, alpha, power) <= difference:  # the root's rounding
-        k -= 1
-    return k
+    low, high = 2, max_replicates  # low does not reach `difference`, high does: bisection (it shrinks with k)
+    while high - low > 1:
+        middle = (low + high) // 2
+        if t_detectable_difference(middle, sd, alpha, power) <= difference:
+            high = middle
+        else:
+            low = middle
+    return high
 
 
 # --- one agent against its BC agent (the per-agent tables) -----------------------------------------------

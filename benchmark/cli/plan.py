@@ -8,7 +8,9 @@ from pathlib import Path
 from tasks.errors import InputError
 
 HELP = ("the power of the method-level test: the smallest gain over BC each comparison of a study (or a design) "
-        "detects with power 0.8, and the seeds and trials a wanted gain needs; with a record, its time per phase")
+        "detects with power 0.8, and the seeds and trials a wanted gain needs; for a study's declared claims, the "
+        "pooled gain their replicates detect and the replicates a wanted pooled gain needs; with a record, its "
+        "time per phase")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -55,6 +57,9 @@ def run(args: argparse.Namespace) -> int:
     record = StudyRecord(uri, study.name, create=False) if store_exists(uri) else None
     finished = record.finished_cells() if record is not None else {}
     print(pw.describe_study_power(study, finished, args.trials, args.effect))
+    from benchmark.analysis import describe_power
+
+    print(describe_power(study, finished, args.trials, args.effect))
     if finished:
         from benchmark.timing import describe_times
 

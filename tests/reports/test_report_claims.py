@@ -1,0 +1,134 @@
+"""The report's first page: the study file's declared claims, primary only if declared before the first cell.
+
+The record is written by the runner's own tracking code (benchmark.tracking.StudyRecord) from a real study file
+with an [analysis]; the cells' results are made up (no training), their trials written as the runner does.
+"""
+
+from __future__ import annotations
+
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from benchmark import names
+from benchmark import statistics as st
+from benchmark.cell import CellResult
+from benchmark.study import load_study
+from benchmark.tracking import StudyRecord
+from reports import claims as rc
+from reports.record import load_record
+
+STUDY = """
+name = "declared"
+[[experiment]]
+name = "ablation"
+tasks = ["GraspCube"]
+methods = ["bc", "ccil"]
+num_demos = [10, 20]
+seeds = [0, 1, 2, 3]
+
+[[analysis.claim]]
+name = "ccil_over_sizes"
+methods = ["ccil"]
+experiments = ["ablation"]
+pooled_over = "num_demos"
+"""
+
+
+def _result(cell, tmp: Path) -> CellResult:
+    rng = np.random.default_rng(zlib.crc32(cell.cell_id.encode()))
+    p = 0.4 + 0.05 * cell.seed + (0.15 if cell.method == "ccil" else 0.0)
+    rows = [{"ic": ic, "trial": t, "success": bool(rng.random() < p), "steps": 50} for ic in range(16) for t in range(3)]
+    out = tmp / cell.cell_id
+    out.mkdir()
+    pd.DataFrame(rows).to_csv(out / names.A_TRIALS_CSV, index=False)
+    k = sum(r["success"] for r in rows)
+    return CellResult(cell.cell_id, names.STATUS_FINISHED,
+                      metrics={names.M_N_SUCCESS: k, names.M_N_TRIALS: 48, names.M_SUCCESS_RATE: k / 48},
+                      artifact_dir=out, started_at=1.7e9, ended_at=1.7e9 + 1)
+
+
+def _run(study_path: Path, uri: str, tmp: Path) -> None:
+    """One invocation as the runner logs it: the study file on the parent run, every cell's run."""
+    study = load_study(study_path)
+    record = StudyRecord(uri, study.name)
+    record.start_invocation(study, 1, len(study.cells))
+    for cell in study.cells:
+        record.log_cell(cell, _result(cell, tmp))
+    record.end_invocation(len(study.cells), 0, 1.0)
+
+
+@pytest.fixture
+def declared(tmp_path: Path) -> tuple[str, Path]:
+    path = tmp_path / "declared.toml"
+    path.write_text(STUDY)
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    (tmp_path / "results").mkdir()
+    _run(path, uri, tmp_path / "results")
+    return uri, path
+
+
+def test_claims_declared_before_the_run_are_primary_and_tested_as_declared(declared) -> None:
+    uri, path = declared
+    record = load_record("declared", uri)
+    assert set(record.agents[names.T_ANALYSIS]) == {load_study(path).analysis.identity}
+    claims = rc.record_claims(record)
+    assert claims.title == rc.PRIMARY and claims.status == []
+    (test,) = claims.tests
+    assert (test.method, test.reference, test.task, test.family_size) == ("ccil", "bc", "GraspCube", 1)
+    rates = {(row.method, row.num_demos, row.seed): row.n_success / row.n_trials for row in record.agents.itertuples()}
+    a = np.array([[rates[("ccil", n, s)] for n in (10, 20)] for s in range(4)])
+    b = np.array([[rates[("bc", n, s)] for n in (10, 20)] for s in range(4)])
+    want = st.compare_pooled(a, b, 48)
+    assert test.comparison == want and test.p_adjusted == want.p_value
+    row = rc.test_row(test)
+    assert row[4] == "4" and row[5] == f"{100 * want.mean_difference:+.2f} pts"
+    assert "training seeds only" in test.covers
+
+
+def test_claims_changed_after_the_first_cell_are_said_not_to_be_primary(declared, tmp_path: Path) -> None:
+    uri, path = declared
+    path.write_text(STUDY + "alpha = 0.01\n")  # the analysis edited after the cells ran; rerun: nothing to do
+    study = load_study(path)
+    record = StudyRecord(uri, study.name)
+    record.start_invocation(study, 1, 0)
+    record.end_invocation(0, 0, 1.0)
+    claims = rc.record_claims(load_record("declared", uri))
+    assert claims.title == rc.LATE and "not primary" in claims.status[0]
+    assert "16 of the record's 16 agent cells" in claims.status[0]
+    assert claims.tests[0].alpha == 0.01  # the claims as the study file now says, marked as late
+
+
+def test_the_report_puts_the_claims_first(declared, tmp_path: Path) -> None:
+    from pypdf import PdfReader
+
+    from reports.build import build_report
+
+    uri, _ = declared
+    out = build_report("declared", uri, tmp_path / "report.pdf")
+    pages = PdfReader(out).pages
+    assert rc.PRIMARY in pages[1].extract_text()
+    assert "Page 2: Primary claims (declared in the study file before the run); everything after it is secondary" in (
+        pages[0].extract_text().replace("\n", " "))
+    assert "Page 3: protocol." in pages[0].extract_text()  # the rest of the contents moved one page on
+
+
+def test_a_record_without_declared_claims_gets_exploratory_tests(tmp_path: Path) -> None:
+    path = tmp_path / "undeclared.toml"
+    path.write_text(STUDY[:STUDY.index("[[analysis.claim]]")])
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    (tmp_path / "results").mkdir()
+    _run(path, uri, tmp_path / "results")
+    record = load_record("declared", uri)
+    assert set(record.agents[names.T_ANALYSIS]) == {""}
+    claims = rc.record_claims(record)
+    assert claims.title == rc.EXPLORATORY and "post hoc" in claims.status[0]
+    assert [(t.claim, t.method, t.task, t.family) for t in claims.tests] == [
+        ("exploratory", "ccil", "GraspCube", "exploratory")]
+
+
+def test_a_record_without_ablations_has_no_claims_page(synthetic_store: str) -> None:
+    assert rc.claims_pages(load_record("tiny", synthetic_store)) == ([], [])
