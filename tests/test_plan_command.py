@@ -43,3 +43,20 @@ def test_bad_plan_input_exits_2(argv: list[str], fragment: str, capsys: pytest.C
                                            (7199, "2h00m"), (5400, "1h30m")])
 def test_durations_never_print_sixty_seconds_or_minutes(seconds: float, text: str) -> None:
     assert format_seconds(seconds) == text
+
+
+def test_plan_prints_what_the_declared_claims_detect(capsys: pytest.CaptureFixture, tmp_path) -> None:
+    """Without a record: the assumed spread of the per-replicate pooled difference, and the replicates a pooled
+    gain of --effect needs, from the same functions the report uses."""
+    assert main(["plan", "quick", "--effect", "0.1", "--results-dir", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    sd = pw.pooled_difference_sd([pw.DEFAULT_BASE_RATE] * 3, 48, pw.DEFAULT_SEED_SD, 0.5)
+    line = next(line for line in out.splitlines() if line.startswith("  methods_over_sizes: ccil - bc on GraspCube"))
+    assert "(3 pooled cells, 2 replicates)" in line and f"{100 * sd:.2f} pts (assumed spread" in line
+    assert f"+10 pts needs {pw.t_replicates_needed(0.1, sd)} replicates" in line
+    assert not (tmp_path / "mlflow.db").exists()
+
+
+def test_plan_of_a_study_without_claims_says_none_are_declared(capsys: pytest.CaptureFixture, tmp_path) -> None:
+    assert main(["plan", "smoke", "--results-dir", str(tmp_path)]) == 0
+    assert "primary claims: none declared" in capsys.readouterr().out
