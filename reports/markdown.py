@@ -2,6 +2,9 @@
 
     python -m reports.markdown results/published/paper data_ablation_GraspCube
 
+Also `python -m reports.markdown EXPORT exploratory`: the pooled tests of the export's data ablations,
+chosen after the fact (`exploratory_table`, the README's exploratory section).
+
 Reads the export's plain files (`benchmark.transfer`: `study.toml` says which cells belong to the
 experiment, `cells.csv` has their counts), keeps the training seeds whose cells are all finished, and
 prints one row per data size: each method's mean success
@@ -15,12 +18,17 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
 
 from benchmark import names
 from benchmark import statistics as st
+
+if TYPE_CHECKING:
+    from benchmark.analysis import CellScore
+    from benchmark.study import Study
 
 BC = "bc"
 # The paper's own success rates, BC -> CCIL, by data size: the numbers its text gives (section V; its
@@ -103,14 +111,14 @@ def complete_seeds(cells: pd.DataFrame) -> pd.DataFrame:
     return cells[cells[names.P_SEED].isin(whole)]
 
 
-def export_scores(export: Path) -> list:
+def export_scores(export: Path, study: Study | None = None) -> list[CellScore]:
     """Every finished agent cell of an export as the claims need it (benchmark.analysis.CellScore): its
-    experiments from the export's study file, its score from cells.csv."""
+    experiments from the export's study file (`study`, if already loaded), its score from cells.csv."""
     from benchmark import analysis as an
     from benchmark.study import load_study
     from tasks.registry import get_task
 
-    study = load_study(Path(export) / names.A_STUDY_FILE)
+    study = study or load_study(Path(export) / names.A_STUDY_FILE)
     cells = pd.read_csv(Path(export) / "cells.csv").set_index(names.T_CELL_ID)
     return [an.cell_score(c, c.experiments, cells.loc[c.cell_id], get_task(c.task).score_kind)
             for c in study.cells if c.kind == names.CELL_KIND_AGENT and c.cell_id in cells.index]
@@ -125,9 +133,9 @@ def exploratory_table(export: Path) -> str:
 
     from .claims import COLUMNS, test_row
 
-    scores = export_scores(export)
-    reference = load_study(Path(export) / names.A_STUDY_FILE).reference
-    tests = an.evaluate(an.exploratory(scores, reference, method_names()), scores)
+    study = load_study(Path(export) / names.A_STUDY_FILE)
+    scores = export_scores(export, study)
+    tests = an.evaluate(an.exploratory(scores, study.reference, method_names()), scores)
     lines = ["| " + " | ".join(COLUMNS) + " |", "|" + " --- |" * len(COLUMNS)]
     return "\n".join(lines + ["| " + " | ".join(test_row(t)) + " |" for t in tests])
 
