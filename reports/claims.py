@@ -29,7 +29,7 @@ EXPLORATORY = "Exploratory (post hoc): pooled comparisons the study file did not
 
 COLUMNS = ["claim", "comparison", "task", "pooled", "n", "mean difference", "95% interval", "p", "p sign-flip",
            "p Holm", "detects (80%)"]
-WIDTHS = [0.1, 0.1, 0.11, 0.07, 0.03, 0.1, 0.12, 0.12, 0.07, 0.1, 0.08]
+WIDTHS = [0.09, 0.1, 0.11, 0.07, 0.03, 0.1, 0.11, 0.12, 0.07, 0.1, 0.1]
 
 
 @dataclass(frozen=True)
@@ -126,7 +126,8 @@ def notes(claims: Claims) -> list[str]:
         "every task's sizes) of the paired differences method - reference, then the paired t-test over replicates "
         "(two-sided), its 95% interval, and the exact sign-flip test beside it (smallest possible p with k "
         "replicates: 2/2^k). It holds its level however a seed's effect persists across the sizes "
-        "(tests/test_statistics_simulation.py). Mean differences are in points of success rate (or in return).",
+        "(tests/test_statistics_simulation.py). Mean differences are in points of success rate (or in return); n: "
+        "the replicates with every pair of the test finished.",
         "p Holm: Holm's step-down adjustment over every test of the family: "
         + "; ".join(f"'{f}' {m} tests at alpha {a:g}" for f, m, a in families) + ".",
         "Detects (80%): the smallest mean pooled difference the t-test over this many replicates finds with power 0.8 "
