@@ -200,18 +200,20 @@ def test_claims_are_tested_per_task_and_overall_with_holm_over_the_whole_family(
     scores = _scores({("A", "ccil"): 0.06, ("B", "ccil"): 0.08, ("A", "noise_bc"): -0.1, ("B", "noise_bc"): 0.0})
     analysis = an.Analysis((an.Claim("c", ("ccil", "noise_bc"), "bc", ("data",), overall=True),
                             an.Claim("other", ("ccil",), "bc", ("data",), per_task=False, overall=True,
-                                     family="second")))
+                                     family="second"),
+                            an.Claim("third", ("noise_bc",), "bc", ("data",), overall=False)))
     tests = an.evaluate(analysis, scores)
     assert [(t.claim, t.method, t.task) for t in tests] == [
         ("c", "ccil", "A"), ("c", "ccil", "B"), ("c", "ccil", an.ALL_TASKS),
         ("c", "noise_bc", "A"), ("c", "noise_bc", "B"), ("c", "noise_bc", an.ALL_TASKS),
-        ("other", "ccil", an.ALL_TASKS)]
+        ("other", "ccil", an.ALL_TASKS), ("third", "noise_bc", "A"), ("third", "noise_bc", "B")]
+    # the family is every test of every claim in it (6 + 2), not one claim's, nor the whole analysis
     primary = [t for t in tests if t.family == "primary"]
-    assert all(t.family_size == 6 for t in primary) and tests[-1].family_size == 1
+    assert len(primary) == 8 and all(t.family_size == 8 for t in primary) and tests[6].family_size == 1
     assert [t.p_adjusted for t in primary] == pytest.approx(st.holm([t.p for t in primary]))
     smallest = min(primary, key=lambda t: t.p)
-    assert smallest.p_adjusted == pytest.approx(min(1.0, 6 * smallest.p))
-    assert tests[-1].p_adjusted == tests[-1].p  # a family of one
+    assert smallest.p_adjusted == pytest.approx(min(1.0, 8 * smallest.p))
+    assert tests[6].p_adjusted == tests[6].p  # a family of one
     # the overall test: per seed, the mean over both tasks' sizes, then the t over seeds
     by = {(s.task, s.method, s.num_demos, s.seed): s.score for s in scores}
     means = {m: [np.mean([by[(t, m, n, s)] for t in "AB" for n in (10, 20, 30)]) for s in range(5)]
