@@ -60,3 +60,14 @@ def test_plan_prints_what_the_declared_claims_detect(capsys: pytest.CaptureFixtu
 def test_plan_of_a_study_without_claims_says_none_are_declared(capsys: pytest.CaptureFixture, tmp_path) -> None:
     assert main(["plan", "smoke", "--results-dir", str(tmp_path)]) == 0
     assert "primary claims: none declared" in capsys.readouterr().out
+
+
+def test_plan_of_a_per_seed_study_counts_each_draw_as_a_replicate(capsys: pytest.CaptureFixture, tmp_path) -> None:
+    """data_seed = "per_seed": seed r on data seed r. The cells of one config on different draws are its
+    replicates, not configs of one seed each."""
+    study = tmp_path / "drawn.toml"
+    study.write_text('name = "drawn"\ndata_seed = "per_seed"\n[[experiment]]\nname = "data"\ntasks = ["GraspCube"]\n'
+                     'methods = ["bc", "ccil"]\nnum_demos = [10, 20]\nseeds = [0, 1, 2]\n')
+    assert main(["plan", str(study), "--results-dir", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "ccil demos=10: 3 seeds" in out and "1 seed, per-agent claims only" not in out
