@@ -6,7 +6,7 @@ Job functions return their own failures as values (see benchmark.cell), so an ex
 report what the function could not: a crashed worker process.
 
 Executors are chosen by name (`--executor local|serial|ray`, the EXECUTORS registry); a new engine is one
-file with an `Executor` subclass and one registry line. Jobs never assume a disk shared with the driver
+file with an `Executor` subclass and one entry point (group `ccil_bench.executors`). Jobs never assume a disk shared with the driver
 or with other workers: a job writes its files under `scratch_dir()` (one directory per worker process)
 and returns what it made by value.
 """
@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import atexit
 import collections
-import importlib
 import multiprocessing
 import multiprocessing.connection
 import os
@@ -30,6 +29,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from tasks.errors import InputError
+from tasks.plugins import Registry, is_subclass
 
 Job = TypeVar("Job")
 Result = TypeVar("Result")
@@ -388,12 +388,9 @@ def die_with_parent(parent_pid: int) -> None:
         os._exit(1)
 
 
-# executor name -> "module:class" (one registry line per engine; modules load only when chosen)
-EXECUTORS: dict[str, str] = {
-    "local": "benchmark.executor:LocalPool",
-    "serial": "benchmark.executor:SerialExecutor",
-    "ray": "benchmark.executor_ray:RayExecutor",
-}
+# executor name -> its Executor class: the entry-point group `ccil_bench.executors` (tasks.plugins; one
+# line per engine in a package's pyproject.toml; a module loads only when its engine is chosen)
+EXECUTORS: Registry[type[Executor]] = Registry("executors", "executor", check=is_subclass(Executor))
 
 
 def executor_names() -> list[str]:
@@ -404,5 +401,4 @@ def make_executor(name: str, workers: int | None = None, address: str | None = N
     """The executor registered as `name`, for `--workers` and `--address`."""
     if name not in EXECUTORS:
         raise InputError(f"--executor {name}: unknown (allowed: {', '.join(EXECUTORS)})")
-    module, cls = EXECUTORS[name].split(":")
-    return getattr(importlib.import_module(module), cls).create(workers, address)
+    return EXECUTORS[name].create(workers, address)

@@ -44,9 +44,10 @@ def _sha(arrays: list[Any]) -> str:
 
 
 def _expert_tasks() -> list[str]:
-    from tasks.registry import get_task, task_names
+    from tasks.registry import get_task, shipped_task_names
 
-    return [name for name in task_names() if get_task(name).default_num_demos > 0]
+    # the harness's own tasks: an installed plugin's are not in the record
+    return [name for name in shipped_task_names() if get_task(name).default_num_demos > 0]
 
 
 def _golden_dataset(task: str, scratch: Path) -> Path:
@@ -66,12 +67,12 @@ def compute_datasets(scratch: Path) -> dict[str, str]:
 
 
 def compute_weights(scratch: Path) -> dict[str, str]:
-    from baselines.registry import get_method, method_names
+    from baselines.registry import get_method, shipped_method_names
     from tasks.datasets import load_demos
 
     demos = load_demos(_golden_dataset(WEIGHT_TASK, scratch))
     out = {}
-    for name in method_names():
+    for name in shipped_method_names():  # the harness's own methods: an installed plugin's are not in the record
         method = get_method(name)
         config = {k: v for k, v in SHORT.items() if k in method.config_cls.help()}
         fit = method.fit(demos, config, seed=0)

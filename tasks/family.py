@@ -1,7 +1,8 @@
 """What a task is to the rest of the benchmark: a `TaskSpec`, listed by its `Family`.
 
 A family is one folder under `tasks/` (`tasks/chopsticks/`: the MuJoCo chopstick scenes) whose package
-exposes `FAMILY`; `tasks.registry.FAMILIES` maps the family's name to that package (one line per family).
+exposes `FAMILY`; the entry-point group `ccil_bench.task_families` (tasks.registry.FAMILIES) maps the
+family's name to it (one line per family in a package's pyproject.toml).
 Everything outside the family (protocol, rollout loop, datasets, runner) sees tasks only through this
 interface and never imports a family's code.
 
@@ -80,6 +81,7 @@ class Family:
     name: str
     tasks: Mapping[str, Callable[[], TaskSpec]]  # listed task name -> spec factory (called once)
     resolve: Callable[[str], TaskSpec | None] | None = None  # an unlisted name -> its spec, or None
+    resolves: str = ""  # what `resolve` accepts, for messages and --help (e.g. "any installed gymnasium env id")
     doc: str = ""
     # gymnasium registration of the listed tasks: entry point "module:callable" taking the kwargs below
     entry_point: str = ""

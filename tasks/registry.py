@@ -1,4 +1,5 @@
-"""The task registry: family name -> the package that lists its tasks (one line per family).
+"""The task registry: family name -> its `Family` (the entry-point group `ccil_bench.task_families`,
+tasks.plugins; the harness's three are declared in its pyproject.toml, a plugin package adds its own).
 
 Families are imported on first use, so importing `tasks` (or `tasks.datasets`) imports no family's code.
 Importing this module registers every listed task with gymnasium (`gymnasium.make(spec.gym_id)`; in a
@@ -9,30 +10,24 @@ made from its gymnasium spec needs no import first.
 
 from __future__ import annotations
 
-import functools
-import importlib
 from typing import Any
 
 import gymnasium
 
 from tasks.errors import InputError
 from tasks.family import Family, TaskSpec
+from tasks.plugins import Registry, is_instance
 from tasks.policy import Policy
 
-FAMILIES: dict[str, str] = {
-    "chopsticks": "tasks.chopsticks",
-    "gym": "tasks.gym",
-    "robosuite": "tasks.robosuite",
-}
+FAMILIES: Registry[Family] = Registry("task_families", "task family", check=is_instance(Family))
 
 _INSTANCES: dict[str, TaskSpec] = {}
 
 
-@functools.cache
 def family(name: str) -> Family:
     if name not in FAMILIES:
         raise InputError(f"unknown task family {name!r}; known families: {', '.join(FAMILIES)}")
-    return importlib.import_module(FAMILIES[name]).FAMILY
+    return FAMILIES[name]
 
 
 def families() -> list[Family]:
@@ -42,6 +37,18 @@ def families() -> list[Family]:
 def task_names() -> list[str]:
     """The listed tasks of every family (a family may resolve other names too, e.g. gym ids)."""
     return [name for fam in families() for name in fam.tasks]
+
+
+def shipped_task_names() -> list[str]:
+    """The listed tasks of the harness's own families (what the golden record covers)."""
+    return [name for fam in map(family, FAMILIES.shipped()) for name in fam.tasks]
+
+
+def known_tasks() -> str:
+    """What a task name may be, for messages and `--help`: the listed tasks, and what families resolve
+    besides (e.g. "or any installed gymnasium env id (gym)")."""
+    others = [f"{fam.resolves} ({fam.name})" for fam in families() if fam.resolve is not None and fam.resolves]
+    return ", ".join(task_names()) + (f"; or {'; or '.join(others)}" if others else "")
 
 
 def get_task(name: str) -> TaskSpec:
@@ -58,7 +65,7 @@ def get_task(name: str) -> TaskSpec:
             if fam.resolve is not None and (spec := fam.resolve(name)) is not None:
                 break
     if spec is None:
-        raise InputError(f"unknown task {name!r}; known tasks: {', '.join(task_names())}")
+        raise InputError(f"unknown task {name!r}; known tasks: {known_tasks()}")
     _INSTANCES[name] = spec
     return spec
 

@@ -1,4 +1,6 @@
-"""Data sources: where a study's demos come from. One module per source plus one line in `SOURCES`.
+"""Data sources: where a study's demos come from. One module per source plus one line in a package's
+pyproject.toml: the entry-point group `ccil_bench.data_sources` (`SOURCES`, tasks.plugins), name -> its
+`FileSource`; the harness declares its own three there as a plugin package does.
 
 - `expert`: the project's scripted expert, collected once per (task, task version, data_seed) and cached
   (`tasks.datasets`); the default.
@@ -16,7 +18,6 @@ which goes into every run's record and into the cell id. `load(ref, task, num_de
 from __future__ import annotations
 
 import hashlib
-import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,13 +25,9 @@ from pathlib import Path
 from tasks.demos import Demos
 from tasks.errors import InputError
 from tasks.family import TaskSpec
+from tasks.plugins import Registry, is_instance
 
 EXPERT = "expert"
-SOURCES: dict[str, str] = {
-    "ccil_pickle": "tasks.sources.ccil_pickle",
-    "minari": "tasks.sources.minari",
-    "robomimic": "tasks.sources.robomimic",
-}
 
 
 @dataclass(frozen=True)
@@ -77,6 +74,9 @@ class DataRef:
         return {"source": self.source, "sha256": self.sha256}
 
 
+SOURCES: Registry[FileSource] = Registry("data_sources", "data source", check=is_instance(FileSource))
+
+
 def source_names() -> list[str]:
     return [EXPERT, *SOURCES]
 
@@ -84,7 +84,7 @@ def source_names() -> list[str]:
 def file_source(name: str) -> FileSource:
     if name not in SOURCES:
         raise InputError(f"unknown data source {name!r}; known sources: {', '.join(source_names())}")
-    return importlib.import_module(SOURCES[name]).SOURCE
+    return SOURCES[name]
 
 
 def digest(files: Path | list[Path]) -> str:

@@ -80,7 +80,7 @@ def test_a_dead_ray_worker_loses_only_its_job(ray_session):  # the local pool's:
 
 def test_registry_and_options():
     assert isinstance(make_executor("local", workers=2), LocalPool)
-    with pytest.raises(InputError, match="allowed: local, serial, ray"):
+    with pytest.raises(InputError, match="allowed: local, ray, serial"):
         make_executor("dask")
     with pytest.raises(InputError, match="--address"):
         make_executor("local", address="auto")
