@@ -35,8 +35,8 @@ from tasks.errors import InputError
 if TYPE_CHECKING:
     from tasks.demos import Demos
 
-# Metric names, spelled exactly as benchmark.names.CCIL_METRICS (baselines must not import benchmark;
-# tests/baselines/test_names.py checks they agree).
+# The record's names of CCIL's own metrics and distinguishing hyperparameters (`METHOD.metrics` and
+# `METHOD.summary`; the params are the config fields' names, logged as they are).
 M_NUM_LABELS = "num_labels"
 M_NUM_LABELS_SELECTED = "num_labels_selected"
 M_DYNAMICS_TRAIN_MSE = "dynamics_train_mse"
@@ -45,6 +45,12 @@ M_LOCAL_L_P2_5 = "local_lipschitz_p2_5"
 M_LOCAL_L_P97_5 = "local_lipschitz_p97_5"
 METRICS = (M_NUM_LABELS, M_NUM_LABELS_SELECTED, M_DYNAMICS_TRAIN_MSE, M_LOCAL_L_MEAN, M_LOCAL_L_P2_5,
            M_LOCAL_L_P97_5)
+
+P_LIPSCHITZ = "lipschitz"
+P_QUANTILE = "quantile"
+P_LABEL_SELECTION = "label_selection"
+P_GENERATOR = "generator"
+SUMMARY = (P_LIPSCHITZ, P_QUANTILE, P_LABEL_SELECTION, P_GENERATOR)
 
 _DYNAMICS_FIELDS = ("lipschitz", "dynamics_hidden_sizes", "dynamics_steps", "dynamics_batch_size",
                     "dynamics_lr", "dynamics_weight_decay")
@@ -165,4 +171,5 @@ DYNAMICS_STAGE = Stage(
     cost_steps=lambda config: config.dynamics_steps, analyse=analyse_dynamics)
 LABEL_SECONDS_PER_DEMO = 0.05  # labels, Jacobian bounds, selection (measured on the project's 2-core machine)
 METHOD = Method("ccil", 2, CCILConfig, fit, doc=__doc__.splitlines()[0], stages=(DYNAMICS_STAGE,),
-                seconds_per_demo=LABEL_SECONDS_PER_DEMO, needs_next_obs=True)
+                seconds_per_demo=LABEL_SECONDS_PER_DEMO, needs_next_obs=True, metrics=METRICS,
+                summary=SUMMARY, order=2)

@@ -69,6 +69,10 @@ class Method:
     stages: tuple[Stage, ...] = ()
     seconds_per_demo: float = 0.0  # work beyond training and stages (CCIL's labels), for the time estimate
     needs_next_obs: bool = False  # whether the method uses `Demos.next_obs`
+    # What the record and the reports read from the declaration (generic code names no method):
+    metrics: tuple[str, ...] = ()  # the metric names its fit and stages record (FitResult / StageAnalysis)
+    summary: tuple[str, ...] = ()  # the hyperparameters that tell its cells apart in a one-line summary
+    order: int = 100  # where it is listed (tables, figures): the shipped ones 0, 1, 2; then by name
 
     def stage(self, name: str) -> Stage:
         for stage in self.stages:

@@ -37,4 +37,6 @@ def fit(demos: Demos, config: NoiseBCConfig, seed: int, *, stages: dict[str, Any
     return FitResult(policy)
 
 
-METHOD = Method("noise_bc", 2, NoiseBCConfig, fit, doc=__doc__)
+# The record's name of its one distinguishing hyperparameter (the config field's name).
+P_NOISE_STD = "noise_std"
+METHOD = Method("noise_bc", 2, NoiseBCConfig, fit, doc=__doc__, summary=(P_NOISE_STD,), order=1)

@@ -33,15 +33,9 @@ P_SEED = "seed"
 P_DATA_SEED = "data_seed"
 P_EVAL_SEED = "eval_seed"
 P_CELL_KIND = "cell_kind"  # one of the CELL_KIND_* values
-CELL_KIND_AGENT = "agent"  # a trained and evaluated policy
-CELL_KIND_DYNAMICS = "dynamics"  # a dynamics model only (the local-coefficient figure's sweep over K)
-# Hyperparameters are logged under their own names (as in the method's config dataclass), e.g.
-# "lipschitz", "quantile", "label_selection", "generator", "noise_std", "train_steps", "hidden_sizes".
-P_LIPSCHITZ = "lipschitz"
-P_QUANTILE = "quantile"
-P_LABEL_SELECTION = "label_selection"
-P_GENERATOR = "generator"
-P_NOISE_STD = "noise_std"
+CELL_KIND_AGENT = "agent"  # a trained and evaluated policy; any other kind is a method stage's name
+# Hyperparameters are logged under their own names (the fields of the method's config dataclass), e.g.
+# "train_steps", "hidden_sizes"; a method's own ones are named in its module (baselines.ccil.P_LIPSCHITZ).
 CELL_PARAMS = (P_TASK, P_TASK_VERSION, P_METHOD, P_METHOD_VERSION, P_NUM_DEMOS, P_SEED, P_DATA_SEED,
                P_EVAL_SEED, P_CELL_KIND)
 
@@ -55,13 +49,7 @@ M_TRAIN_SECONDS = "train_seconds"
 M_EVAL_SECONDS = "eval_seconds"
 M_WALL_SECONDS = "wall_seconds"  # on an invocation run: its wall time
 SHARED_PREFIX = "shared_"  # on an invocation run: shared_<phase>_seconds, shared_<phase>_jobs (datasets, stages)
-# CCIL only
-M_NUM_LABELS = "num_labels"
-M_NUM_LABELS_SELECTED = "num_labels_selected"
-M_DYNAMICS_TRAIN_MSE = "dynamics_train_mse"
-M_LOCAL_L_MEAN = "local_lipschitz_mean"
-M_LOCAL_L_P2_5 = "local_lipschitz_p2_5"
-M_LOCAL_L_P97_5 = "local_lipschitz_p97_5"
+# A method's own metrics (CCIL's label counts, ...) are named in its declaration: `Method.metrics`.
 M_TRAIN_LOSS_PREFIX = "train_loss/"  # step metrics: one curve per training loop of a cell (loss_metric)
 # tasks scored by return (tasks.family score_kind "return")
 M_MEAN_RETURN = "mean_return"  # mean episode return over the evaluation plan
@@ -71,8 +59,6 @@ M_RETURN_CI_HIGH = "return_ci_high"
 M_D4RL_SCORE = "d4rl_score"  # 100 (R - random) / (expert - random), the task's reference returns (if it has any)
 RETURN_METRICS = (M_MEAN_RETURN, M_RETURN_STD, M_RETURN_CI_LOW, M_RETURN_CI_HIGH, M_D4RL_SCORE)
 EVAL_METRICS = (M_SUCCESS_RATE, M_N_SUCCESS, M_N_TRIALS, M_CI_LOW, M_CI_HIGH)
-CCIL_METRICS = (M_NUM_LABELS, M_NUM_LABELS_SELECTED, M_DYNAMICS_TRAIN_MSE, M_LOCAL_L_MEAN,
-                M_LOCAL_L_P2_5, M_LOCAL_L_P97_5)
 
 
 

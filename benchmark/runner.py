@@ -498,13 +498,10 @@ def _cell_line(run_name: str, cell: Cell, result: CellResult) -> str:
             f"eval {m[names.M_EVAL_SECONDS]:.0f}s)")
 
 
-_SUMMARY_KEYS = ("noise_std", "lipschitz", "quantile", "label_selection", "generator")
-
-
 def _stage_summary(cell: Cell, stage: str) -> str:
-    """The usual distinguishing hyperparameters that a stage's product depends on."""
+    """The method's distinguishing hyperparameters (its declared `summary`) that a stage's product depends on."""
     from baselines.registry import get_method
 
     method = get_method(cell.method)
     key = method.stage(stage).key(method.config_cls.from_dict(cell.config))
-    return " ".join(f"{k}={cell.config[k]}" for k in _SUMMARY_KEYS if k in key)
+    return " ".join(f"{k}={cell.config[k]}" for k in method.summary if k in key)

@@ -20,6 +20,7 @@ from matplotlib.colors import BoundaryNorm, ListedColormap, TwoSlopeNorm
 from matplotlib.figure import Figure  # no pyplot: no global figure registry, no GUI backend
 from matplotlib.ticker import NullFormatter
 
+from baselines import ccil
 from benchmark import names
 from benchmark import statistics as st
 
@@ -203,21 +204,21 @@ def data_ablation(record: Record) -> Figure:
 
 def local_lipschitz(record: Record) -> Figure:
     c = record.cells
-    models = c[c[names.P_LIPSCHITZ].notna() & c[names.M_LOCAL_L_MEAN].notna()].copy()
+    models = c[c[ccil.P_LIPSCHITZ].notna() & c[ccil.M_LOCAL_L_MEAN].notna()].copy()
     # One point per dynamics model: agents sharing a model (task, demos, seed, K) report the same numbers.
     models["dynamics_first"] = (models[names.P_CELL_KIND] != "dynamics").astype(int)
     models = models.sort_values(["dynamics_first", names.T_CELL_ID]).drop_duplicates(
-        [names.P_TASK, names.P_NUM_DEMOS, names.P_SEED, names.P_LIPSCHITZ])
+        [names.P_TASK, names.P_NUM_DEMOS, names.P_SEED, ccil.P_LIPSCHITZ])
     panels = []
     for task in _tasks(models):
         m = models[models[names.P_TASK] == task]
-        counts = m.groupby(names.P_NUM_DEMOS)[names.P_LIPSCHITZ].nunique()
+        counts = m.groupby(names.P_NUM_DEMOS)[ccil.P_LIPSCHITZ].nunique()
         if counts.max() >= 2:
             n = int(counts.sort_index().idxmax())
             panels.append((task, n, m[m[names.P_NUM_DEMOS] == n]))
     if not panels:
         raise Unsupported("no task has dynamics models trained at two or more Lipschitz constraints K "
-                          f"with the {names.M_LOCAL_L_MEAN} metrics")
+                          f"with the {ccil.M_LOCAL_L_MEAN} metrics")
     caption = ("Local Lipschitz coefficients of the learned dynamics model f (spectral norm of its Jacobian with "
                "respect to (s, a), in the normalised coordinates the network sees), over the demonstration "
                "data, against the Lipschitz constraint K (∞ = unconstrained). Dots: mean; bars: middle 95% "
@@ -226,11 +227,11 @@ def local_lipschitz(record: Record) -> Figure:
                + " ".join(f"{t}: {n} demos, {len(g)} models." for t, n, g in panels))
     fig, axes = _page("2. Local Lipschitz coefficients against the Lipschitz constraint", 1, len(panels), caption)
     for ax, (task, _, m) in zip(axes[0], panels, strict=True):
-        per_k = m.groupby(names.P_LIPSCHITZ)[[names.M_LOCAL_L_MEAN, names.M_LOCAL_L_P2_5,
-                                               names.M_LOCAL_L_P97_5]].mean().sort_index()
+        per_k = m.groupby(ccil.P_LIPSCHITZ)[[ccil.M_LOCAL_L_MEAN, ccil.M_LOCAL_L_P2_5,
+                                               ccil.M_LOCAL_L_P97_5]].mean().sort_index()
         x = np.arange(len(per_k))
-        mean = per_k[names.M_LOCAL_L_MEAN].to_numpy()
-        ax.errorbar(x, mean, yerr=[mean - per_k[names.M_LOCAL_L_P2_5], per_k[names.M_LOCAL_L_P97_5] - mean],
+        mean = per_k[ccil.M_LOCAL_L_MEAN].to_numpy()
+        ax.errorbar(x, mean, yerr=[mean - per_k[ccil.M_LOCAL_L_P2_5], per_k[ccil.M_LOCAL_L_P97_5] - mean],
                     fmt="o-", color="tab:blue", capsize=4, label="mean, middle 95%")
         finite = [(i, k) for i, k in enumerate(per_k.index) if not math.isinf(k)]
         if finite:
@@ -255,15 +256,15 @@ def _label_cell(record: Record, task: str, unconstrained: bool = False) -> tuple
     Falls back to other CCIL agents of the task (in a fixed order) when that one has no diagnostics.
     """
     a = record.agents
-    ccil = a[(a[names.P_TASK] == task) & (a[names.P_METHOD] == "ccil")].copy()
+    agents = a[(a[names.P_TASK] == task) & (a[names.P_METHOD] == "ccil")].copy()
     if unconstrained:
-        ccil = ccil[np.isinf(ccil[names.P_LIPSCHITZ].astype(float))]
-    if ccil.empty:
+        agents = agents[np.isinf(agents[ccil.P_LIPSCHITZ].astype(float))]
+    if agents.empty:
         return None
     headline = ablation_configs(record, task).get("ccil")
-    ccil["not_headline"] = (ccil["config"] != headline).astype(int)
-    ccil = ccil.sort_values(["not_headline", names.P_NUM_DEMOS, names.P_SEED, names.T_CELL_ID])
-    for cell_id in ccil[names.T_CELL_ID][:5]:
+    agents["not_headline"] = (agents["config"] != headline).astype(int)
+    agents = agents.sort_values(["not_headline", names.P_NUM_DEMOS, names.P_SEED, names.T_CELL_ID])
+    for cell_id in agents[names.T_CELL_ID][:5]:
         diag = record.diagnostics(cell_id)
         if diag is not None and all(k in diag for k in LABEL_ARRAYS) and len(diag["label_bound"]):
             return cell_id, diag
@@ -397,7 +398,7 @@ SELECTION_NAMES = {"low": "low-error cluster", "high": "high-error cluster", "al
 
 def cluster_ablation(record: Record) -> Figure:
     a = _by_success(record, record.agents)
-    clusters = a[a[names.P_LABEL_SELECTION].isin(CLUSTER_SELECTIONS)] if names.P_LABEL_SELECTION in a else a[:0]
+    clusters = a[a[ccil.P_LABEL_SELECTION].isin(CLUSTER_SELECTIONS)] if ccil.P_LABEL_SELECTION in a else a[:0]
     if clusters.empty:
         raise Unsupported("no CCIL agents trained with label_selection low, high or all (the cluster ablation)")
     panels = []
@@ -407,7 +408,7 @@ def cluster_ablation(record: Record) -> Figure:
         if bc is not None:
             bars.append(("BC", bc, None, METHOD_COLORS["bc"]))
         for sel in CLUSTER_SELECTIONS:
-            configs = group[group[names.P_LABEL_SELECTION] == sel].groupby("config", sort=True)
+            configs = group[group[ccil.P_LABEL_SELECTION] == sel].groupby("config", sort=True)
             for config, cells in configs:
                 ids = sorted(cells[names.T_CELL_ID])
                 color = {"low": CLUSTER_COLORS[0], "high": CLUSTER_COLORS[1], "all": "tab:purple"}[sel]
@@ -437,14 +438,14 @@ def cluster_ablation(record: Record) -> Figure:
 
 def _quantile_cells(record: Record) -> pd.DataFrame:
     a = _by_success(record, record.agents)
-    if names.P_QUANTILE not in a or names.P_LABEL_SELECTION not in a:
+    if ccil.P_QUANTILE not in a or ccil.P_LABEL_SELECTION not in a:
         return a[:0]
-    return a[(a[names.P_METHOD] == "ccil") & (a[names.P_LABEL_SELECTION] == "quantile") & a[names.P_QUANTILE].notna()]
+    return a[(a[names.P_METHOD] == "ccil") & (a[ccil.P_LABEL_SELECTION] == "quantile") & a[ccil.P_QUANTILE].notna()]
 
 
 def _sweep_key(record: Record) -> list[str]:
     """The hyperparameters (besides quantile) that define one quantile sweep."""
-    return [names.P_TASK, names.P_NUM_DEMOS] + [h for h in record.hyperparameters if h != names.P_QUANTILE]
+    return [names.P_TASK, names.P_NUM_DEMOS] + [h for h in record.hyperparameters if h != ccil.P_QUANTILE]
 
 
 def quantile_ablation(record: Record) -> Figure:
@@ -453,7 +454,7 @@ def quantile_ablation(record: Record) -> Figure:
     for task in _tasks(cells):
         best = None
         for key, group in cells[cells[names.P_TASK] == task].groupby(_sweep_key(record), sort=True, dropna=False):
-            count = group[names.P_QUANTILE].nunique()
+            count = group[ccil.P_QUANTILE].nunique()
             if count >= 3 and (best is None or count > best[0]):
                 best = (count, key, group)
         if best:
@@ -465,13 +466,13 @@ def quantile_ablation(record: Record) -> Figure:
     for task, group in panels:
         n = int(group[names.P_NUM_DEMOS].iloc[0])
         points = []
-        for q, g in group.groupby(names.P_QUANTILE, sort=True):
+        for q, g in group.groupby(ccil.P_QUANTILE, sort=True):
             ids = sorted(g[names.T_CELL_ID])
             points.append((float(q), estimate(record, ids), versus_bc(record, ids)))
         series.append((task, n, group, points, _bc_estimate(record, task, n)))
     versus = [v for *_, points, _ in series for _, _, v in points]
     labels = iter(_holm_labels(versus))
-    k_text = "; ".join(f"{t}: {n} demos, K = {_fmt_k(float(g[names.P_LIPSCHITZ].iloc[0]))}"
+    k_text = "; ".join(f"{t}: {n} demos, K = {_fmt_k(float(g[ccil.P_LIPSCHITZ].iloc[0]))}"
                        for t, n, g, _, _ in series)
     caption = ("Success against the label rejection quantile q (labels with error bounds at or above the q-quantile "
                f"are rejected: q = 0 keeps none, so CCIL trains on BC's data; q = 1 keeps all). {k_text}. Band: 95% "
@@ -510,8 +511,8 @@ def lipschitz_quantile_grid(record: Record) -> Figure:
             candidates += [(1, n, g) for n, g in in_experiment.groupby(names.P_NUM_DEMOS, sort=True)]
         best = None
         for named, n, g in candidates:
-            if g[names.P_LIPSCHITZ].nunique() >= 2 and g[names.P_QUANTILE].nunique() >= 2:
-                rank = (named, len(g.groupby([names.P_LIPSCHITZ, names.P_QUANTILE])))
+            if g[ccil.P_LIPSCHITZ].nunique() >= 2 and g[ccil.P_QUANTILE].nunique() >= 2:
+                rank = (named, len(g.groupby([ccil.P_LIPSCHITZ, ccil.P_QUANTILE])))
                 if best is None or rank > best[0]:
                     best = (rank, n, g)
         if best:
@@ -521,10 +522,10 @@ def lipschitz_quantile_grid(record: Record) -> Figure:
                           "quantiles at one data size")
     grids = []
     for task, n, g in panels:
-        ks = sorted(g[names.P_LIPSCHITZ].unique())
-        qs = sorted(g[names.P_QUANTILE].unique())
+        ks = sorted(g[ccil.P_LIPSCHITZ].unique())
+        qs = sorted(g[ccil.P_QUANTILE].unique())
         entries = {}
-        for (k, q), cell in g.groupby([names.P_LIPSCHITZ, names.P_QUANTILE], sort=True):
+        for (k, q), cell in g.groupby([ccil.P_LIPSCHITZ, ccil.P_QUANTILE], sort=True):
             # Several configs per (K, q) (e.g. other generators) would overwrite: take the first config only.
             config = sorted(cell["config"].unique())[0]
             ids = sorted(cell.loc[cell["config"] == config, names.T_CELL_ID])
@@ -569,16 +570,16 @@ def lipschitz_quantile_grid(record: Record) -> Figure:
 # --- 8. tuning aids ----------------------------------------------------------------------------------
 
 def _k_of(record: Record, cell_id: str) -> float:
-    return float(record.cell(cell_id)[names.P_LIPSCHITZ])
+    return float(record.cell(cell_id)[ccil.P_LIPSCHITZ])
 
 
 def _dynamics_cell(record: Record, task: str) -> tuple[str, dict] | None:
     """The model whose local coefficients figure 8 shows: unconstrained if the study has one, else the
     least constrained (dynamics-only cells first: they cover every transition)."""
     c = record.cells
-    models = c[(c[names.P_TASK] == task) & c[names.P_LIPSCHITZ].notna()]
+    models = c[(c[names.P_TASK] == task) & c[ccil.P_LIPSCHITZ].notna()]
     models = models.assign(agent=(models[names.P_CELL_KIND] == "agent").astype(int),
-                           minus_k=-models[names.P_LIPSCHITZ].astype(float))
+                           minus_k=-models[ccil.P_LIPSCHITZ].astype(float))
     order = models.sort_values(["minus_k", "agent", names.P_NUM_DEMOS, names.P_SEED, names.T_CELL_ID])
     for cell_id in order[names.T_CELL_ID][:5]:
         diag = record.diagnostics(cell_id)
@@ -608,7 +609,7 @@ def tuning_aids(record: Record) -> Figure:
                                                             f"CDF {_describe(record, c[0])}" if c else "") if x)
                            for t, h, c in rows) + ".")
     fig, axes = _page("8. Tuning aids: local Lipschitz coefficients and label error bounds", len(rows), 2, caption)
-    quantiles = sorted(record.agents.loc[record.agents[names.P_METHOD] == "ccil", names.P_QUANTILE].dropna().unique())
+    quantiles = sorted(record.agents.loc[record.agents[names.P_METHOD] == "ccil", ccil.P_QUANTILE].dropna().unique())
     for (task, hist, cdf), (left, right) in zip(rows, axes, strict=True):
         if hist:
             values = np.asarray(hist[1]["local_lipschitz"], dtype=float)

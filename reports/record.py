@@ -19,13 +19,14 @@ from urllib.parse import unquote, urlparse
 import numpy as np
 import pandas as pd
 
+from baselines import ccil, noise_bc
 from benchmark import names
 from tasks.errors import InputError
 
 # Params that are integers or floats in the record (MLflow stores every param as a string).
 INT_PARAMS = (names.P_TASK_VERSION, names.P_METHOD_VERSION, names.P_NUM_DEMOS, names.P_SEED,
               names.P_DATA_SEED, names.P_EVAL_SEED)
-FLOAT_PARAMS = (names.P_LIPSCHITZ, names.P_QUANTILE, names.P_NOISE_STD)
+FLOAT_PARAMS = (ccil.P_LIPSCHITZ, ccil.P_QUANTILE, noise_bc.P_NOISE_STD)
 # Params that identify an agent's cell but are not hyperparameters of its method.
 NON_HYPER_PARAMS = set(names.CELL_PARAMS)
 TRIAL_COLUMNS = ("ic", "trial", "success", "steps", "return")  # success or return: NaN where a task has none
@@ -147,6 +148,13 @@ def _search(client, experiment_id: str, filter_string: str) -> list:
             return runs
 
 
+def _method_metrics() -> list[str]:
+    """Every registered method's own metric names (its declaration's `metrics`)."""
+    from baselines.registry import METHODS
+
+    return list(dict.fromkeys(m for method in METHODS.values() for m in method.metrics))
+
+
 def _method_order(method: str) -> int:
     from baselines.registry import method_names  # the registry's order: BC first, the reference
 
@@ -156,8 +164,8 @@ def _method_order(method: str) -> int:
 
 def config_label(row: pd.Series, varying: tuple[str, ...]) -> str:
     """A short name for an agent's hyperparameters, e.g. 'ccil K=inf q=0.8' (only what varies)."""
-    short = {names.P_LIPSCHITZ: "K", names.P_QUANTILE: "q", names.P_NOISE_STD: "sigma",
-             names.P_LABEL_SELECTION: "sel", names.P_GENERATOR: "gen"}
+    short = {ccil.P_LIPSCHITZ: "K", ccil.P_QUANTILE: "q", noise_bc.P_NOISE_STD: "sigma",
+             ccil.P_LABEL_SELECTION: "sel", ccil.P_GENERATOR: "gen"}
     parts = [row[names.P_METHOD]]
     for key in varying:
         value = row[key]
@@ -172,8 +180,8 @@ def config_label(row: pd.Series, varying: tuple[str, ...]) -> str:
 
 
 # Hyperparameters first in a config label, in this order; the rest follow alphabetically.
-LABEL_ORDER = (names.P_LIPSCHITZ, names.P_QUANTILE, names.P_LABEL_SELECTION, names.P_GENERATOR,
-               names.P_NOISE_STD)
+LABEL_ORDER = (ccil.P_LIPSCHITZ, ccil.P_QUANTILE, ccil.P_LABEL_SELECTION, ccil.P_GENERATOR,
+               noise_bc.P_NOISE_STD)
 
 
 def _add_config_columns(cells: pd.DataFrame, hyper: tuple[str, ...]) -> pd.DataFrame:
@@ -237,10 +245,10 @@ def load_record(study: str, tracking_uri: str) -> Record:
         rows.append(row)
     cells = _add_config_columns(pd.DataFrame(rows), tuple(hyper))
     # Columns the figures read exist even when no cell of this study has them (e.g. no CCIL at all).
-    for column in (*names.EVAL_METRICS, *names.RETURN_METRICS, *names.CCIL_METRICS, *FLOAT_PARAMS):
+    for column in (*names.EVAL_METRICS, *names.RETURN_METRICS, *_method_metrics(), *FLOAT_PARAMS):
         if column not in cells:
             cells[column] = math.nan
-    for column in (names.P_LABEL_SELECTION, names.P_GENERATOR):
+    for column in (ccil.P_LABEL_SELECTION, ccil.P_GENERATOR):
         if column not in cells:
             cells[column] = ""
 

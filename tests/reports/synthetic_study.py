@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from baselines import ccil
 from benchmark import names
 
 STUDY = "synthetic"
@@ -178,10 +179,10 @@ def write_study(tracking_uri: str, artifact_root: Path, study: str = STUDY, cell
             if cell["cell_kind"] == "dynamics":
                 diag = {k: diag[k] for k in ("local_lipschitz", "dynamics_train_mse")}
             local = diag["local_lipschitz"]
-            metrics.update({names.M_LOCAL_L_MEAN: float(local.mean()),
-                            names.M_LOCAL_L_P2_5: float(np.percentile(local, 2.5)),
-                            names.M_LOCAL_L_P97_5: float(np.percentile(local, 97.5)),
-                            names.M_DYNAMICS_TRAIN_MSE: 1e-3})
+            metrics.update({ccil.M_LOCAL_L_MEAN: float(local.mean()),
+                            ccil.M_LOCAL_L_P2_5: float(np.percentile(local, 2.5)),
+                            ccil.M_LOCAL_L_P97_5: float(np.percentile(local, 97.5)),
+                            ccil.M_DYNAMICS_TRAIN_MSE: 1e-3})
             np.savez(scratch / names.A_DIAGNOSTICS, **diag)
             client.log_artifact(run.info.run_id, str(scratch / names.A_DIAGNOSTICS))
         client.log_batch(run.info.run_id,

@@ -15,6 +15,7 @@ from scipy.stats import ttest_rel
 from statsmodels.stats.proportion import proportions_ztest
 from synthetic_study import START_MS, STUDY, study_cells
 
+from baselines import ccil
 from benchmark import names
 from benchmark.cli import main
 from reports import build_report
@@ -43,7 +44,7 @@ def test_record_holds_finished_cells_only(synthetic_store: str) -> None:
     record = load_record(STUDY, synthetic_store)
     assert len(record.cells) == len(study_cells())  # the failed cell is not there
     assert set(record.cells[names.P_SEED]) == {0, 1, 2}
-    ks = set(record.cells[names.P_LIPSCHITZ].dropna())
+    ks = set(record.cells[ccil.P_LIPSCHITZ].dropna())
     assert math.inf in ks and 0.5 in ks
     assert len(record.agents) == len(record.cells) - 5  # five dynamics-only cells
     assert record.trials.groupby(names.T_CELL_ID).size().eq(48).all()

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+from baselines import ccil
 from benchmark import names
 from benchmark.executor import make_executor
 from benchmark.runner import run_study
@@ -41,7 +42,7 @@ def record_of(results: Path, study: str) -> dict[str, tuple]:
         if names.M_N_SUCCESS in run.data.metrics:
             with open(record.client.download_artifacts(run.info.run_id, names.A_TRIALS_CSV)) as f:
                 rows = [tuple(r.values()) for r in csv.DictReader(f)]
-        out[cell_id] = (run.data.metrics.get(names.M_N_SUCCESS), run.data.metrics.get(names.M_LOCAL_L_MEAN), rows)
+        out[cell_id] = (run.data.metrics.get(names.M_N_SUCCESS), run.data.metrics.get(ccil.M_LOCAL_L_MEAN), rows)
     return out
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from baselines import ccil
 from benchmark import names
 from benchmark.cli import main
 from benchmark.study import load_study
@@ -102,10 +103,10 @@ def test_one_finished_child_run_per_cell_with_the_full_record(two_workers, study
         artifacts = {a.path for a in record.client.list_artifacts(run.info.run_id)}
         config = json.loads(Path(record.client.download_artifacts(run.info.run_id, names.A_CELL_CONFIG)).read_text())
         assert config["cell_id"] == cell.cell_id and config["config"] == dict(cell.config)
-        if cell.kind == names.CELL_KIND_DYNAMICS:
-            assert params[names.P_LIPSCHITZ] == "5.0" and names.P_QUANTILE not in params
+        if cell.kind == ccil.DYNAMICS:
+            assert params[ccil.P_LIPSCHITZ] == "5.0" and ccil.P_QUANTILE not in params
             assert tags[names.T_PAIRED_BC_CELL_ID] == ""
-            assert {names.M_LOCAL_L_MEAN, names.M_DYNAMICS_TRAIN_MSE} <= set(metrics)
+            assert {ccil.M_LOCAL_L_MEAN, ccil.M_DYNAMICS_TRAIN_MSE} <= set(metrics)
             diag = np.load(record.client.download_artifacts(run.info.run_id, names.A_DIAGNOSTICS))
             assert len(diag["local_lipschitz"]) > 0
             continue
@@ -124,8 +125,8 @@ def test_one_finished_child_run_per_cell_with_the_full_record(two_workers, study
         else:
             assert tags[names.T_PAIRED_BC_CELL_ID] == bc_id
         if cell.method == "ccil":
-            assert set(names.CCIL_METRICS) <= set(metrics)
-            assert names.A_DIAGNOSTICS in artifacts and params[names.P_QUANTILE] == "0.5"
+            assert set(ccil.METRICS) <= set(metrics)
+            assert names.A_DIAGNOSTICS in artifacts and params[ccil.P_QUANTILE] == "0.5"
 
 
 def test_a_failing_cell_is_recorded_and_the_study_goes_on(two_workers, tmp_path, capsys):
@@ -191,8 +192,8 @@ def test_killed_run_resumes_without_duplicates(killed_then_resumed, study_file):
 def test_one_and_two_workers_give_identical_results(two_workers, killed_then_resumed):
     def outcomes(results: Path) -> dict[str, tuple]:
         return {r.data.tags[names.T_CELL_ID]: (r.data.metrics.get(names.M_N_SUCCESS),
-                                               r.data.metrics.get(names.M_LOCAL_L_MEAN),
-                                               r.data.metrics.get(names.M_NUM_LABELS_SELECTED))
+                                               r.data.metrics.get(ccil.M_LOCAL_L_MEAN),
+                                               r.data.metrics.get(ccil.M_NUM_LABELS_SELECTED))
                 for r in finished_runs(results)}
 
     assert outcomes(two_workers) == outcomes(killed_then_resumed)
@@ -251,7 +252,7 @@ def test_serial_executor_gives_the_pools_record(two_workers, study_file, small_d
 
     def outcomes(results: Path) -> dict[str, tuple]:
         return {r.data.tags[names.T_CELL_ID]: (r.data.metrics.get(names.M_N_SUCCESS),
-                                               r.data.metrics.get(names.M_LOCAL_L_MEAN)) for r in finished_runs(results)}
+                                               r.data.metrics.get(ccil.M_LOCAL_L_MEAN)) for r in finished_runs(results)}
 
     assert outcomes(results) == outcomes(two_workers)
     assert run_cli(study_file, "--executor", "serial", "--workers", "2", "--results-dir", results) == 2

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 
+from baselines import ccil
 from benchmark import names
 from benchmark.study import load_study, shipped_studies
 from tasks.errors import InputError
@@ -76,11 +77,11 @@ def test_dynamics_cells_ignore_what_the_model_does_not_depend_on(tmp_path):
     text = MICRO.replace("quantile = 0.5", "quantile = 0.9")
     a = load_study(write_study(tmp_path, MICRO, "a.toml"))
     b = load_study(write_study(tmp_path, text, "b.toml"))
-    dyn_a = [c for c in a.cells if c.kind == names.CELL_KIND_DYNAMICS]
-    dyn_b = [c for c in b.cells if c.kind == names.CELL_KIND_DYNAMICS]
+    dyn_a = [c for c in a.cells if c.kind == ccil.DYNAMICS]
+    dyn_b = [c for c in b.cells if c.kind == ccil.DYNAMICS]
     assert len(dyn_a) == 1 and dyn_a[0].cell_id == dyn_b[0].cell_id
-    ccil = next(c for c in a.cells if c.method == "ccil" and c.kind == names.CELL_KIND_AGENT)
-    assert dyn_a[0].stage_ids == {"dynamics": ccil.stage_ids["dynamics"]}  # the dynamics cell reuses the CCIL cell's model
+    agent = next(c for c in a.cells if c.method == "ccil" and c.kind == names.CELL_KIND_AGENT)
+    assert dyn_a[0].stage_ids == {"dynamics": agent.stage_ids["dynamics"]}  # the dynamics cell reuses the CCIL cell's model
 
 
 def test_shipped_studies_load_and_quick_is_a_data_ablation():

@@ -51,15 +51,50 @@ def _imports(path: Path) -> set[str]:
     return names
 
 
+# Generic code: it sees tasks only through TaskSpec and methods only through their declaration.
+GENERIC = [ROOT / "tasks" / f for f in ("rollout.py", "registry.py", "family.py", "datasets.py", "plugins.py")]
+GENERIC += [ROOT / "benchmark" / f for f in ("protocol.py", "study.py", "cell.py", "runner.py", "estimate.py",
+                                             "tracking.py", "names.py", "executor.py", "scheduler.py",
+                                             "transfer.py", "policy_factory.py")]
+
+
+# The study's default reference method (the method every other is paired with and compared to).
+ALLOWED = {("benchmark/study.py", "bc")}
+
+
+def method_words() -> dict[str, str]:
+    """Every string that names a registered method's own things -> whose: its name, its stages, its metrics,
+    and its parameters that not every method has (shared ones such as train_steps are everyone's)."""
+    from dataclasses import fields
+
+    from baselines.registry import METHODS
+
+    params = {name: {f.name for f in fields(m.config_cls)} for name, m in METHODS.items()}
+    shared = set.intersection(*params.values())
+    words = {}
+    for name, method in METHODS.items():
+        for word in (name, *(s.name for s in method.stages), *method.metrics, *(params[name] - shared)):
+            words[word] = name
+    return words
+
+
+def test_the_guard_knows_every_method_s_words():
+    words = method_words()
+    for word in ("bc", "noise_bc", "ccil", "dynamics", "lipschitz", "quantile", "noise_std", "num_labels"):
+        assert word in words, word
+    assert "train_steps" not in words  # every method's
+
+
 def test_generic_code_imports_no_family_and_names_no_method():
-    generic = [ROOT / "tasks" / f for f in ("rollout.py", "registry.py", "family.py", "datasets.py")]
-    generic += [ROOT / "benchmark" / f for f in ("protocol.py", "study.py", "cell.py", "runner.py", "estimate.py",
-                                                 "tracking.py")]
-    for path in generic:
+    words = method_words()
+    for path in GENERIC:
         imported = _imports(path)
         assert not [m for m in imported if m.startswith("tasks.chopsticks")], path
-        assert "baselines.ccil" not in imported, path
+        assert not [m for m in imported if m.startswith("baselines.") and m.split(".")[1] in words], path
         source = path.read_text()
         assert "dynamics_key" not in source, path
         constants = {n.value for n in ast.walk(ast.parse(source)) if isinstance(n, ast.Constant)}
-        assert "ccil" not in constants, path
+        where = path.relative_to(ROOT).as_posix()
+        named = sorted(f"{c!r} ({words[c]})" for c in constants
+                       if isinstance(c, str) and c in words and (where, c) not in ALLOWED)
+        assert not named, f"{where} names a method's own things: {', '.join(named)}"
