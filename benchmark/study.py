@@ -80,7 +80,7 @@ _EXPERIMENT_KEYS = {
 }
 _PROTOCOL_KEYS = {"video_trials": "int in 0..48: trials in each cell's rollout video"}
 _DATA_KEYS = {
-    "source": "the data source: expert (default), ccil_pickle, minari, robomimic",
+    "source": "the data source: expert (default) or a file source (`python -m benchmark list` names them)",
     "path": "the data file (a Minari dataset directory or id), relative to the current directory",
     "path_env": "an environment variable that holds the path (used when `run --data` is not given)",
     "where": "free text: where to get the file, said when it is missing",
@@ -264,7 +264,6 @@ class _Parser:
     def study(self, raw: dict[str, Any], text: str) -> Study:
         # Imported here: the registries import torch and mujoco, which `benchmark list --help` need not pay for.
         from baselines.registry import METHODS, get_method
-        from tasks.registry import get_task, task_names
 
         self.check_keys(raw, _STUDY_KEYS, "")
         if "name" not in raw:
@@ -283,7 +282,6 @@ class _Parser:
 
         self.data_table(self.table(raw.get("data", {}), "data"))
         methods = {m: get_method(m) for m in METHODS}
-        tasks = {t: get_task(t) for t in task_names()}
         study_fixed = self.method_tables(raw.get("hyperparameters", {}), "hyperparameters", methods, grid=False)
         study_grid = self.method_tables(raw.get("grid", {}), "grid", methods, grid=True)
         # Every table is checked, used or not: a bad value is an error even in a method no experiment runs.
@@ -307,7 +305,7 @@ class _Parser:
                 raise self.error(f"{where}.name", f"experiment {exp_name!r} appears twice")
             seen_names.add(exp_name)
             where = f"experiment {exp_name!r}"
-            for cell in self.experiment(exp, where, methods, tasks, study_fixed, study_grid, data_seed, eval_seed):
+            for cell in self.experiment(exp, where, methods, study_fixed, study_grid, data_seed, eval_seed):
                 known = cells.get(cell.cell_id)
                 if known is None:
                     cells[cell.cell_id] = dataclasses.replace(cell, experiments=(exp_name,))
@@ -339,6 +337,19 @@ class _Parser:
                              f"[data] source to a file source to use a file")
         self.data_path = path
 
+    def task(self, name: Any, where: str) -> Any:
+        """A task's spec: a listed task, or any name a family resolves (e.g. an installed gymnasium id)."""
+        from tasks.registry import get_task, known_tasks
+
+        if not isinstance(name, str):
+            raise self.error(where, f"got {name!r}; allowed: task names (strings)")
+        try:
+            return get_task(name)
+        except InputError as exc:
+            if not str(exc).startswith("unknown task "):  # the name resolved, but its env is unusable
+                raise self.error(where, str(exc)) from None
+            raise self.error(where, f"unknown value {name!r}; allowed: {known_tasks()}") from None
+
     def data_ref(self, task: Any) -> Any:
         """The study's data for one task, checked once (the file's dimensions against the task's env)."""
         from tasks.sources import resolve
@@ -364,7 +375,7 @@ class _Parser:
             out[method] = table
         return out
 
-    def experiment(self, exp: dict[str, Any], where: str, methods: Mapping[str, Any], tasks: Mapping[str, Any],
+    def experiment(self, exp: dict[str, Any], where: str, methods: Mapping[str, Any],
                    study_fixed: dict, study_grid: dict, data_seed: int, eval_seed: int) -> list[Cell]:
         kind = exp.get("kind", names.CELL_KIND_AGENT)
         with_stage = {m: spec for m, spec in methods.items() if kind in {s.name for s in spec.stages}}
@@ -374,7 +385,8 @@ class _Parser:
         for key in ("tasks", "num_demos", "seeds"):
             if key not in exp:
                 raise self.error(f"{where}.{key}", f"missing; {_EXPERIMENT_KEYS[key]}")
-        task_list = self.choice_list(exp["tasks"], f"{where}.tasks", list(tasks))
+        task_list = self.nonempty_list(exp["tasks"], f"{where}.tasks")
+        tasks = {name: self.task(name, f"{where}.tasks") for name in task_list}
         if kind != names.CELL_KIND_AGENT:  # a stage alone: the methods that have it
             method_list = self.choice_list(exp.get("methods", list(with_stage)), f"{where}.methods",
                                            list(with_stage))

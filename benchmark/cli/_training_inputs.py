@@ -9,12 +9,12 @@ from pathlib import Path
 from tasks.datasets import ensure_dataset, load_demos
 from tasks.demos import Demos
 from tasks.errors import InputError
-from tasks.registry import get_task
+from tasks.registry import get_task, known_tasks
 from tasks.sources import DataRef, resolve, source_names
 
 
 def add_data_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("task", help="task name (GraspCube, GraspCoin, GearInsertion)")
+    parser.add_argument("task", help=f"task name: {known_tasks()}")
     parser.add_argument("--num-demos", type=int, required=True, help="train on the first N demos (nested subsets)")
     parser.add_argument("--seed", type=int, default=0, help="training seed (default 0)")
     parser.add_argument("--data-seed", type=int, default=0, help="dataset seed (default 0)")

@@ -12,14 +12,14 @@ from tqdm import tqdm
 from benchmark.cli._checks import check_output, check_seed
 from tasks.datasets import dataset_path, make_dataset
 from tasks.errors import InputError
-from tasks.registry import get_task
+from tasks.registry import get_task, known_tasks
 
 HELP = ("collect N successful scripted-expert demos of TASK from random placements into an HDF5 file "
         "(robomimic layout); failures are dropped and counted")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("task", help="task name (GraspCube, GraspCoin, GearInsertion)")
+    parser.add_argument("task", help=f"task name: {known_tasks()}")
     parser.add_argument("--num", type=int, default=None, help="demos to keep (default: the task's paper size)")
     parser.add_argument("--seed", type=int, default=0, help="data seed (default 0)")
     parser.add_argument("--out", type=Path, default=None,

@@ -22,4 +22,5 @@ from tasks.gym.task import GymTask, resolve
 LISTED = ("Hopper-v5",)
 
 FAMILY = Family(name="gym", tasks={env_id: (lambda env_id=env_id: GymTask(env_id)) for env_id in LISTED},
-                resolve=resolve, doc=__doc__.splitlines()[0])
+                resolve=resolve, resolves="any installed gymnasium env id with flat Box spaces",
+                doc=__doc__.splitlines()[0])

@@ -15,10 +15,10 @@ from tasks.errors import InputError
 ENV = "CCIL_BENCH_HOPPER_DATA"
 
 
-def _pickle(path: Path, obs_dim: int = 11, trajectories: int = 25) -> Path:
+def _pickle(path: Path, obs_dim: int = 11, trajectories: int = 25, act_dim: int = 3) -> Path:
     rng = np.random.default_rng(0)
     data = [{"observations": rng.normal(size=(6, obs_dim)).astype(np.float32),
-             "actions": rng.uniform(-1, 1, (6, 3)).astype(np.float32)} for _ in range(trajectories)]
+             "actions": rng.uniform(-1, 1, (6, act_dim)).astype(np.float32)} for _ in range(trajectories)]
     path.write_bytes(pickle.dumps(data))
     return path
 
@@ -86,3 +86,49 @@ def test_the_return_planner_matches_a_simulation_of_the_seed_t_test() -> None:
     assert abs(rejects(0.0) - 0.05) < 0.015
     assert return_seeds_needed(1.0) == 18  # the planner's answer for a gain of one seed SD
     assert return_detectable_difference(18, 1.0) <= 1.0 < return_detectable_difference(17, 1.0)
+
+
+UNLISTED = """
+name = "cheetah"
+[data]
+source = "ccil_pickle"
+path = "{path}"
+[[experiment]]
+name = "a"
+tasks = ["{task}"]
+methods = ["bc"]
+num_demos = [5]
+seeds = [0]
+"""
+
+
+def test_a_study_takes_any_installed_gymnasium_id(tmp_path: Path) -> None:
+    # HalfCheetah-v4 is listed nowhere: the gym family resolves it, as `train` and `diagnose` do
+    data = _pickle(tmp_path / "cheetah.pkl", obs_dim=17, act_dim=6)
+    study_file = tmp_path / "cheetah.toml"
+    study_file.write_text(UNLISTED.format(path=data, task="HalfCheetah-v4"))
+    study = load_study(study_file)
+    assert [(c.task, c.method, c.num_demos) for c in study.cells] == [("HalfCheetah-v4", "bc", 5)]
+
+
+def test_an_unknown_task_names_what_is_allowed(tmp_path: Path) -> None:
+    study_file = tmp_path / "typo.toml"
+    study_file.write_text(UNLISTED.format(path=_pickle(tmp_path / "x.pkl"), task="HalfCheetah"))
+    with pytest.raises(InputError, match=r"typo.toml: experiment 'a'.tasks: unknown value 'HalfCheetah'; "
+                                         r"allowed: GraspCube, .*Hopper-v5.*or any installed gymnasium env id"):
+        load_study(study_file)
+    study_file.write_text(UNLISTED.format(path=_pickle(tmp_path / "x.pkl"), task="NoSuchEnv-v3"))
+    with pytest.raises(InputError, match="tasks: task 'NoSuchEnv-v3': not an installed gymnasium env id"):
+        load_study(study_file)
+
+
+def test_task_help_is_the_registry_s(capsys: pytest.CaptureFixture) -> None:
+    from benchmark.cli import main
+    from tasks.registry import task_names
+
+    for command in ("diagnose", "train", "evaluate", "demos"):
+        with pytest.raises(SystemExit):
+            main([command, "--help"])
+        text = " ".join(capsys.readouterr().out.split())
+        assert all(name in text for name in task_names()), (command, text)
+        assert "any installed gymnasium env id" in text, command
