@@ -1,10 +1,13 @@
-"""`python -m benchmark evaluate TASK --policy expert|PATH [--seed S] [--json]`: the task's evaluation plan.
+"""`python -m benchmark evaluate TASK --policy expert|PATH|module:factory [--seed S] [--json]`: the task's
+evaluation plan. A factory (`benchmark.policy_factory`) is a policy from elsewhere: `factory(task)`, or with
+`--policy-file PATH` `factory(task, PATH)`, returns an object with the Policy interface.
 
 Besides what it prints, it writes an eval file in LeRobot's `eval_info.json` layout (`per_episode`,
 `aggregated` with `pc_success`, `video_paths`) with what makes it a record: the Wilson interval, the
-policy file's SHA-256, the task's version and the code's git commit. By default beside a policy file
-(`<stem>.seed<S>.eval_info.json`, replaced by a re-evaluation); `--eval-file PATH` puts it anywhere (also
-for the expert, which writes none by default).
+policy file's SHA-256 (a factory's module, function, module file and given file with their SHA-256s), the
+task's version and the code's git commit. By default beside a policy file (`<stem>.seed<S>.eval_info.json`,
+replaced by a re-evaluation; a factory's: beside its --policy-file); `--eval-file PATH` puts it anywhere
+(also for the expert and a factory without a file, which write none by default).
 """
 
 from __future__ import annotations
@@ -15,13 +18,13 @@ import json
 import time
 from pathlib import Path
 
-from benchmark import names
+from benchmark import names, policy_factory
 from benchmark.cli._checks import check_output, check_seed
 from benchmark.protocol import Evaluation, evaluate, record_rollout, video_trials
 from tasks.errors import InputError
 from tasks.family import TaskSpec
 from tasks.policy import Policy
-from tasks.registry import get_task
+from tasks.registry import get_task, known_tasks
 
 HELP = ("evaluate a policy (the task's scripted expert or a trained policy file) on the task's evaluation plan "
         "(chopstick tasks: 16 initial conditions x 3 trials)")
@@ -29,8 +32,13 @@ VIDEO_TRIALS = 4
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("task", help="task name (GraspCube, GraspCoin, GearInsertion)")
-    parser.add_argument("--policy", required=True, help="'expert' or the path of a trained policy file")
+    parser.add_argument("task", help=f"task name: {known_tasks()}")
+    parser.add_argument("--policy", required=True,
+                        help="'expert', the path of a trained policy file, or module:factory (a function that "
+                             "returns a policy for the task: factory(task), or factory(task, path) with --policy-file)")
+    parser.add_argument("--policy-file", type=Path, default=None,
+                        help="a file the --policy factory loads (a checkpoint): factory(task, path); recorded "
+                             "with its SHA-256")
     parser.add_argument("--seed", type=int, default=0, help="evaluation seed (default 0)")
     parser.add_argument("--json", action="store_true", help="print one JSON object with every trial")
     parser.add_argument("--video", type=Path, default=None,
@@ -46,7 +54,8 @@ def load(task: TaskSpec, policy: str) -> Policy:
         return task.make_expert()
     path = Path(policy)
     if not path.is_file():
-        raise InputError(f"--policy {policy}: no such file (allowed: 'expert' or a policy file path)")
+        raise InputError(f"--policy {policy}: no such file (allowed: 'expert', a policy file path or "
+                         f"module:factory)")
     from baselines.policy_file import load_policy  # lazily: the baselines sit above the tasks
 
     loaded = load_policy(path)
@@ -66,12 +75,20 @@ def run(args: argparse.Namespace) -> int:
     seed = check_seed(args.seed)
     if args.video is not None:
         check_output(args.video, "--video", args.overwrite)
-    policy = load(task, args.policy)  # the policy's own checks first: its errors say most
+    factory = policy_factory.is_factory(args.policy)
+    if args.policy_file is not None and not factory:
+        raise InputError(f"--policy-file {args.policy_file}: only with a --policy module:factory")
+    external = None
+    if factory:  # the policy's own checks first: its errors say most
+        policy, external = policy_factory.load(args.policy, task, args.policy_file)
+    else:
+        policy = load(task, args.policy)
     eval_file = args.eval_file
+    beside = args.policy_file if factory else (None if args.policy == "expert" else Path(args.policy))
     if eval_file is not None:
         check_output(eval_file, "--eval-file", args.overwrite, create_parent=True)
-    elif args.policy != "expert":  # beside the policy file: a re-evaluation replaces it
-        eval_file = Path(args.policy).with_name(f"{Path(args.policy).stem}.seed{seed}.eval_info.json")
+    elif beside is not None:  # beside the policy file: a re-evaluation replaces it
+        eval_file = beside.with_name(f"{beside.stem}.seed{seed}.eval_info.json")
         check_output(eval_file, "--eval-file", overwrite=True)
     start = time.perf_counter()
     result = evaluate(policy, task.name, seed, policy_name=args.policy)
@@ -89,7 +106,8 @@ def run(args: argparse.Namespace) -> int:
         if not args.json:
             print(f"wrote {args.video}")
     if eval_file is not None:
-        info = eval_info(result, task, args.policy, getattr(policy, "meta", None) or {}, seconds, args.video)
+        info = eval_info(result, task, args.policy, getattr(policy, "meta", None) or {}, seconds, args.video,
+                         external)
         eval_file.write_text(json.dumps(info, indent=2) + "\n")
         if not args.json:
             print(f"wrote {eval_file}")
@@ -97,13 +115,20 @@ def run(args: argparse.Namespace) -> int:
 
 
 def eval_info(result: Evaluation, task: TaskSpec, policy: str, meta: dict, seconds: float,
-              video: Path | None) -> dict:
-    """The eval file: LeRobot's eval_info.json keys, and what this benchmark's record needs beside them."""
+              video: Path | None, external: dict | None = None) -> dict:
+    """The eval file: LeRobot's eval_info.json keys, and what this benchmark's record needs beside them.
+    `external`: a factory's identity (benchmark.policy_factory.identity), recorded as the policy."""
     from benchmark.statistics import wilson_interval
     from benchmark.tracking import environment_tags
 
     low, high = wilson_interval(result.n_success, result.n_trials)
-    path = None if policy == "expert" else Path(policy).resolve()
+    made = {"method": meta.get("method"), "method_version": meta.get("method_version")}
+    if external is not None:
+        described = {"kind": "factory", **external, **made}
+    else:
+        path = None if policy == "expert" else Path(policy).resolve()
+        described = {"name": policy, "path": None if path is None else str(path),
+                     "sha256": None if path is None else hashlib.sha256(path.read_bytes()).hexdigest(), **made}
     env = environment_tags()
     return {
         "per_episode": [{"episode_ix": i, "ic": t.ic, "trial": t.trial, "success": bool(t.success),
@@ -115,9 +140,7 @@ def eval_info(result: Evaluation, task: TaskSpec, policy: str, meta: dict, secon
         "per_ic": result.per_ic,
         "video_paths": [] if video is None else [str(Path(video).resolve())],
         "task": task.name, "task_version": task.version, "eval_seed": result.seed,
-        "policy": {"name": policy, "path": None if path is None else str(path),
-                   "sha256": None if path is None else hashlib.sha256(path.read_bytes()).hexdigest(),
-                   "method": meta.get("method"), "method_version": meta.get("method_version")},
+        "policy": described,
         "git_commit": env[names.T_GIT_COMMIT], "package_versions": json.loads(env[names.T_PACKAGE_VERSIONS]),
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
