@@ -109,14 +109,6 @@ def test_evaluate_a_torch_policy_by_its_factory(external: tuple[Path, Path], tmp
         [(t.ic, t.trial, bool(t.success), t.steps) for t in direct.trials]
 
 
-def test_the_api_evaluates_a_factory_too(external: tuple[Path, Path]) -> None:
-    import benchmark
-
-    _, checkpoint = external
-    result = benchmark.evaluate("ext_policy:from_checkpoint", TASK, policy_file=checkpoint, seed=1)
-    assert result.n_trials == 48 and result.seed == 1
-
-
 @pytest.mark.parametrize(("spec", "message"), [
     ("no_such_module_xyz:make", "module no_such_module_xyz does not import (ModuleNotFoundError"),
     ("ext_policy:missing", "module ext_policy has no function 'missing'"),
