@@ -122,3 +122,21 @@ def test_a_bad_npz_is_one_line(tmp_path: Path):
     np.savez(bad, observations=np.zeros((4, 15)), actions=np.array([object()] * 4), episode_index=np.zeros(4))
     with pytest.raises(InputError, match="bad.npz: not a readable .npz of numeric arrays"):
         resolve("npz", str(bad), get_task("GraspCube"))
+
+
+@pytest.mark.slow
+def test_ray_workers_resolve_the_plugin_by_name(tmp_path: Path, small_dataset: Path):
+    ray = pytest.importorskip("ray")
+    from benchmark.executor import make_executor
+    from benchmark.runner import run_study
+
+    data = npz_demos(small_dataset, tmp_path / "demos.npz")
+    study = load_study(write_study(tmp_path, STUDY.format(path=data), "plugin.toml"))
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="WARNING")
+    try:
+        summary = run_study(study, results_dir=tmp_path / "results", executor=make_executor("ray", workers=2))
+    finally:
+        ray.shutdown()
+    assert summary.ok and len(summary.finished_now) == len(study.cells)
+    runs = StudyRecord(store_uri(tmp_path / "results"), "plugin", create=False).finished_cells()
+    assert {r.data.params[names.P_METHOD] for r in runs.values()} == {"bc", "bc_ensemble"}
