@@ -339,16 +339,17 @@ class _Parser:
 
     def task(self, name: Any, where: str) -> Any:
         """A task's spec: a listed task, or any name a family resolves (e.g. an installed gymnasium id)."""
-        from tasks.registry import get_task, known_tasks
+        from tasks.registry import find_task, known_tasks
 
         if not isinstance(name, str):
             raise self.error(where, f"got {name!r}; allowed: task names (strings)")
         try:
-            return get_task(name)
-        except InputError as exc:
-            if not str(exc).startswith("unknown task "):  # the name resolved, but its env is unusable
-                raise self.error(where, str(exc)) from None
-            raise self.error(where, f"unknown value {name!r}; allowed: {known_tasks()}") from None
+            spec = find_task(name)
+        except InputError as exc:  # a family resolves the name but cannot use it: its own words
+            raise self.error(where, str(exc)) from None
+        if spec is None:
+            raise self.error(where, f"unknown value {name!r}; allowed: {known_tasks()}")
+        return spec
 
     def data_ref(self, task: Any) -> Any:
         """The study's data for one task, checked once (the file's dimensions against the task's env)."""

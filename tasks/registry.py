@@ -53,6 +53,15 @@ def known_tasks() -> str:
 
 def get_task(name: str) -> TaskSpec:
     """The task's spec (see `tasks.family.TaskSpec`), made once per process."""
+    spec = find_task(name)
+    if spec is None:
+        raise InputError(f"unknown task {name!r}; known tasks: {known_tasks()}")
+    return spec
+
+
+def find_task(name: str) -> TaskSpec | None:
+    """The task's spec, or None when no family lists or resolves the name (InputError when one resolves
+    it but cannot use it, e.g. a gymnasium id of an env with image observations)."""
     if name in _INSTANCES:
         return _INSTANCES[name]
     spec = None
@@ -64,9 +73,8 @@ def get_task(name: str) -> TaskSpec:
         for fam in families():
             if fam.resolve is not None and (spec := fam.resolve(name)) is not None:
                 break
-    if spec is None:
-        raise InputError(f"unknown task {name!r}; known tasks: {known_tasks()}")
-    _INSTANCES[name] = spec
+    if spec is not None:
+        _INSTANCES[name] = spec
     return spec
 
 
