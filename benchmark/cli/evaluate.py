@@ -26,8 +26,8 @@ from tasks.family import TaskSpec
 from tasks.policy import Policy
 from tasks.registry import get_task, known_tasks
 
-HELP = ("evaluate a policy (the task's scripted expert or a trained policy file) on the task's evaluation plan "
-        "(chopstick tasks: 16 initial conditions x 3 trials)")
+HELP = ("evaluate a policy (the task's scripted expert, a trained policy file, or module:factory for one from "
+        "elsewhere) on the task's evaluation plan (chopstick tasks: 16 initial conditions x 3 trials)")
 VIDEO_TRIALS = 4
 
 
