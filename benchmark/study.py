@@ -96,7 +96,7 @@ _PROTOCOL_KEYS = {"video_trials": "int in 0..48: trials in each cell's rollout v
                   "eval_noise": "the evaluation noise: none (default) or mix (tasks.eval_noise)",
                   "eval_noise_size": "its size n in (0, 1] (mix: o * (1 - n) + n * a sample of the space)"}
 _DATA_KEYS = {
-    "source": "the data source: expert (default), ccil_pickle, minari, robomimic",
+    "source": "the data source: expert (default) or a file source (`python -m benchmark list` names them)",
     "path": "the data file (a Minari dataset directory or id), relative to the current directory",
     "path_env": "an environment variable that holds the path (used when `run --data` is not given)",
     "where": "free text: where to get the file, said when it is missing",
@@ -291,7 +291,6 @@ class _Parser:
     def study(self, raw: dict[str, Any], text: str) -> Study:
         # Imported here: the registries import torch and mujoco, which `benchmark list --help` need not pay for.
         from baselines.registry import METHODS, get_method
-        from tasks.registry import get_task, task_names
 
         self.check_keys(raw, _STUDY_KEYS, "")
         if "name" not in raw:
@@ -316,7 +315,6 @@ class _Parser:
         if reference not in methods:
             raise self.error("reference", f"unknown method {reference!r}; allowed: {', '.join(methods)}")
         declared = an.parse(raw.get("analysis"), reference, self.error)
-        tasks = {t: get_task(t) for t in task_names()}
         study_fixed = self.method_tables(raw.get("hyperparameters", {}), "hyperparameters", methods, grid=False)
         study_grid = self.method_tables(raw.get("grid", {}), "grid", methods, grid=True)
         # Every table is checked, used or not: a bad value is an error even in a method no experiment runs.
@@ -340,7 +338,7 @@ class _Parser:
                 raise self.error(f"{where}.name", f"experiment {exp_name!r} appears twice")
             seen_names.add(exp_name)
             where = f"experiment {exp_name!r}"
-            for cell in self.experiment(exp, where, methods, tasks, study_fixed, study_grid, data_seed, eval_seed,
+            for cell in self.experiment(exp, where, methods, study_fixed, study_grid, data_seed, eval_seed,
                                         protocol.noise):
                 known = cells.get(cell.cell_id)
                 if known is None:
@@ -348,7 +346,7 @@ class _Parser:
                 elif exp_name not in known.experiments:
                     cells[cell.cell_id] = dataclasses.replace(known, experiments=(*known.experiments, exp_name))
         paired = tuple(pair_with_reference(list(cells.values()), reference))
-        declared = an.check(declared, paired, lambda task: tasks[task].score_kind, self.error)
+        declared = an.check(declared, paired, lambda task: self.task(task, "analysis").score_kind, self.error)
         return Study(name=name, path=self.path, description=description, data_seed=data_seed,
                      eval_seed=eval_seed, protocol=protocol, cells=paired, text=text, reference=reference,
                      analysis=declared)
@@ -392,6 +390,20 @@ class _Parser:
                              f"[data] source to a file source to use a file")
         self.data_path = path
 
+    def task(self, name: Any, where: str) -> Any:
+        """A task's spec: a listed task, or any name a family resolves (e.g. an installed gymnasium id)."""
+        from tasks.registry import find_task, known_tasks
+
+        if not isinstance(name, str):
+            raise self.error(where, f"got {name!r}; allowed: task names (strings)")
+        try:
+            spec = find_task(name)
+        except InputError as exc:  # a family resolves the name but cannot use it: its own words
+            raise self.error(where, str(exc)) from None
+        if spec is None:
+            raise self.error(where, f"unknown value {name!r}; allowed: {known_tasks()}")
+        return spec
+
     def data_ref(self, task: Any) -> Any:
         """The study's data for one task, checked once (the file's dimensions against the task's env)."""
         from tasks.sources import resolve
@@ -417,7 +429,7 @@ class _Parser:
             out[method] = table
         return out
 
-    def experiment(self, exp: dict[str, Any], where: str, methods: Mapping[str, Any], tasks: Mapping[str, Any],
+    def experiment(self, exp: dict[str, Any], where: str, methods: Mapping[str, Any],
                    study_fixed: dict, study_grid: dict, data_seed: int | str, eval_seed: int,
                    eval_noise: tuple[str, float] = ("none", 0.0)) -> list[Cell]:
         kind = exp.get("kind", names.CELL_KIND_AGENT)
@@ -428,7 +440,8 @@ class _Parser:
         for key in ("tasks", "num_demos", "seeds"):
             if key not in exp:
                 raise self.error(f"{where}.{key}", f"missing; {_EXPERIMENT_KEYS[key]}")
-        task_list = self.choice_list(exp["tasks"], f"{where}.tasks", list(tasks))
+        task_list = self.nonempty_list(exp["tasks"], f"{where}.tasks")
+        tasks = {name: self.task(name, f"{where}.tasks") for name in task_list}
         if kind != names.CELL_KIND_AGENT:  # a stage alone: the methods that have it
             method_list = self.choice_list(exp.get("methods", list(with_stage)), f"{where}.methods",
                                            list(with_stage))
