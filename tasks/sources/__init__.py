@@ -9,7 +9,7 @@
   the project's own files included.
 
 A fixed file is named by `DataRef(source, path)`; `resolve(source, path, task)` checks it before any work
-(it exists, it parses, its dimensions match the task's env) and returns the ref with its content digest,
+(it exists, it parses, its dimensions match the task's env, every value is finite) and returns the ref with its content digest,
 which goes into every run's record and into the cell id. `load(ref, task, num_demos)` gives the `Demos`.
 """
 
@@ -20,6 +20,8 @@ import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from tasks.demos import Demos
 from tasks.errors import InputError
@@ -123,7 +125,8 @@ def resolve(source: str, path: str, task: TaskSpec) -> DataRef:
 
 
 def check_dims(traj: Trajectories, path: Path, task: TaskSpec) -> None:
-    """InputError unless every trajectory's arrays are 2-D, finite-width and match the task's env."""
+    """InputError unless every trajectory's arrays are 2-D, match the task's env and hold only finite
+    numbers (a NaN or inf would train a policy of NaNs, or fail every cell of a study in its worker)."""
     want_obs, want_act = task.obs_layout.dim, task.act_layout.dim
     if not traj.actions:
         raise InputError(f"dataset {path}: holds no trajectories")
@@ -136,10 +139,23 @@ def check_dims(traj: Trajectories, path: Path, task: TaskSpec) -> None:
         if nxt is not None and nxt.shape != o.shape:
             raise InputError(f"dataset {path}: trajectory {k}: next observations have shape {nxt.shape}, "
                              f"observations {o.shape}")
+        for what, array in (("observations", o), ("actions", a), ("next observations", nxt)):
+            _check_finite(array, path, k, what)
         short = len(a) < (2 if traj.next_observations is None else 1)
         if len(o) != len(a) or short:
             raise InputError(f"dataset {path}: trajectory {k}: {len(o)} observations and {len(a)} actions; "
                              f"expected as many of each (at least {2 if traj.next_observations is None else 1})")
+
+
+def _check_finite(array: np.ndarray | None, path: Path, k: int, what: str) -> None:
+    if array is None or array.dtype.kind not in "fc":  # integers and booleans are always finite
+        return
+    bad = ~np.isfinite(array)
+    if bad.any():
+        step, column = (int(i) for i in np.argwhere(bad)[0])
+        raise InputError(f"dataset {path}: trajectory {k}: {what} hold {int(bad.sum())} non-finite value(s) "
+                         f"(NaN or inf), the first at step {step}, column {column} ({array[step, column]}); "
+                         "allowed: finite numbers")
 
 
 def load(ref: DataRef, task: TaskSpec, num_demos: int | None = None, expert_path: Path | None = None,

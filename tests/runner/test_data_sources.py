@@ -96,3 +96,19 @@ def test_train_on_a_file_from_the_command_line(tmp_path, small_dataset, capsys):
     assert "--num-demos 7: must be in 1..6" in capsys.readouterr().err and not out.exists()
     assert main([*args, "--num-demos", "2"]) == 0
     assert '"source": "ccil_pickle"' in capsys.readouterr().out and out.is_file()
+
+
+def test_a_file_with_a_nan_is_refused_before_any_worker_starts(tmp_path, small_dataset, capsys):
+    """A NaN in the data file: `run --dry-run` and `run` each say so in one line naming the file (exit 2);
+    the run writes nothing (no store, so no worker ever ran a cell)."""
+    demos = load_demos(small_dataset)
+    demos.obs[4, 1] = np.nan
+    path = reference_pickle(tmp_path / "nan.pkl", demos)
+    study = study_with_data(tmp_path, path)
+    results = tmp_path / "results"
+    for args in (["--dry-run"], ["--workers", "1"]):
+        assert main(["run", str(study), *args, "--results-dir", str(results)]) == 2
+        err = capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and f"dataset {path}: trajectory 0: observations hold 1 " \
+            "non-finite value(s) (NaN or inf), the first at step 4" in err, err
+    assert not results.exists()

@@ -176,6 +176,32 @@ def test_robomimic_file_without_the_needed_keys(tmp_path):
         resolve("robomimic", str(tmp_path / "empty.hdf5"), TASK)
 
 
+def with_a_non_finite_value(value, what, extra):
+    trajs = trajectories(extra=extra)
+    trajs[1][what][2, 3] = value
+    return trajs
+
+
+@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf])
+@pytest.mark.parametrize("source", ["ccil_pickle", "minari", "robomimic"])
+def test_a_non_finite_value_is_refused_naming_the_file(tmp_path, source, value):
+    """Every file source: one NaN or inf anywhere is refused before any work, naming the file, the
+    trajectory and the place (a policy trained on it would be all NaN)."""
+    what = "actions" if value == -np.inf else "observations"
+    trajs = with_a_non_finite_value(value, what, extra=0 if source == "ccil_pickle" else 1)
+    if source == "ccil_pickle":
+        path = write_pickle(tmp_path / "ref.pkl", trajs)
+    elif source == "minari":
+        path = write_minari(tmp_path / "root", "test/cube/expert-v0", trajs) / "data"
+    else:
+        path = write_robomimic(tmp_path / "rm.hdf5", trajs, [p.name for p in TASK.obs_layout.parts])
+    with pytest.raises(InputError) as err:
+        resolve(source, str(path), TASK)
+    message = str(err.value)
+    assert message.startswith(f"dataset {path}: trajectory 1: {what} hold 1 non-finite value(s)"), message
+    assert "step 2, column 3" in message and "\n" not in message
+
+
 def test_unknown_source_and_expert_with_a_path(tmp_path):
     with pytest.raises(InputError, match="unknown data source 'csv'.*ccil_pickle"):
         resolve("csv", "x.csv", TASK)
