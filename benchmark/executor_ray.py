@@ -39,6 +39,24 @@ def check_address(address: str) -> str:
     return address
 
 
+PROBE_SECONDS = 10.0  # how long a head node may take to accept a connection
+
+
+def probe_address(address: str, timeout: float = PROBE_SECONDS) -> None:
+    """InputError unless something accepts a TCP connection at HOST:PORT (a head node that is down would
+    leave `ray.init` retrying for minutes, silently; 'auto' is found by Ray itself)."""
+    import socket
+
+    if address == "auto":
+        return
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise InputError(f"--address {address}: no Ray head node answers there ({exc.strerror or exc}); "
+                         f"start one (`ray start --head`) or give the address it prints") from None
+
+
 def numeric_env() -> dict[str, str]:
     """Environment variables every worker needs before torch loads (pinned numerics, rendering, scratch)."""
     from baselines.numerics import environment
@@ -117,6 +135,8 @@ class RayExecutor(Executor):
             from benchmark.executor import available_cores
 
             num_cpus = None if self.address else (self._requested_workers or available_cores())
+            if self.address is not None:
+                probe_address(self.address)
             try:
                 ray.init(address=self.address, num_cpus=num_cpus, runtime_env=runtime_env, include_dashboard=False,
                          log_to_driver=False, logging_level="WARNING")
