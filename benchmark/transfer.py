@@ -5,7 +5,9 @@
 
 An export directory (one per study; the same record always gives the same bytes):
 
-    manifest.json              format, version, study, cell ids, the artifact names exported
+    manifest.json              format, version, study, cell ids, the artifact names exported, the
+                               SHA-256 of every other file (`files`) and of the export as a whole
+                               (`sha256`, over the manifest's other fields: it covers every file)
     study.toml                 the study file of the newest invocation that logged one (if any)
     cells.csv                  one row per cell: id, run name, params, latest metrics (for people)
     invocations.json           each invocation's times: wall seconds, shared work per phase (benchmark.timing)
@@ -14,16 +16,32 @@ An export directory (one per study; the same record always gives the same bytes)
     cells/<cell id>/trials.csv, ccil_diagnostics.npz, cell_config.json   those the run has
 
 Policies and videos stay out (large; reports do not read them). Nothing is pickled: JSON, CSV, and npz
-files read back with allow_pickle=False. An import validates every file before its first write, skips
-cells already finished in the target store (by cell id: importing twice adds nothing), and writes the
-others as the runner does (status tag last), under one parent run of kind `study` that carries the study
-file and the tag `ccil_bench.imported_from`.
+files read back with allow_pickle=False.
+
+An export is an input from outside (a colleague's tarball), so an import checks all of it before its
+first write, and refuses, in one line naming the file: a symbolic link or anything but a regular file or
+directory, a file or directory the format has no place for or the manifest does not list, a listed file
+missing, a digest that differs (an edit), a study name or cell id that is not a plain identifier (no
+path can leave the export or the store), and contents that disagree: trial rows with the run's counts
+(n_trials, n_success, success_rate, mean_return), a cell id with the configuration it hashes, the run's
+params with that configuration. Then it skips cells already finished in the target store (by cell id:
+importing twice adds nothing), and writes the others as the runner does (status tag last), under one
+parent run of kind `study` that carries the study file and the tag `ccil_bench.imported_from`.
+
+An export edited on purpose imports once it is signed again (`sign_export`, `python -m benchmark sign
+DIR`): its manifest then lists the files changed since export (`edited`), and the import tags the parent
+run and every cell run it writes `ccil_bench.imported_edited` with that list. The digests detect edits,
+not authors: anyone can sign, so to trust where an export came from, compare its `sha256` with the one
+its sender's `export` printed.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
+import os
+import re
 import shutil
 import tempfile
 from dataclasses import dataclass
@@ -36,7 +54,7 @@ from benchmark import names
 from tasks.errors import InputError
 
 FORMAT = "ccil-bench-record"
-VERSION = 1
+VERSION = 2  # 2: digests of every file and of the whole (`files`, `sha256`), `edited` once re-signed
 MANIFEST = "manifest.json"
 RUN_JSON = "run.json"
 CELLS_DIR = "cells"
@@ -44,6 +62,13 @@ CELLS_CSV = "cells.csv"
 INVOCATIONS = "invocations.json"
 ARTIFACTS = (names.A_TRIALS_CSV, names.A_DIAGNOSTICS, names.A_CELL_CONFIG)
 T_IMPORTED_FROM = "ccil_bench.imported_from"  # on an import's parent run: the export directory
+T_IMPORTED_EDITED = "ccil_bench.imported_edited"  # on an import of a re-signed export: the files edited
+TOP_FILES = (names.A_STUDY_FILE, CELLS_CSV, INVOCATIONS)  # beside the manifest (cells/ holds the rest)
+CELL_FILES = (RUN_JSON, *ARTIFACTS)
+# a study's name and a cell id: plain identifiers, as a study file names a study (benchmark.study); no
+# path separator or "..", so neither can lead a path out of the export or the store
+PLAIN_NAME = re.compile(r"^[A-Za-z0-9_-]{1,200}$")
+SIGN_HINT = "to import an export edited on purpose, sign it again: `python -m benchmark sign DIR`"
 _RUN_KEYS = {"run_name": str, "start_time": int, "end_time": int, "params": dict, "metrics": dict,
              "metric_history": dict, "tags": dict}
 TRIAL_COLUMNS = ("ic", "trial", "steps")  # and the score: `success` or `return` (tasks.family score kinds)
@@ -147,7 +172,7 @@ def export_study(study: str, tracking_uri: str, out: Path, diagnostics: str = "a
         _write_csv(rows, staging / CELLS_CSV)
         manifest = {"format": FORMAT, "version": VERSION, "study": study, "cells": sorted(finished),
                     "artifacts": list(ARTIFACTS), "diagnostics": diagnostics}
-        (staging / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
+        _write_manifest(staging, manifest)
         if out.exists():
             shutil.rmtree(out)
         staging.rename(out)  # the export appears whole or not at all
@@ -191,6 +216,97 @@ def _write_csv(rows: list[dict[str, Any]], path: Path) -> None:
     pd.DataFrame(rows).reindex(columns=columns).to_csv(path, index=False)
 
 
+# --- digests -------------------------------------------------------------------------------------------
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _whole(manifest: dict[str, Any]) -> str:
+    """The export's digest: of the manifest's fields but this one (the files' digests among them)."""
+    fields = {k: v for k, v in manifest.items() if k != "sha256"}
+    return hashlib.sha256(json.dumps(fields, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def _tree(directory: Path, cell_ids: list[str]) -> list[str]:
+    """Every file of the export but the manifest, as relative paths; InputError for a link, a special
+    file, or a file or directory the format has no place for. Nothing is followed: a link is refused."""
+    allowed_dirs = {CELLS_DIR, *(f"{CELLS_DIR}/{c}" for c in cell_ids)}
+    files = []
+    for root, dirs, names_here in os.walk(directory):
+        where = Path(root).relative_to(directory).as_posix()
+        for name in sorted(dirs) + sorted(names_here):
+            path = Path(root) / name
+            rel = name if where == "." else f"{where}/{name}"
+            if path.is_symlink():
+                raise InputError(f"{path}: a symbolic link; an export holds only regular files and directories")
+            if path.is_dir():
+                if rel not in allowed_dirs:
+                    raise InputError(f"{path}: a directory an export has no place for; allowed: {CELLS_DIR}/ and "
+                                     f"{CELLS_DIR}/<cell id>/ of each cell {MANIFEST} lists")
+                continue
+            in_cell = where.startswith(f"{CELLS_DIR}/") and name in CELL_FILES
+            if not path.is_file() or not (in_cell or (where == "." and name in (MANIFEST, *TOP_FILES))):
+                raise InputError(f"{path}: not a file of an export; allowed: {', '.join(TOP_FILES)} beside "
+                                 f"{MANIFEST}, and {', '.join(CELL_FILES)} in a cell's directory")
+            if rel != MANIFEST:
+                files.append(rel)
+    return sorted(files)
+
+
+def _verify_digests(directory: Path, manifest: dict[str, Any], tree: list[str]) -> None:
+    """Every file the manifest lists is there with its digest, no other file is, and the whole agrees."""
+    path = directory / MANIFEST
+    listed = manifest.get("files")
+    if not isinstance(listed, dict) or not all(isinstance(v, str) for v in listed.values()):
+        raise InputError(f"{path}: field 'files' must map each file to its sha256")
+    for rel in tree:
+        if rel not in listed:
+            raise InputError(f"{directory / rel}: not in {MANIFEST}'s files (added after export?); {SIGN_HINT}")
+    for rel, digest in sorted(listed.items()):
+        if rel not in tree:  # a name that is no file here: missing, or one that would leave the directory
+            raise InputError(f"{path}: lists {rel!r}, which is not a file of this export (deleted after export, "
+                             f"or a name outside it); {SIGN_HINT}")
+        if _sha256(directory / rel) != digest:
+            raise InputError(f"{directory / rel}: its sha256 differs from the one {MANIFEST} lists (edited after "
+                             f"export?); {SIGN_HINT}")
+    if manifest.get("sha256") != _whole(manifest):
+        raise InputError(f"{path}: its sha256 {manifest.get('sha256')!r} is not that of its fields (the manifest "
+                         f"was edited); {SIGN_HINT}")
+
+
+def _write_manifest(directory: Path, manifest: dict[str, Any]) -> dict[str, Any]:
+    """The manifest with the digests of every file in `directory`, written; returns it."""
+    files = {rel: _sha256(directory / rel) for rel in _tree(directory, manifest["cells"])}
+    manifest = {**{k: v for k, v in manifest.items() if k not in ("files", "sha256", "invocations")},
+                "files": files}
+    manifest["sha256"] = _whole(manifest)
+    (directory / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
+    return manifest
+
+
+def sign_export(directory: Path) -> list[str]:
+    """Sign an export edited on purpose: every check of an import but the digests, then the digests anew,
+    and the files changed since export added to the manifest's `edited` (an import tags its runs with
+    them). Returns the files changed since the last signature ([]: nothing to sign, nothing written)."""
+    directory = Path(directory)
+    manifest, _, _ = read_export(directory, verify_digests=False)
+    before = manifest.get("files") if isinstance(manifest.get("files"), dict) else {}
+    now = {rel: _sha256(directory / rel) for rel in _tree(directory, manifest["cells"])}
+    changed = sorted(rel for rel in set(before) | set(now) if before.get(rel) != now.get(rel))
+    if manifest.get("version") == VERSION and not changed and manifest.get("sha256") == _whole(
+            {k: v for k, v in manifest.items() if k != "invocations"}):
+        return []
+    changed = changed or [MANIFEST]
+    edited = manifest.get("edited") if isinstance(manifest.get("edited"), list) else []
+    _write_manifest(directory, {**manifest, "version": VERSION, "edited": sorted({*map(str, edited), *changed})})
+    return changed
+
+
 # --- import --------------------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
@@ -198,10 +314,15 @@ class ImportSummary:
     study: str
     imported: list[str]  # cell ids written now
     skipped: list[str]  # cell ids already finished in the target store
+    sha256: str = ""  # the export's digest (compare it with the one its sender's `export` printed)
+    edited: tuple[str, ...] = ()  # files edited after export, then signed again
 
     def text(self) -> str:
-        return (f"study {self.study}: {len(self.imported)} cell(s) imported, {len(self.skipped)} already finished "
-                "in the target store")
+        line = (f"study {self.study}: {len(self.imported)} cell(s) imported, {len(self.skipped)} already finished "
+                f"in the target store (export sha256 {self.sha256})")
+        if self.edited:
+            line += f"; edited after export and signed again ({len(self.edited)} file(s)), tagged {T_IMPORTED_EDITED}"
+        return line
 
 
 @dataclass(frozen=True)
@@ -256,17 +377,9 @@ def _metric(path: Path, field: str, value: Any) -> float:
 
 
 def _check_artifact(path: Path) -> None:
-    """Each artifact is plain data, and what the reports read is readable."""
+    """Each artifact is plain data, and what the reports read is readable (trial rows: `_check_trials`)."""
     try:
-        if path.name == names.A_TRIALS_CSV:
-            import pandas as pd
-
-            columns = set(pd.read_csv(path).columns)
-            missing = set(TRIAL_COLUMNS) - columns
-            if missing or not columns & set(SCORE_COLUMNS):
-                raise InputError(f"{path}: missing columns {sorted(missing) or ['success or return']}; needed: "
-                                 f"{', '.join(TRIAL_COLUMNS)} and one of {', '.join(SCORE_COLUMNS)}")
-        elif path.name == names.A_DIAGNOSTICS:
+        if path.name == names.A_DIAGNOSTICS:
             with np.load(path, allow_pickle=False) as arrays:
                 for key in arrays.files:
                     arrays[key]  # noqa: B018 - reading each array proves it is plain data
@@ -278,43 +391,160 @@ def _check_artifact(path: Path) -> None:
         raise InputError(f"{path}: not a readable {path.name} ({exc})") from None
 
 
-def read_export(directory: Path) -> tuple[dict[str, Any], list[_Cell], str]:
-    """(manifest, cells, study file) of an export directory, every file validated."""
+def _check_trials(path: Path, metrics: dict[str, Any]) -> None:
+    """The trial rows are the run's counts: as many rows as n_trials, as many successes as n_success
+    (and their rate), their returns' mean the mean_return."""
+    import pandas as pd
+
+    try:
+        trials = pd.read_csv(path)
+    except Exception as exc:  # a corrupt file of any kind: name it, write nothing
+        raise InputError(f"{path}: not a readable {path.name} ({exc})") from None
+    missing = set(TRIAL_COLUMNS) - set(trials.columns)
+    if missing or not set(trials.columns) & set(SCORE_COLUMNS):
+        raise InputError(f"{path}: missing columns {sorted(missing) or ['success or return']}; needed: "
+                         f"{', '.join(TRIAL_COLUMNS)} and one of {', '.join(SCORE_COLUMNS)}")
+    value = {k: _metric(path, k, v) for k, v in metrics.items()}
+
+    def agree(metric: str, expected: float, what: str) -> None:
+        if metric not in value or not math.isclose(value[metric], expected, rel_tol=1e-9, abs_tol=1e-9):
+            raise InputError(f"{path}: {what} is {expected:g}, but {path.with_name(RUN_JSON)} has {metric} "
+                             f"{value.get(metric, 'missing')}; the two were edited apart")
+
+    agree(names.M_N_TRIALS, len(trials), "the number of trial rows")
+    if "success" in trials:
+        if trials["success"].dtype != bool:
+            raise InputError(f"{path}: column success holds {sorted(set(map(str, trials['success'])))[:5]}; "
+                             "allowed: True, False")
+        successes = int(trials["success"].sum())
+        agree(names.M_N_SUCCESS, successes, "the number of successful trials")
+        agree(names.M_SUCCESS_RATE, successes / len(trials), "the rows' success rate")
+    if "return" in trials:
+        returns = pd.to_numeric(trials["return"], errors="coerce")
+        if returns.isna().any():
+            raise InputError(f"{path}: column return holds a value that is not a number")
+        agree(names.M_MEAN_RETURN, float(returns.mean()), "the rows' mean return")
+
+
+def _check_config(path: Path, config: Any, cell_id: str, params: dict[str, str]) -> None:
+    """The cell configuration hashes to the cell's id (by `benchmark.study.make_cell`, as the runner
+    made it), and the run's params are that configuration's."""
+    from benchmark.tracking import param_value
+
+    if not isinstance(config, dict) or config.get("cell_id") != cell_id:
+        got = config.get("cell_id") if isinstance(config, dict) else config
+        raise InputError(f"{path}: field 'cell_id' is {got!r}; allowed: {cell_id!r} (its directory's name)")
+    computed = _config_cell_id(path, config)
+    if computed != cell_id:
+        raise InputError(f"{path}: this configuration hashes to cell id {computed}, not {cell_id}: the "
+                         "configuration or the cell id was edited")
+    identity = {names.P_TASK: "task", names.P_TASK_VERSION: "task_version", names.P_METHOD: "method",
+                names.P_METHOD_VERSION: "method_version", names.P_NUM_DEMOS: "num_demos", names.P_SEED: "seed",
+                names.P_DATA_SEED: "data_seed", names.P_EVAL_SEED: "eval_seed", names.P_CELL_KIND: "kind"}
+    expected = {param: param_value(config[key]) for param, key in identity.items()}
+    if config["kind"] == names.CELL_KIND_AGENT:  # an agent's params carry its every hyperparameter
+        expected |= {k: param_value(v) for k, v in config["config"].items()}
+    for key, value in expected.items():
+        if params.get(key) != value:
+            raise InputError(f"{path.with_name(RUN_JSON)}: params.{key} is {params.get(key)!r}, but the cell's "
+                             f"configuration ({path.name}) has {value!r}; the two were edited apart")
+
+
+class _RecordedConfig:
+    """Hyperparameters exactly as recorded (what an agent's id hashes), for `make_cell`."""
+
+    def __init__(self, values: dict[str, Any]):
+        self.values = values
+
+    def to_dict(self) -> dict[str, Any]:
+        return self.values
+
+
+def _config_cell_id(path: Path, config: dict[str, Any]) -> str:
+    from types import SimpleNamespace
+
+    from benchmark.study import make_cell
+    from tasks.sources import DataRef
+
+    try:
+        kind, data = config["kind"], config["data"]
+        task = SimpleNamespace(name=config["task"], version=config["task_version"])
+        if kind == names.CELL_KIND_AGENT:
+            stages, hyper = (), _RecordedConfig(dict(config["config"]))
+        else:  # a stage's id hashes its key, which the method's code computes from the configuration
+            from baselines.registry import get_method
+
+            method = get_method(config["method"])
+            stages, hyper = method.stages, method.config_cls.from_dict(config["config"])
+        method = SimpleNamespace(name=config["method"], version=config["method_version"], stages=stages)
+        return make_cell(kind, task, method, config["num_demos"], config["seed"], config["data_seed"],
+                         config["eval_seed"], hyper, DataRef(**data) if data else None).cell_id
+    except Exception as exc:  # a field missing or of the wrong kind: this is no cell configuration
+        raise InputError(f"{path}: not a cell configuration whose id can be checked ({type(exc).__name__}: "
+                         f"{exc})") from None
+
+
+def read_export(directory: Path, verify_digests: bool = True) -> tuple[dict[str, Any], list[_Cell], str]:
+    """(manifest, cells, study file) of an export directory, every file validated (see the module
+    docstring). `verify_digests=False` only for `sign_export`, which writes them anew."""
     directory = Path(directory)
     manifest_path = directory / MANIFEST
-    if not manifest_path.is_file():
-        raise InputError(f"{directory}: not an export directory (no {MANIFEST}); make one with "
-                         "`python -m benchmark export STUDY --out DIR`")
-    manifest = _load_json(manifest_path)
-    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
-        raise InputError(f"{manifest_path}: field 'format' is {manifest.get('format') if isinstance(manifest, dict) else manifest!r}; "
-                         f"allowed: {FORMAT!r}")
-    if manifest.get("version") != VERSION:
-        raise InputError(f"{manifest_path}: field 'version' is {manifest.get('version')!r}; allowed: {VERSION}")
-    study = manifest.get("study")
-    cell_ids = manifest.get("cells")
-    if not isinstance(study, str) or not study:
-        raise InputError(f"{manifest_path}: field 'study' is {study!r}; allowed: a study name")
-    if not isinstance(cell_ids, list) or not all(isinstance(c, str) for c in cell_ids):
-        raise InputError(f"{manifest_path}: field 'cells' must be a list of cell ids")
+    manifest = _read_manifest(directory, versions=(VERSION,) if verify_digests else (1, VERSION))
+    tree = _tree(directory, manifest["cells"])
+    if verify_digests:
+        _verify_digests(directory, manifest, tree)
     present = sorted(p.name for p in (directory / CELLS_DIR).iterdir()) if (directory / CELLS_DIR).is_dir() else []
-    if sorted(cell_ids) != present:
-        raise InputError(f"{manifest_path}: field 'cells' lists {len(cell_ids)} cells, {directory / CELLS_DIR} holds "
-                         f"{len(present)}; the export is incomplete or was edited")
+    if sorted(manifest["cells"]) != present:
+        raise InputError(f"{manifest_path}: field 'cells' lists {len(manifest['cells'])} cells, "
+                         f"{directory / CELLS_DIR} holds {len(present)}; the export is incomplete or was edited")
     cells = []
-    for cell_id in sorted(cell_ids):
+    for cell_id in sorted(manifest["cells"]):
         cell_dir = directory / CELLS_DIR / cell_id
-        extra = sorted(p.name for p in cell_dir.iterdir() if p.name not in (RUN_JSON, *ARTIFACTS))
-        if extra:
-            raise InputError(f"{cell_dir}: unexpected files {extra}; allowed: {RUN_JSON}, {', '.join(ARTIFACTS)}")
         run = _check_run(cell_dir / RUN_JSON, _load_json(cell_dir / RUN_JSON), cell_id)
         artifacts = tuple(cell_dir / a for a in ARTIFACTS if (cell_dir / a).is_file())
         for path in artifacts:
             _check_artifact(path)
+        if (cell_dir / names.A_CELL_CONFIG).is_file():
+            _check_config(cell_dir / names.A_CELL_CONFIG, _load_json(cell_dir / names.A_CELL_CONFIG), cell_id,
+                          run["params"])
+        if (cell_dir / names.A_TRIALS_CSV).is_file():
+            _check_trials(cell_dir / names.A_TRIALS_CSV, run["metrics"])
+        elif names.M_N_TRIALS in run["metrics"]:
+            raise InputError(f"{cell_dir / RUN_JSON}: the run has {names.M_N_TRIALS} but the cell has no "
+                             f"{names.A_TRIALS_CSV}; the export is incomplete or was edited")
         cells.append(_Cell(cell_id, run, artifacts))
     manifest["invocations"] = _read_invocations(directory / INVOCATIONS)
     study_path = directory / names.A_STUDY_FILE
     return manifest, cells, study_path.read_text() if study_path.is_file() else ""
+
+
+def _read_manifest(directory: Path, versions: tuple[int, ...]) -> dict[str, Any]:
+    """The manifest's own fields checked: format, version, a plain study name, plain unique cell ids."""
+    path = directory / MANIFEST
+    if path.is_symlink() or not path.is_file():
+        raise InputError(f"{directory}: not an export directory (no {MANIFEST}{' but a link' * path.is_symlink()});"
+                         " make one with `python -m benchmark export STUDY --out DIR`")
+    manifest = _load_json(path)
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        raise InputError(f"{path}: field 'format' is {manifest.get('format') if isinstance(manifest, dict) else manifest!r}; "
+                         f"allowed: {FORMAT!r}")
+    if manifest.get("version") not in versions:
+        why = (" (version 1 has no digests: re-export it, or sign it to import it marked as edited: `python -m "
+               "benchmark sign DIR`)") if manifest.get("version") == 1 else ""
+        raise InputError(f"{path}: field 'version' is {manifest.get('version')!r}; allowed: "
+                         f"{', '.join(map(str, versions))}{why}")
+    study, cell_ids = manifest.get("study"), manifest.get("cells")
+    if not isinstance(study, str) or not PLAIN_NAME.match(study):
+        raise InputError(f"{path}: field 'study' is {study!r}; allowed: a study name (letters, digits, _ and -)")
+    if not isinstance(cell_ids, list) or not all(isinstance(c, str) for c in cell_ids):
+        raise InputError(f"{path}: field 'cells' must be a list of cell ids")
+    for cell_id in cell_ids:
+        if not PLAIN_NAME.match(cell_id):
+            raise InputError(f"{path}: field 'cells' lists {cell_id!r}; allowed: cell ids (letters, digits, _ "
+                             "and -)")
+    if len(set(cell_ids)) != len(cell_ids):
+        raise InputError(f"{path}: field 'cells' lists a cell id twice")
+    return manifest
 
 
 def _read_invocations(path: Path) -> list[dict[str, float]]:
@@ -333,6 +563,8 @@ def import_record(directory: Path, tracking_uri: str) -> ImportSummary:
 
     manifest, cells, study_file = read_export(directory)  # everything checked before the first write
     study = manifest["study"]
+    edited = _edited(directory, manifest)
+    marks = {T_IMPORTED_EDITED: _edited_tag(edited)} if edited else {}
     with StoreLock(tracking_uri):
         record = StudyRecord(tracking_uri, study)
         finished = record.finished_cells()
@@ -343,7 +575,7 @@ def import_record(directory: Path, tracking_uri: str) -> ImportSummary:
                 record.experiment_id, run_name=f"{study} import",
                 start_time=max(c.run["end_time"] for c in todo),
                 tags={names.RUN_KIND: names.RUN_KIND_PARENT, names.T_STUDY: study,
-                      T_IMPORTED_FROM: str(Path(directory).resolve())})
+                      T_IMPORTED_FROM: str(Path(directory).resolve()), **marks})
             if study_file:
                 record.client.log_text(parent.info.run_id, study_file, names.A_STUDY_FILE)
             times: dict[str, float] = {}  # the exported invocations' times, summed (benchmark.timing reads them)
@@ -356,18 +588,33 @@ def import_record(directory: Path, tracking_uri: str) -> ImportSummary:
                 if record.cell_finished(cell.cell_id):  # a driver on a shared server finished it meanwhile
                     skipped.append(cell.cell_id)
                     continue
-                _write_cell(record, parent.info.run_id, cell)
+                _write_cell(record, parent.info.run_id, cell, marks)
             record.client.set_terminated(parent.info.run_id, "FINISHED",
                                          end_time=max(c.run["end_time"] for c in todo))
-    return ImportSummary(study, [c.cell_id for c in todo if c.cell_id not in skipped], skipped)
+    return ImportSummary(study, [c.cell_id for c in todo if c.cell_id not in skipped], skipped, manifest["sha256"],
+                         tuple(edited))
 
 
-def _write_cell(record: Any, parent_run_id: str, cell: _Cell) -> None:
-    """One cell run as the runner writes it: everything, then the status tag last."""
+def _edited(directory: Path, manifest: dict[str, Any]) -> list[str]:
+    edited = manifest.get("edited", [])
+    if not isinstance(edited, list) or not all(isinstance(e, str) for e in edited):
+        raise InputError(f"{Path(directory) / MANIFEST}: field 'edited' must be a list of file names")
+    return edited
+
+
+def _edited_tag(edited: list[str], limit: int = 4000) -> str:
+    """The tag's value: the files edited (MLflow caps a tag's length; the count is always whole)."""
+    text = f"{len(edited)} file(s) edited after export and signed again: {', '.join(edited)}"
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def _write_cell(record: Any, parent_run_id: str, cell: _Cell, marks: dict[str, str]) -> None:
+    """One cell run as the runner writes it: everything, then the status tag last. `marks`: tags an
+    import adds (an edited export's)."""
     from mlflow.entities import Metric, Param, RunTag
 
     run, client = cell.run, record.client
-    tags = {k: v for k, v in run["tags"].items() if k != names.T_STATUS}
+    tags = {**{k: v for k, v in run["tags"].items() if k != names.T_STATUS}, **marks}
     created = client.create_run(record.experiment_id, run_name=run["run_name"] or None,
                                 start_time=run["start_time"] or None,
                                 tags={names.RUN_KIND: names.RUN_KIND_CELL, names.T_CELL_ID: cell.cell_id,

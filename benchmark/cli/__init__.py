@@ -27,6 +27,7 @@ COMMANDS: dict[str, str] = {
     "plan": "plan",
     "export": "export",
     "import": "import_record",
+    "sign": "sign",
 }
 
 

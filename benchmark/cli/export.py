@@ -31,6 +31,8 @@ def run(args: argparse.Namespace) -> int:
 
     out = export_study(args.study, resolve_tracking_uri(args.tracking_uri, args.results_dir), args.out,
                        args.diagnostics)
-    print(f"exported {len(read_export(out)[0]['cells'])} finished cell(s) of {args.study} to {out} ({MANIFEST} "
-          "lists them)")
+    manifest = read_export(out)[0]
+    print(f"exported {len(manifest['cells'])} finished cell(s) of {args.study} to {out} ({MANIFEST} lists them "
+          f"and their digests); export sha256 {manifest['sha256']} (an import prints it: give it to whoever "
+          "receives the export)")
     return 0

@@ -112,6 +112,7 @@ def test_a_cell_finished_in_the_target_is_not_duplicated(source, exported, tmp_p
     first, rest = manifest["cells"][0], manifest["cells"][1:]
     shutil.rmtree(partial / "cells" / first)
     (partial / MANIFEST).write_text(json.dumps({**manifest, "cells": rest}))
+    assert main(["sign", str(partial)]) == 0  # edited on purpose: signed again
     target = tmp_path / "target"
     assert main(["import", str(partial), "--results-dir", str(target)]) == 0
     assert main(["import", str(exported), "--results-dir", str(target)]) == 0
@@ -216,3 +217,188 @@ def test_cells_scored_by_return_round_trip(tmp_path) -> None:
     cell = sorted(source)[0]
     rows = (out / "cells" / cell / names.A_TRIALS_CSV).read_text().splitlines()
     assert rows[0].split(",")[-1] == "return" and len(rows) > 1
+
+
+# --- tampering: each refused in one line naming the file, exit 2, nothing written -----------------------
+
+def _agent_cell(export: Path) -> str:
+    """A cell with trial rows."""
+    return next(c for c in json.loads((export / MANIFEST).read_text())["cells"]
+                if (export / "cells" / c / names.A_TRIALS_CSV).is_file())
+
+
+def _flip_trials(path: Path, limit: int = 20) -> None:
+    """Up to `limit` failed trials made successes (or successes failures, if none failed)."""
+    lines = path.read_text().splitlines()
+    header = lines[0].split(",")
+    col = header.index("success")
+    rows = [line.split(",") for line in lines[1:]]
+    old = "False" if any(r[col] == "False" for r in rows) else "True"
+    flipped = 0
+    for row in rows:
+        if row[col] == old and flipped < limit:
+            row[col], flipped = "True" if old == "False" else "False", flipped + 1
+    path.write_text("\n".join([lines[0], *(",".join(r) for r in rows)]) + "\n")
+
+
+def _edit_json(path: Path, edit) -> None:
+    data = json.loads(path.read_text())
+    edit(data)
+    path.write_text(json.dumps(data, indent=1))
+
+
+def _tamper(bad: Path, case: str, outside: Path) -> Path:
+    """Apply one tampering; returns the file the error must name."""
+    cell = _agent_cell(bad)
+    cell_dir = bad / "cells" / cell
+    if case == "trials_flipped":
+        _flip_trials(cell_dir / names.A_TRIALS_CSV)
+        return cell_dir / names.A_TRIALS_CSV
+    if case == "n_success_edited":
+        _edit_json(cell_dir / "run.json", lambda d: d["metrics"].update({names.M_N_SUCCESS: 40.0}))
+        return cell_dir / "run.json"
+    if case == "trials_deleted":
+        (cell_dir / names.A_TRIALS_CSV).unlink()
+        return Path("cells") / cell / names.A_TRIALS_CSV
+    if case == "extra_top_level_file":
+        (bad / "notes.txt").write_text("hello")
+        return bad / "notes.txt"
+    if case == "cell_config_symlink":
+        secret = outside / "secret.json"
+        secret.write_text('{"token": "not for the store"}')
+        (cell_dir / names.A_CELL_CONFIG).unlink()
+        (cell_dir / names.A_CELL_CONFIG).symlink_to(secret)
+        return cell_dir / names.A_CELL_CONFIG
+    if case == "cell_dir_symlink":
+        shutil.move(cell_dir, outside / cell)
+        cell_dir.symlink_to(outside / cell, target_is_directory=True)
+        return cell_dir
+    if case == "study_traversal":
+        _edit_json(bad / MANIFEST, lambda d: d.update({"study": "../../x"}))
+        return bad / MANIFEST
+    if case == "cell_id_traversal":
+        _edit_json(bad / MANIFEST, lambda d: d.update({"cells": [*d["cells"][1:], "../../x"]}))
+        return bad / MANIFEST
+    if case == "cell_id_added":
+        _edit_json(bad / MANIFEST, lambda d: d.update({"cells": [*d["cells"], "../../x"]}))
+        return bad / MANIFEST
+    if case == "file_in_cell":
+        (cell_dir / "policy.pt").write_bytes(b"\x80\x04K\x01.")
+        return cell_dir / "policy.pt"
+    if case == "run_json_deleted":
+        (cell_dir / "run.json").unlink()
+        return Path("cells") / cell / "run.json"
+    if case == "cell_deleted":
+        shutil.rmtree(cell_dir)
+        return bad / MANIFEST
+    if case == "listed_outside":
+        _edit_json(bad / MANIFEST, lambda d: d["files"].update({"../outside.txt": d["files"]["cells.csv"]}))
+        return bad / MANIFEST
+    raise AssertionError(case)
+
+
+TAMPERINGS = ["trials_flipped", "n_success_edited", "trials_deleted", "extra_top_level_file", "cell_config_symlink",
+              "cell_dir_symlink", "study_traversal", "cell_id_traversal", "cell_id_added", "file_in_cell",
+              "run_json_deleted", "cell_deleted", "listed_outside"]
+
+
+@pytest.mark.parametrize("case", TAMPERINGS)
+def test_a_tampered_export_is_refused_naming_the_file(exported, tmp_path, case, capsys) -> None:
+    bad, outside = tmp_path / "bad", tmp_path / "outside"
+    shutil.copytree(exported, bad)
+    outside.mkdir()
+    named = _tamper(bad, case, outside)
+    target = tmp_path / "target"
+    assert main(["import", str(bad), "--results-dir", str(target)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and len(err.strip().splitlines()) == 1, err
+    assert str(named) in err, err
+    assert not target.exists() and not (tmp_path / "x").exists()  # nothing written, not even outside
+
+
+def _forge(export: Path) -> None:
+    """What a forger can do that `sign` would not: recompute every digest by hand, mark nothing edited."""
+    from benchmark.transfer import _write_manifest
+
+    _write_manifest(export, json.loads((export / MANIFEST).read_text()))
+
+
+@pytest.mark.parametrize("case", ["trials_flipped", "n_success_edited", "trials_deleted", "config_edited",
+                                  "params_edited", "success_not_boolean"])
+def test_contents_that_disagree_are_refused_even_with_fresh_digests(exported, tmp_path, case, capsys) -> None:
+    """Beyond digests: trial rows agree with the run's counts, cell ids with the configs they hash, params
+    with the config; `sign` refuses such an edit as `import` does."""
+    bad = tmp_path / "bad"
+    shutil.copytree(exported, bad)
+    cell_dir = bad / "cells" / _agent_cell(bad)
+    if case == "config_edited":
+        _edit_json(cell_dir / names.A_CELL_CONFIG, lambda d: d["config"].update({"train_steps": 31}))
+        named = cell_dir / names.A_CELL_CONFIG
+    elif case == "params_edited":
+        _edit_json(cell_dir / "run.json", lambda d: d["params"].update({"train_steps": "31"}))
+        named = cell_dir / "run.json"
+    elif case == "success_not_boolean":
+        trials = cell_dir / names.A_TRIALS_CSV
+        trials.write_text(trials.read_text().replace("False", "0").replace("True", "1"))
+        named = trials
+    else:
+        named = _tamper(bad, case, tmp_path)
+        named = cell_dir / ("run.json" if case == "trials_deleted" else named.name)
+    for command in (["sign", str(bad)], ["import", str(bad), "--results-dir", str(tmp_path / "target")]):
+        if command[0] == "import":
+            _forge(bad)
+        assert main(command) == 2, command
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and len(err.strip().splitlines()) == 1 and str(named) in err, err
+    assert not (tmp_path / "target").exists()
+
+
+def test_a_signed_edit_imports_marked_and_a_clean_one_unmarked(exported, imported, tmp_path, capsys) -> None:
+    """An export edited on purpose (a cell removed, say) imports once signed, and its runs carry the tag
+    naming the files edited; the digest an import prints is the one the export printed."""
+    from benchmark.transfer import T_IMPORTED_EDITED
+
+    manifest = json.loads((exported / MANIFEST).read_text())
+    clean = StudyRecord(store_uri(imported), "micro", create=False)
+    assert all(T_IMPORTED_EDITED not in r.data.tags for r in clean.cell_runs() + clean.invocations())
+    edited = tmp_path / "edited"
+    shutil.copytree(exported, edited)
+    cell = _agent_cell(edited)
+    (edited / "cells" / cell / names.A_DIAGNOSTICS).unlink(missing_ok=True)
+    _edit_json(edited / "cells" / cell / "run.json", lambda d: d["tags"].update({"note": "checked by hand"}))
+    capsys.readouterr()
+    assert main(["sign", str(edited)]) == 0
+    out = capsys.readouterr().out
+    assert f"cells/{cell}/run.json" in out
+    signed = json.loads((edited / MANIFEST).read_text())
+    assert f"cells/{cell}/run.json" in signed["edited"] and signed["sha256"] != manifest["sha256"]
+    assert main(["sign", str(edited)]) == 0 and "nothing changed" in capsys.readouterr().out
+    target = tmp_path / "target"
+    assert main(["import", str(edited), "--results-dir", str(target)]) == 0
+    assert f"export sha256 {signed['sha256']}" in capsys.readouterr().out
+    record = StudyRecord(store_uri(target), "micro", create=False)
+    runs = record.cell_runs() + record.invocations()
+    assert len(runs) == len(manifest["cells"]) + 1
+    assert all(f"cells/{cell}/run.json" in r.data.tags[T_IMPORTED_EDITED] for r in runs)
+    assert record.finished_cells()[cell].data.tags["note"] == "checked by hand"
+
+
+def test_export_and_import_print_the_same_digest(source, tmp_path, capsys) -> None:
+    out = tmp_path / "export"
+    capsys.readouterr()
+    assert main(["export", "micro", "--out", str(out), "--results-dir", str(source[0])]) == 0
+    sha256 = json.loads((out / MANIFEST).read_text())["sha256"]
+    assert f"export sha256 {sha256}" in capsys.readouterr().out
+    assert main(["import", str(out), "--results-dir", str(tmp_path / "target")]) == 0
+    assert f"export sha256 {sha256}" in capsys.readouterr().out
+
+
+def test_a_version_1_export_is_refused_until_signed(exported, tmp_path, capsys) -> None:
+    """An export without digests (version 1) cannot show an edit: refused, and importable once signed."""
+    old = tmp_path / "old"
+    shutil.copytree(exported, old)
+    _edit_json(old / MANIFEST, lambda d: [d.update({"version": 1}), d.pop("files"), d.pop("sha256")])
+    assert main(["import", str(old), "--results-dir", str(tmp_path / "target")]) == 2
+    assert "version 1 has no digests" in capsys.readouterr().err and not (tmp_path / "target").exists()
+    assert main(["sign", str(old)]) == 0
+    assert main(["import", str(old), "--results-dir", str(tmp_path / "target")]) == 0
