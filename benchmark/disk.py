@@ -40,6 +40,21 @@ def is_disk_full(error: BaseException | str | None) -> bool:
     return isinstance(error, str) and any(marker in error for marker in MARKERS)
 
 
+def disk_full_line(error: BaseException) -> str:
+    """The line that says the disk is full, from the exception or any it was raised from (SQLAlchemy
+    puts its autoflush hint first, the database's own words after it); else the error's first line."""
+    seen: set[int] = set()
+    current: BaseException | None = error
+    while current is not None and id(current) not in seen:
+        seen.add(id(current))
+        for line in str(current).splitlines():
+            if any(marker in line for marker in MARKERS):
+                return line.strip()[:300]
+        current = current.__cause__ or current.__context__
+    text = str(error).strip()
+    return text.splitlines()[0][:300] if text else type(error).__name__
+
+
 def free_space(path: Path) -> str:
     """'12.3 MB free of 16.0 MB' for the filesystem holding `path` (or its nearest existing parent)."""
     path = Path(path).resolve()

@@ -40,7 +40,7 @@ from benchmark.cell import (
     run_cell,
     run_stage,
 )
-from benchmark.disk import DiskFull, Reserve, free_space, is_disk_full
+from benchmark.disk import DiskFull, Reserve, disk_full_line, free_space, is_disk_full
 from benchmark.estimate import estimate_seconds, format_seconds
 from benchmark.executor import Executor, LocalPool
 from benchmark.scheduler import Node, schedule, simulate
@@ -379,14 +379,9 @@ def _close_after_failure(exc: BaseException, record: StudyRecord, parent_run_id:
                            "closed: the next run closes them; free space and run again") from None
         raise
     if disk_full:
-        what = exc.strerror if isinstance(exc, DiskFull) else f"disk full: {_first_line(exc)}"
+        what = exc.strerror if isinstance(exc, DiskFull) else f"disk full: {disk_full_line(exc)}"
         raise DiskFull(f"{what} ({free_space(results_dir)}); this invocation's runs are closed as KILLED and "
                        "nothing finished is lost: free space and run again") from None
-
-
-def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip()
-    return text.splitlines()[0][:300] if text else type(exc).__name__
 
 
 def _shared_phase(node: Node) -> str:

@@ -63,6 +63,74 @@ def store_exists(uri: str) -> bool:
     return path is None or path.exists()
 
 
+def open_store(uri: str, create: bool) -> None:
+    """Make sure the embedded store at `uri` is whole before MLflow opens it (other stores: nothing to do).
+
+    MLflow builds a new SQLite store's schema table by table in the file itself: cut short (a full disk,
+    a kill), it leaves a file that every later command dies on ("table ... already exists"). So a new
+    store is built in a file beside it and renamed into place when whole (`create`), and an existing one
+    whose schema is incomplete (left by an earlier version) is refused, named, with what to do."""
+    db = sqlite_path(uri)
+    if db is None:
+        return
+    if db.exists():
+        _check_whole(db)
+    elif create:
+        _create_store(db)
+
+
+def _check_whole(db: Path) -> None:
+    import sqlite3
+    from contextlib import closing
+
+    from mlflow.store.db.base_sql_model import Base
+    from mlflow.store.tracking import sqlalchemy_store  # noqa: F401 - defines MLflow's tables in Base
+
+    try:
+        # read-write, as MLflow opens it: a write cut short left a journal that SQLite rolls back here
+        with closing(sqlite3.connect(db)) as connection:
+            tables = {row[0] for row in connection.execute("select name from sqlite_master where type = 'table'")}
+            runs = connection.execute("select count(*) from runs").fetchone()[0] if "runs" in tables else 0
+    except sqlite3.Error as exc:
+        raise InputError(f"tracking store {db}: not a readable SQLite database ({exc}); move it away and run "
+                         "again (a new store is made), or point --tracking-uri elsewhere") from None
+    missing = set(Base.metadata.tables) - tables
+    if missing and runs:
+        raise InputError(f"tracking store {db}: holds {runs} run(s) but lacks {len(missing)} of this MLflow's "
+                         f"tables (made by another version?); upgrade it (`mlflow db upgrade sqlite:///{db}`) "
+                         "or point --tracking-uri elsewhere")
+    if missing:
+        what = "empty" if not tables else f"half made ({len(missing)} of MLflow's {len(Base.metadata.tables)} tables missing)"
+        raise InputError(f"tracking store {db}: {what}, its creation cut short (e.g. by a full disk), so it "
+                         "holds no runs; delete it and run again (a new store is made)")
+
+
+def _create_store(db: Path) -> None:
+    from mlflow.store.tracking.sqlalchemy_store import SqlAlchemyStore
+
+    from benchmark.disk import DiskFull, free_space, is_disk_full
+
+    db.parent.mkdir(parents=True, exist_ok=True)
+    partial = db.with_name(f".{db.name}.partial-{os.getpid()}")
+    try:
+        partial.unlink(missing_ok=True)
+        store = SqlAlchemyStore(f"sqlite:///{partial}", (db.parent / "mlartifacts").as_uri())
+        store._dispose_engine()
+        try:
+            os.link(partial, db)  # whole, or not there at all; never over a store made meanwhile
+        except FileExistsError:
+            pass
+    except Exception as exc:
+        if is_disk_full(exc):
+            raise DiskFull(f"disk full while creating the tracking store {db} ({free_space(db.parent)}); "
+                           "nothing was written: free space and run again") from None
+        raise
+    finally:
+        partial.unlink(missing_ok=True)
+        for journal in db.parent.glob(f"{partial.name}-*"):  # SQLite's journal, if a write was cut short
+            journal.unlink(missing_ok=True)
+
+
 def param_value(value: Any) -> str:
     """Params as strings: lists as JSON ([256, 256]), everything else as str ("inf", "0.8", "100")."""
     return json.dumps(value) if isinstance(value, list | tuple | dict) else str(value)
@@ -195,6 +263,7 @@ class StudyRecord:
         from mlflow.tracking import MlflowClient
 
         quiet_store_logs()
+        open_store(uri, create)
 
         self.uri = uri
         self.study_name = study_name

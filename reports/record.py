@@ -195,13 +195,14 @@ def load_record(study: str, tracking_uri: str) -> Record:
     """The study's record; InputError for an unknown study or one without finished cell runs."""
     from mlflow.tracking import MlflowClient  # heavy (about 2 s): only when a record is read
 
-    from benchmark.tracking import quiet_store_logs
+    from benchmark.tracking import open_store, quiet_store_logs
 
     quiet_store_logs()
 
     db = sqlite_path(tracking_uri)
     if db is not None and not db.is_file():
         raise InputError(f"no MLflow store at {db} (tracking URI {tracking_uri!r}): run the study first")
+    open_store(tracking_uri, create=False)  # a half-made store: named, not MLflow's traceback
     client = MlflowClient(tracking_uri=tracking_uri)
     experiment = client.get_experiment_by_name(names.EXPERIMENT_PREFIX + study)
     if experiment is None or experiment.lifecycle_stage != "active":

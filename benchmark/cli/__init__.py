@@ -90,11 +90,10 @@ def main(argv: Sequence[str] | None = None) -> int:
               file=sys.stderr)
         return 128 + signum
     except Exception as exc:
-        from benchmark.disk import DiskFull, is_disk_full
+        from benchmark.disk import DiskFull, disk_full_line, is_disk_full
 
         if not is_disk_full(exc):
             raise
         # A full disk: the machine's state, not a bug: one line (the record is closed, see benchmark.disk).
-        text = str(exc).strip().splitlines()[0][:300] if str(exc).strip() else type(exc).__name__
-        print(f"error: {exc if isinstance(exc, DiskFull) else f'disk full: {text}'}", file=sys.stderr)
+        print(f"error: {exc if isinstance(exc, DiskFull) else f'disk full: {disk_full_line(exc)}'}", file=sys.stderr)
         return 1
