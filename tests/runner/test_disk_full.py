@@ -28,6 +28,7 @@ def test_disk_full_during_a_run(tmp_path, small_dataset):
         assert proc.returncode == 1, "".join(lines) + out + err
         last = err.strip().splitlines()[-1]
         assert last.startswith("error: disk full") and "closed as KILLED" in last, err
+        assert "autoflush" not in last, err  # the cause, not SQLAlchemy's hint that precedes it
         assert "Traceback" not in err, err
         filler.unlink()
 

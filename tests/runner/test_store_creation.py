@@ -13,12 +13,12 @@ from pathlib import Path
 import pytest
 
 from benchmark.cli import main
-from benchmark.tracking import StudyRecord, default_tracking_uri, open_store
+from benchmark.tracking import StudyRecord, default_tracking_uri
 from tasks.errors import InputError
 from tests.small_disk import fill, small_disk
 
 ROOT = Path(__file__).resolve().parents[2]
-FREE_KB = (16, 700, 1100, 1600)  # from "nothing fits" through "the schema fits, the runs do not"
+FREE_KB = (16, 700, 1100)  # nothing fits; the schema is cut short; the schema fits, the runs do not
 
 
 def benchmark(*args: str) -> subprocess.CompletedProcess:
@@ -28,12 +28,12 @@ def benchmark(*args: str) -> subprocess.CompletedProcess:
 
 @pytest.fixture(scope="module")
 def export(tmp_path_factory) -> Path:
-    """A small exported record (the synthetic study: several cells with trial rows and diagnostics)."""
-    from tests.reports.synthetic_study import write_study
+    """A small exported record (10 cells of the synthetic study, with trial rows and diagnostics)."""
+    from tests.reports.synthetic_study import study_cells, write_study
 
     tmp = tmp_path_factory.mktemp("synthetic")
     uri = f"sqlite:///{tmp / 'mlflow.db'}"
-    write_study(uri, tmp / "artifacts", "synthetic")
+    write_study(uri, tmp / "artifacts", "synthetic", cells=study_cells()[:10])
     assert main(["export", "synthetic", "--out", str(tmp / "export"), "--tracking-uri", uri]) == 0
     return tmp / "export"
 
@@ -45,7 +45,6 @@ def leave_free(disk: Path, kilobytes: int) -> Path:
     return filler
 
 
-@pytest.mark.slow  # about a minute per fill level on 2 shared cores (an import of 39 cells, twice)
 def test_a_full_disk_at_any_point_leaves_a_store_the_next_command_opens(export, tmp_path):
     cells = len(StudyRecord(f"sqlite:///{export.parent / 'mlflow.db'}", "synthetic", create=False).finished_cells())
     failed_at = []
@@ -71,14 +70,14 @@ def test_a_full_disk_at_any_point_leaves_a_store_the_next_command_opens(export, 
             with sqlite3.connect(results / "mlflow.db") as db:
                 assert db.execute("pragma integrity_check").fetchone() == ("ok",)
             assert [p.name for p in results.iterdir() if p.name.startswith(".mlflow.db")] == []
-    assert len(failed_at) >= 3, failed_at  # the disk was full while the store was made and while it was written
+    assert failed_at == list(FREE_KB), failed_at  # the disk was full while the store was made and written
 
 
 def test_a_half_made_store_is_named_with_what_to_do(tmp_path, capsys):
     """A store an earlier version left half made (its schema cut short): one line, not MLflow's traceback."""
     results = tmp_path / "results"
     uri = default_tracking_uri(results)
-    open_store(uri, create=True)
+    StudyRecord(uri, "other")  # a whole store
     with sqlite3.connect(results / "mlflow.db") as db:
         db.execute("drop table scorers")  # as MLflow's table-by-table creation leaves it when cut short
     with pytest.raises(InputError, match=r"half made \(1 of MLflow's \d+ tables missing\).*holds no runs; delete it"):
