@@ -5,8 +5,11 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import unquote, urlparse
+
+from matplotlib.figure import Figure
 
 from benchmark import names
 
@@ -27,6 +30,15 @@ def default_tracking_uri() -> str:
     return resolve_tracking_uri(None)
 
 
+@dataclass
+class Section:
+    """Consecutive pages of the report and what the contents call them."""
+
+    what: str
+    pages: list[Figure]
+    part: str = ""  # the appendix part ("Appendix A"), printed in each page's footer
+
+
 def build_report(study_name: str, tracking_uri: str | None = None, out: Path | None = None) -> Path:
     """Write the study's PDF (default results/reports/<study>.pdf) and its figures, log them, return the path.
 
@@ -39,8 +51,6 @@ def build_report(study_name: str, tracking_uri: str | None = None, out: Path | N
     date = report_date(record.newest_time_ms)
 
     figures = draw_figures(record)
-    grids = ic_grids(record)
-    tables = P.section_tables(record)
     files = []
     if figures_dir.exists():
         shutil.rmtree(figures_dir)  # a figure skipped this time must not survive from an older report
@@ -48,51 +58,61 @@ def build_report(study_name: str, tracking_uri: str | None = None, out: Path | N
         if f.figure is not None:
             files += save_figure(f.figure, f.name, figures_dir, date)
 
-    study_file = P.study_file_pages(record)
-    protocol = P.protocol_pages(record)
-    body = [*protocol, *study_file, *tables]
-    body += [f.figure for f in figures if f.figure is not None]
+    # The reader's order: the answer (figure 1), how sure it is (the method tables), the paper's other
+    # figures, what the statistics can claim and how the study was run; the detail in the appendix.
+    answer, others = figures[0], figures[1:]  # FIGURES[0] is the data ablation, the study's question
     skipped = P.skipped_page(figures)
-    closing = P.closing_pages(record)
-    body += ([skipped] if skipped else []) + [g.figure for g in grids] + closing
-    contents = _contents(figures, grids, len(protocol), len(study_file), len(tables), skipped is not None,
-                         len(closing))
-    pages = [P.title_page(record, date, contents), *body]
-    for number, page in enumerate(pages, start=1):
-        add_footer(page, f"ccil-bench report: {record.study} - page {number} of {len(pages)}")
-    write_pdf(pages, out, f"ccil-bench report: {record.study}", date)
+    sections = [
+        # The primary claims page (declared in the study file) goes here, first after the title page.
+        *_figure_sections([answer]),
+        Section("results tables per task, per method over training seeds (claims about methods).",
+                P.method_tables(record)),
+        *_figure_sections(others),
+        *([Section(_skipped_what(figures), [skipped])] if skipped else []),
+        Section("what these statistics can and cannot claim.", P.closing_pages(record)),
+        Section("protocol.", P.protocol_pages(record)),
+    ]
+    appendix = [
+        Section("results tables per task, per agent (claims about single trained agents).", P.agent_tables(record),
+                "Appendix A"),
+        Section("success per initial condition, per task.", [g.figure for g in ic_grids(record)], "Appendix B"),
+        Section("the study file as run.", P.study_file_pages(record), "Appendix C"),
+    ]
+    sections, appendix = [s for s in sections if s.pages], [s for s in appendix if s.pages]
+    first = 2 + sum(len(s.pages) for s in sections) + 1  # after the title page, the sections, the cover
+    cover = P.appendix_page([(f"{s.part} ({span})", s.what) for s, span in zip(appendix, _spans(appendix, first),
+                                                                              strict=True)])
+    sections += [Section("appendix: the detail behind the tables and figures.", [cover]), *appendix]
+    contents = [f"{span}: {s.part + ', ' if s.part else ''}{s.what}"
+                for s, span in zip(sections, _spans(sections, 2), strict=True)]
+    pages = [(P.title_page(record, date, contents), "")] + [(page, s.part) for s in sections for page in s.pages]
+    for number, (page, part) in enumerate(pages, start=1):
+        add_footer(page, f"{part + ' - ' if part else ''}ccil-bench report: {record.study} - page {number} of "
+                         f"{len(pages)}")
+    write_pdf([page for page, _ in pages], out, f"ccil-bench report: {record.study}", date)
     log_report(record, out, files)
     return out
 
 
-def _span(first: int, count: int) -> str:
-    return f"Page {first}" if count == 1 else f"Pages {first}-{first + count - 1}"
+def _figure_sections(figures: list[FigureOut]) -> list[Section]:
+    return [Section(f"figure {f.title}.", [f.figure]) for f in figures if f.figure is not None]
 
 
-def _contents(figures: list[FigureOut], grids: list[FigureOut], protocol: int, study_file: int, tables: int,
-              skipped: bool, closing: int) -> list[str]:
-    lines = [f"{_span(2, protocol)}: protocol."]
-    page = 2 + protocol
-    if study_file:
-        lines.append(f"{_span(page, study_file)}: the study file as run.")
-    page += study_file
-    lines.append(f"{_span(page, tables)}: results tables per task (per agent; per method where several training "
-                 "seeds).")
-    page += tables
-    for f in figures:
-        if f.figure is not None:
-            lines.append(f"Page {page}: figure {f.title}.")
-            page += 1
-    if skipped:
-        numbers = [f.title.split(".")[0] for f in figures if f.figure is None]
-        listed = numbers[0] if len(numbers) == 1 else ", ".join(numbers[:-1]) + " and " + numbers[-1]
-        lines.append(f"Page {page}: why figure{'s' if len(numbers) > 1 else ''} {listed} "
-                     f"{'are' if len(numbers) > 1 else 'is'} not drawn (the study's data cannot support them).")
-        page += 1
-    if grids:
-        lines.append(f"{_span(page, len(grids))}: success per initial condition, per task.")
-    lines.append(f"{_span(page + len(grids), closing)}: what these statistics can and cannot claim.")
-    return lines
+def _skipped_what(figures: list[FigureOut]) -> str:
+    numbers = [f.title.split(".")[0] for f in figures if f.figure is None]
+    listed = numbers[0] if len(numbers) == 1 else ", ".join(numbers[:-1]) + " and " + numbers[-1]
+    return (f"why figure{'s' if len(numbers) > 1 else ''} {listed} {'are' if len(numbers) > 1 else 'is'} not "
+            "drawn (the study's data cannot support them).")
+
+
+def _spans(sections: list[Section], first: int) -> list[str]:
+    """Each section's pages ("Page 4", "Pages 5-7"), the first starting at page `first`."""
+    spans = []
+    for s in sections:
+        count = len(s.pages)
+        spans.append(f"Page {first}" if count == 1 else f"Pages {first}-{first + count - 1}")
+        first += count
+    return spans
 
 
 def log_report(record: Record, pdf: Path, figure_files: list[Path]) -> str:

@@ -15,7 +15,7 @@ from tasks.errors import InputError
 
 from . import return_tables, tables
 from .estimates import detectable_gain, seed_spread, versus_bc
-from .figures import PAGE, FigureOut
+from .layout import PAGE, FigureOut
 from .record import Record
 from .tables import format_p as _p
 
@@ -374,11 +374,28 @@ def closing_pages(record: Record) -> list[Figure]:
     return text_pages("What these statistics can and cannot claim", blocks)
 
 
-def section_tables(record: Record) -> list[Figure]:
+def _tables_of(record: Record, task: str):
+    return return_tables if record.score_kind(task) == "return" else None
+
+
+def method_tables(record: Record) -> list[Figure]:
+    """Per task, the configs run with several training seeds: the claims about methods."""
     pages = []
     for task in sorted(record.agents[names.P_TASK].unique()):
-        tables = return_tables if record.score_kind(task) == "return" else None
-        pages += (tables.agent_table(record, task) + tables.method_table(record, task) if tables
-                  else agent_table(record, task) + method_table(record, task))
+        by_kind = _tables_of(record, task)
+        pages += by_kind.method_table(record, task) if by_kind else method_table(record, task)
     return pages
 
+
+def agent_tables(record: Record) -> list[Figure]:
+    """Per task, one row per trained agent: the claims about single agents (the report's appendix)."""
+    pages = []
+    for task in sorted(record.agents[names.P_TASK].unique()):
+        by_kind = _tables_of(record, task)
+        pages += by_kind.agent_table(record, task) if by_kind else agent_table(record, task)
+    return pages
+
+
+def appendix_page(parts: list[tuple[str, str]]) -> Figure:
+    """The appendix's cover: its parts (letter and title, with their pages) and what they hold."""
+    return text_page("Appendix", [("", [f"{part}: {what}" for part, what in parts])])

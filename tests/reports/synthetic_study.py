@@ -20,7 +20,11 @@ from benchmark import names
 STUDY = "synthetic"
 OBS_DIM = 10
 START_MS = 1_767_225_600_000  # 2026-01-01 00:00 UTC: fixed, so the report's date is known
-BASE_RATE = {"GraspCube": {20: 0.15, 50: 0.4, 100: 0.7}, "GraspCoin": {40: 0.2, 200: 0.5}}
+BASE_RATE = {"GraspCube": {20: 0.15, 50: 0.4, 100: 0.7, 200: 0.55, 300: 0.6, 400: 0.6, 500: 0.62},
+             "GraspCoin": {40: 0.2, 80: 0.4, 120: 0.45, 160: 0.5, 200: 0.5},
+             "GearInsertion": {20: 0.1, 40: 0.3, 60: 0.35, 80: 0.35, 100: 0.4},
+             "Lift": {3: 0.15, 5: 0.5, 10: 0.7, 25: 0.8, 50: 0.85},
+             "NutAssemblySquare": {10: 0.45, 20: 0.45, 40: 0.6, 60: 0.8, 80: 0.75}}
 BOOST = {"bc": 0.0, "noise_bc": 0.1, "ccil": 0.45}
 
 
@@ -93,37 +97,76 @@ def _diagnostics(cell_id: str, lipschitz: float, quantile: float) -> dict[str, n
     }
 
 
-def study_cells() -> list[dict]:
-    """The synthetic study's cells, as param dicts (strings, like MLflow params)."""
-    cells = []
+CCIL = {"generator": "backtrack", "train_steps": "500"}
 
+
+def _adder(cells: list[dict]):
     def add(task, method, num_demos, seed=0, kind="agent", **hyper):
         cells.append({"task": task, "method": method, "num_demos": num_demos, "seed": seed,
                       "cell_kind": kind, **hyper})
+    return add
 
-    ccil = {"generator": "backtrack", "train_steps": "500"}
+
+def _graspcube_ablations(cells: list[dict], num_demos: int, seeds: tuple[int, ...]) -> None:
+    """GraspCube's CCIL ablations at one data size: quantiles, K x q (the named experiment), clusters, and a
+    dynamics-only K sweep (its K = 2, q = 0.8 agents are the data ablation's)."""
+    add = _adder(cells)
+    for seed in seeds:
+        for q in ("0.0", "0.2", "0.5", "1.0"):
+            add("GraspCube", "ccil", num_demos, seed, lipschitz="2", quantile=q, label_selection="quantile", **CCIL)
+        for k in ("1", "inf"):
+            for q in ("0.2", "0.5", "0.8"):
+                add("GraspCube", "ccil", num_demos, seed, lipschitz=k, quantile=q, label_selection="quantile", **CCIL)
+    for cell in cells:  # the K x q experiment: K in {1, 2, inf} x q in {0.2, 0.5, 0.8} (K = 2 is shared)
+        if cell["num_demos"] == num_demos and cell.get("label_selection") == "quantile" \
+                and cell["quantile"] in ("0.2", "0.5", "0.8") and cell["task"] == "GraspCube":
+            cell["experiments"] = "lipschitz_quantile_grid"
+    for seed in seeds:
+        for sel in ("low", "high", "all"):
+            add("GraspCube", "ccil", num_demos, seed, lipschitz="2", quantile="0.8", label_selection=sel, **CCIL)
+    for k in ("0.5", "1", "2", "4", "inf"):
+        add("GraspCube", "ccil", num_demos, kind="dynamics", lipschitz=k)
+
+
+def study_cells() -> list[dict]:
+    """The synthetic study's cells, as param dicts (strings, like MLflow params)."""
+    cells: list[dict] = []
+    add = _adder(cells)
     for n in (20, 50, 100):
         add("GraspCube", "bc", n, train_steps="500")
         add("GraspCube", "noise_bc", n, noise_std="0.05", train_steps="500")
-        add("GraspCube", "ccil", n, lipschitz="2", quantile="0.8", label_selection="quantile", **ccil)
-    for q in ("0.0", "0.2", "0.5", "1.0"):
-        add("GraspCube", "ccil", 20, lipschitz="2", quantile=q, label_selection="quantile", **ccil)
-    for k in ("1", "inf"):
-        for q in ("0.2", "0.5", "0.8"):
-            add("GraspCube", "ccil", 20, lipschitz=k, quantile=q, label_selection="quantile", **ccil)
-    for cell in cells:  # the K x q experiment: K in {1, 2, inf} x q in {0.2, 0.5, 0.8} (K = 2 is shared)
-        if cell["num_demos"] == 20 and cell.get("label_selection") == "quantile" and cell["quantile"] in ("0.2", "0.5", "0.8"):
-            cell["experiments"] = "lipschitz_quantile_grid"
-    for sel in ("low", "high", "all"):
-        add("GraspCube", "ccil", 20, lipschitz="2", quantile="0.8", label_selection=sel, **ccil)
-    for k in ("0.5", "1", "2", "4", "inf"):
-        add("GraspCube", "ccil", 20, kind="dynamics", lipschitz=k)
+        add("GraspCube", "ccil", n, lipschitz="2", quantile="0.8", label_selection="quantile", **CCIL)
+    _graspcube_ablations(cells, 20, (0,))
     for n in (40, 200):
         for seed in (0, 1, 2):
             add("GraspCoin", "bc", n, seed, train_steps="500")
             add("GraspCoin", "ccil", n, seed, lipschitz="2", quantile="0.8", label_selection="quantile",
-                **ccil)
+                **CCIL)
     return cells
+
+
+# The paper's shape: five tasks at its five data sizes (the chopstick tasks over several training seeds,
+# two rather than the paper's five to keep the test fast; the robosuite ones over one), the GraspCube
+# ablations at 100 demos, and a task scored by return.
+PAPER_SIZES = {"GearInsertion": (20, 40, 60, 80, 100), "GraspCoin": (40, 80, 120, 160, 200),
+               "GraspCube": (100, 200, 300, 400, 500), "Lift": (3, 5, 10, 25, 50),
+               "NutAssemblySquare": (10, 20, 40, 60, 80)}
+PAPER_SEEDS = {"GearInsertion": (0, 1), "GraspCoin": (0, 1), "GraspCube": (0, 1), "Lift": (0,),
+               "NutAssemblySquare": (0,)}
+
+
+def paper_like_cells() -> list[dict]:
+    """A record shaped like the paper's, for the figures' layout: every figure drawn, with all its panels."""
+    cells: list[dict] = []
+    add = _adder(cells)
+    for task, sizes in PAPER_SIZES.items():
+        for n in sizes:
+            for seed in PAPER_SEEDS[task]:
+                add(task, "bc", n, seed, train_steps="500")
+                add(task, "noise_bc", n, seed, noise_std="0.05", train_steps="500")
+                add(task, "ccil", n, seed, lipschitz="2", quantile="0.8", label_selection="quantile", **CCIL)
+    _graspcube_ablations(cells, 100, (0,))
+    return cells + return_cells()
 
 
 def _cell_id(cell: dict) -> str:

@@ -19,7 +19,8 @@ from benchmark import names
 from benchmark.cli import main
 from reports import build_report
 from reports.estimates import versus_bc
-from reports.figures import FIGURES, ablation_configs
+from reports.figures import FIGURES
+from reports.general_figures import ablation_configs
 from reports.record import load_record
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -93,7 +94,7 @@ def m_outcomes(record, cells, method: str) -> list:
 
 def test_grid_prefers_the_named_experiment(synthetic_store: str) -> None:
     """K = 2 also has a quantile sweep at q = 0 and 1; the K x q experiment's rectangle is what the grid shows."""
-    from reports.figures import lipschitz_quantile_grid
+    from reports.ccil_figures import lipschitz_quantile_grid
 
     figure = lipschitz_quantile_grid(load_record(STUDY, synthetic_store))
     ax = figure.axes[0]
@@ -114,8 +115,29 @@ def test_report_has_every_section_and_figure(report: Path) -> None:
                   "7. Lipschitz constraint x label rejection quantile", "8. Tuning aids"):
         assert title in text, title
     assert "cannot support" not in text  # the synthetic study supports every figure
-    assert "Page 3: the study file as run." in text and "how K and q were chosen: by the distributions" in text
-    assert "Pages 4-6: results tables" in text
+    assert "Appendix C, the study file as run." in text and "how K and q were chosen: by the distributions" in text
+
+
+def test_report_reads_in_the_order_its_reader_needs(report: Path) -> None:
+    """Figure 1 (the answer) right after the title page, then the method tables, the other figures, and the
+    per-agent tables, per-IC grids and study file in the appendix, each of its pages saying which part."""
+    pages = [_flat(page.extract_text()) for page in PdfReader(report).pages]
+
+    def first(needle: str) -> int:  # the first page after the title page (its contents name every part)
+        return next(i for i, text in enumerate(pages[1:], start=2) if needle in text)
+
+    contents = pages[0]
+    assert "Page 2: figure 1. Data ablation." in contents
+    method, agent = first("Results: GraspCoin (per method"), first("Results: GraspCube (per agent)")
+    cover, grids, study = first("Appendix A (Pages"), first("Success per initial condition"), first("Study file:")
+    assert first("1. Data ablation: BC, NoiseBC and CCIL") == 2
+    assert 2 < method < first("2. Local Lipschitz coefficients") < first("8. Tuning aids") < cover
+    assert cover < agent < grids < study == len(pages)
+    assert f"Page {method}: results tables per task, per method" in contents
+    for number, text in enumerate(pages, start=1):
+        part = next((p for p, start in (("Appendix C", study), ("Appendix B", grids), ("Appendix A", agent))
+                     if number >= start), None)
+        assert (f"{part} - ccil-bench report" in text) == (part is not None), number
 
 
 def test_report_numbers_come_from_the_record(report: Path, synthetic_store: str) -> None:

@@ -12,7 +12,7 @@ from synthetic_study import RETURN_TASKS, return_cells, write_study
 from benchmark import names
 from reports import build_report
 from reports.estimates import estimate, versus_bc
-from reports.figures import data_ablation
+from reports.general_figures import data_ablation
 from reports.record import load_record
 
 STUDY = "returns"
@@ -86,7 +86,7 @@ def test_figure_1_plots_mean_return(store: str) -> None:
 
 
 def test_figure_4_draws_a_path_only_from_an_end_effector_position() -> None:
-    from reports.figures import _ee_position
+    from reports.ccil_figures import _ee_position
 
     assert _ee_position("GraspCube") == slice(0, 3) and _ee_position("Lift") == slice(0, 3)
     assert _ee_position(RETURN_TASKS[0]) is None  # Hopper's first dims are joint positions, not a path
