@@ -398,4 +398,8 @@ def agent_tables(record: Record) -> list[Figure]:
 
 def appendix_page(parts: list[tuple[str, str]]) -> Figure:
     """The appendix's cover: its parts (letter and title, with their pages) and what they hold."""
-    return text_page("Appendix", [("", [f"{part}: {what}" for part, what in parts])])
+    return text_page("Appendix", [
+        ("", ["The detail behind the figures and the method tables before it: each trained agent against its "
+              "paired BC agent (claims about that agent alone, not its method), where each agent succeeds, and the "
+              "study file as run (it says how the hyperparameters were chosen). Each page's footer names its part."]),
+        ("Parts", [f"{part}: {what}" for part, what in parts])])
