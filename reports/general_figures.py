@@ -17,7 +17,17 @@ from benchmark import names
 from benchmark import statistics as st
 
 from .estimates import Estimate, Versus, estimate, versus_bc
-from .layout import POINT, FigureOut, Unsupported, figure_legend, key_room, log_axis, one_line, page, star_key
+from .layout import (
+    FigureOut,
+    Unsupported,
+    figure_legend,
+    key_room,
+    log_axis,
+    one_line,
+    page,
+    star_key,
+    text_width,
+)
 from .record import Record
 
 METHOD_COLORS = {"bc": "0.3", "noise_bc": "tab:orange", "ccil": "tab:blue"}
@@ -170,7 +180,6 @@ def data_ablation(record: Record) -> Figure:
 # --- per-task success grids over the initial conditions -------------------------------------------
 
 GRID_ROWS = 26  # agents per page
-LABEL_WIDTH = 7 * 0.62 * POINT * 8.27 / 11.69  # page-width fraction of one 7 pt label character, at most
 
 
 def ic_grids(record: Record) -> list[FigureOut]:
@@ -188,7 +197,7 @@ def ic_grids(record: Record) -> list[FigureOut]:
                        f"per agent of {task}, and the agent's total on the right. A column that is dark for every "
                        "agent is an easy placement; one that fails everywhere is hard for every method.")
             rows = [describe(record, c) for c in chunk]
-            left = min(0.6, 0.04 + LABEL_WIDTH * max(len(r) for r in rows))  # room for the longest row name
+            left = min(0.6, 0.04 + text_width(max(len(r) for r in rows), 7))  # room for the longest row name
             fig, axes = page(f"Success per initial condition: {task}{suffix}", 1, 1, caption, left=left)
             ax = axes[0, 0]
             cmap = ListedColormap(colormaps["Greens"](np.linspace(0.05, 0.9, trials + 1)))

@@ -76,10 +76,16 @@ def one_line(label: str) -> str:
 ROW_LABEL_SIZE = 9.0
 
 
+def text_width(chars: int, size: float) -> float:
+    """At most the width (page fraction) of a line of this many characters at this font size (DejaVu Sans
+    averages well under 0.62 em a character)."""
+    return chars * 0.62 * size / (72 * PAGE[0])
+
+
 def row_margin(labels: list[str]) -> float:
     """The page's `left` that leaves room for these row labels and the panels' y tick labels beside them."""
     chars = max(len(line) for label in labels for line in label.splitlines())
-    return 0.012 + chars * 0.62 * ROW_LABEL_SIZE * POINT * PAGE[1] / PAGE[0] + 0.05
+    return 0.012 + text_width(chars, ROW_LABEL_SIZE) + 0.05
 
 
 def row_labels(fig: Figure, axes: np.ndarray, labels: list[str]) -> None:
