@@ -113,7 +113,7 @@ def test_the_report_puts_the_claims_first(declared, tmp_path: Path) -> None:
     assert rc.PRIMARY in pages[1].extract_text()
     assert "Page 2: Primary claims (declared in the study file before the run); everything after it is secondary" in (
         pages[0].extract_text().replace("\n", " "))
-    assert "Page 3: protocol." in pages[0].extract_text()  # the rest of the contents moved one page on
+    assert "Page 3: figure 1. Data ablation." in pages[0].extract_text()  # the rest of the contents moved one page on
 
 
 def test_a_record_without_declared_claims_gets_exploratory_tests(tmp_path: Path) -> None:
