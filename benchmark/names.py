@@ -20,8 +20,10 @@ RUN_KIND_PARENT = "study"  # one parent run per `benchmark run` invocation
 RUN_KIND_CELL = "cell"  # one child run per cell (trained + evaluated agent, or dynamics-only)
 RUN_KIND_REPORT = "report"  # the one run per experiment that holds the latest report
 PARENT_RUN_ID = "mlflow.parentRunId"  # MLflow's own tag for nesting
-T_EXPERIMENT_KIND = "mlflow.experimentKind"  # MLflow's own experiment tag: which UI view opens
+T_EXPERIMENT_KIND = "mlflow.experimentKind"  # MLflow's own experiment tag: which UI view opens (before 3.18)
 EXPERIMENT_KIND = "custom_model_development"  # the classic runs table, not the GenAI (traces) view
+T_SAVED_VIEW_PREFIX = "mlflow.sharedViewState."  # MLflow's own experiment tags: its saved views (by id)
+SAVED_VIEW_ID = "ccil-bench-compare"  # the study's comparison view (benchmark.saved_view)
 
 # --- params of a cell run ------------------------------------------------------------------------
 P_TASK = "task"
@@ -126,6 +128,7 @@ T_EXPERIMENTS = "ccil_bench.experiments"  # comma-separated names of the study's
 T_VIDEO_ERROR = "ccil_bench.video_error"  # why no rollout video was recorded (rendering unavailable)
 T_STUDY_FILE = "ccil_bench.study_file"  # on the parent run: the study file's path
 T_HEARTBEAT = "ccil_bench.heartbeat"  # on a live parent run: its driver's clock (unix seconds), renewed often
+T_ORDER = "ccil_bench.order"  # on a cell run: its place in the saved view (benchmark.saved_view.order_key)
 T_CLAIM_HOLDER = "ccil_bench.claim_holder"  # on a claim: the parent run id of the invocation running the cell
 CLAIM_PREFIX = ".ccil_bench_claims"  # claims are deleted (hidden) experiments "<prefix>/<study>/<cell id>/<n>"
 STATUS_KILLED = "killed"  # a cell run left unfinished by an interrupted invocation, closed by the next one

@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 from urllib.parse import unquote
 
-from benchmark import names
+from benchmark import names, saved_view
 from tasks.errors import InputError
 
 if TYPE_CHECKING:
@@ -337,6 +337,7 @@ class StudyRecord:
         run = self.client.create_run(self.experiment_id, tags=tags,
                                      run_name=f"{study.name} {time.strftime('%Y-%m-%d %H:%M:%S')}")
         self.parent_run_id = run.info.run_id
+        saved_view.publish(self.client, self.experiment_id)  # what the UI opens on, on any server
         params = {"study": study.name, "data_seed": study.data_seed, "eval_seed": study.eval_seed,
                   "video_trials": study.protocol.video_trials, "n_cells": len(study.cells), "n_todo": num_todo,
                   "workers": workers}
@@ -362,21 +363,23 @@ class StudyRecord:
         metrics); its status tag is its last write."""
         assert self.parent_run_id is not None, "start_invocation first"
         finished = result.status == names.STATUS_FINISHED
+        params = cell_params(cell)
+        run_name = run_name or cell.label()
         tags = {
             names.RUN_KIND: names.RUN_KIND_CELL, names.PARENT_RUN_ID: self.parent_run_id,
             names.T_STUDY: self.study_name, names.T_CELL_ID: cell.cell_id,
             names.T_PAIRED_BC_CELL_ID: cell.paired_bc_cell_id, names.T_EXPERIMENTS: ",".join(cell.experiments),
-            **environment_tags(), **result.tags,
+            names.T_ORDER: saved_view.order_key(params, run_name), **environment_tags(), **result.tags,
         }
         if result.error:
             tags[names.T_ERROR] = result.error[:5000]
         start_ms = int(result.started_at * 1000) if result.started_at else None
         end_ms = int(result.ended_at * 1000) if result.ended_at else None
-        run = self.client.create_run(self.experiment_id, run_name=run_name or cell.label(), start_time=start_ms,
+        run = self.client.create_run(self.experiment_id, run_name=run_name, start_time=start_ms,
                                      tags={names.RUN_KIND: names.RUN_KIND_CELL, names.T_CELL_ID: cell.cell_id,
                                            names.PARENT_RUN_ID: self.parent_run_id})
         run_id = run.info.run_id
-        self._log_batch(run_id, params=cell_params(cell), metrics=result.metrics, tags=tags, at_ms=end_ms)
+        self._log_batch(run_id, params=params, metrics=result.metrics, tags=tags, at_ms=end_ms)
         self._log_curves(run_id, result.curves, start_ms, end_ms)
         if result.artifact_dir is not None and Path(result.artifact_dir).is_dir():
             self.client.log_artifacts(run_id, str(result.artifact_dir))

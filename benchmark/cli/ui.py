@@ -3,7 +3,8 @@
 The MLflow server and everything it starts (uvicorn workers) run in a process group of their own, which
 `ui` stops when it stops: on Ctrl-C, on SIGTERM or SIGHUP, and, through a small guard process that
 watches `ui`, even when `ui` itself is killed with SIGKILL. `ui` says when the server answers and prints
-the address of the study's cell runs (a flat table in MLflow's classic runs view).
+the address of the study's comparison (benchmark.saved_view: its agent cell runs, flat, with the columns
+of a comparison, in MLflow's model-training view) and of the same runs' charts.
 """
 
 from __future__ import annotations
@@ -15,11 +16,10 @@ import signal
 import subprocess
 import sys
 import time
-import urllib.parse
 import urllib.request
 from pathlib import Path
 
-from benchmark import names
+from benchmark import names, saved_view
 from tasks.errors import InputError
 
 HELP = "start the MLflow UI on the study record (127.0.0.1 unless --host and --allow-remote say otherwise)"
@@ -100,8 +100,9 @@ def command(args: argparse.Namespace) -> list[str]:
     return cmd
 
 
-def study_page(uri: str, study: str | None) -> tuple[str, str]:
-    """(study name, the UI's address of its cell runs, relative to the server's root)."""
+def find_study(uri: str, study: str | None) -> tuple[str, str | None]:
+    """(study name, its experiment id): the named study, else the one with the most recent invocation
+    ("", None in a store without any)."""
     from mlflow.tracking import MlflowClient
 
     client = MlflowClient(tracking_uri=uri)
@@ -110,19 +111,24 @@ def study_page(uri: str, study: str | None) -> tuple[str, str]:
         latest = client.search_runs(ids, f"tags.`{names.RUN_KIND}` = '{names.RUN_KIND_PARENT}'", max_results=1,
                                     order_by=["attributes.start_time DESC"]) if ids else []
         if not latest:
-            return "", "#/experiments"
+            return "", None
         experiment = client.get_experiment(latest[0].info.experiment_id)
     else:
         experiment = client.get_experiment_by_name(study)
         if experiment is None:
             known = sorted(e.name for e in client.search_experiments())
             raise InputError(f"study {study!r}: not in the store {uri} (it holds: {', '.join(known) or 'nothing'})")
-    if experiment.tags.get(names.T_EXPERIMENT_KIND) != names.EXPERIMENT_KIND:
-        client.set_experiment_tag(experiment.experiment_id, names.T_EXPERIMENT_KIND, names.EXPERIMENT_KIND)
-    # A search filter makes the table list the cell runs flat (MLflow nests children under their parent).
-    query = urllib.parse.urlencode({"searchFilter": f"tags.`{names.RUN_KIND}` = '{names.RUN_KIND_CELL}'"},
-                                   quote_via=urllib.parse.quote)
-    return experiment.name, f"#/experiments/{experiment.experiment_id}/runs?{query}"
+    return experiment.name, experiment.experiment_id
+
+
+def prepare_view(uri: str, study: str) -> None:
+    """Give the study's experiment its saved view and its cell runs their order tags, where a record
+    written before them lacks them (benchmark.saved_view)."""
+    from benchmark.tracking import StudyRecord
+
+    record = StudyRecord(uri, study, create=False)
+    saved_view.publish(record.client, record.experiment_id)
+    saved_view.add_order_tags(record.client, record.cell_runs())
 
 
 def wait_ready(url: str, server: subprocess.Popen, timeout: float) -> bool:
@@ -162,7 +168,7 @@ def run(args: argparse.Namespace) -> int:
     check_host(args.host, args.allow_remote)
     cmd = command(args)
     uri = cmd[cmd.index("--backend-store-uri") + 1]
-    study, page = study_page(uri, args.study)
+    study, experiment_id = find_study(uri, args.study)
     if not is_loopback(args.host):
         print(NO_AUTH_WARNING.format(host=args.host, port=args.port), file=sys.stderr, flush=True)
     host = f"[{args.host}]" if ":" in args.host else args.host
@@ -180,13 +186,20 @@ def run(args: argparse.Namespace) -> int:
     previous = {s: signal.signal(s, stop) for s in (signal.SIGTERM, signal.SIGHUP)}
     started = time.monotonic()
     try:
+        if experiment_id is not None:
+            prepare_view(uri, study)  # while the server starts
         if not wait_ready(url, server, args.ready_timeout):
             why = f"exited with code {server.returncode}" if server.poll() is not None else \
                 f"did not answer within {args.ready_timeout:.0f} s"
             print(f"error: the MLflow server {why}", file=sys.stderr)
             return 1
-        print(f"ready after {time.monotonic() - started:.0f} s: {url}/{page}"
-              + (f" (study {study}'s cell runs)" if study else ""), flush=True)
+        if experiment_id is None:
+            print(f"ready after {time.monotonic() - started:.0f} s: {url}/#/experiments", flush=True)
+        else:
+            print(f"ready after {time.monotonic() - started:.0f} s: {url}/{saved_view.page(experiment_id)} "
+                  f"(study {study}'s agents, compared)", flush=True)
+            print(f"charts (score against data size, training loss): {url}/"
+                  f"{saved_view.page(experiment_id, charts=True)}", flush=True)
         return 0 if server.wait() == 0 else 1
     except KeyboardInterrupt:
         return 0

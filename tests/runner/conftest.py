@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import shutil
+import subprocess
+import sys
 import textwrap
 from pathlib import Path
 
@@ -10,6 +12,8 @@ import pytest
 
 from benchmark.tracking import default_tracking_uri
 from tasks import integrity
+
+ROOT = Path(__file__).resolve().parents[2]
 
 TASK = "GraspCube"
 DATASET_DEMOS = 6  # a small real dataset; the micro study cuts at most this many demos from it
@@ -117,3 +121,14 @@ def results_with_dataset(results_dir: Path, dataset: Path) -> Path:
 
 def store_uri(results_dir: Path) -> str:
     return default_tracking_uri(results_dir)
+
+
+@pytest.fixture(scope="session")
+def smoke_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subprocess.CompletedProcess]:
+    """The shipped `smoke` study run once per session, exactly as a user runs it: (its results dir, the
+    finished `benchmark run` process)."""
+    results = tmp_path_factory.mktemp("smoke")
+    cmd = [sys.executable, "-m", "benchmark", "run", "smoke", "--workers", "2", "--results-dir", str(results)]
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout + done.stderr
+    return results, done

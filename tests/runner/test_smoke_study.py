@@ -3,24 +3,17 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 from benchmark import names
 from benchmark.study import load_study
 from benchmark.tracking import StudyRecord, default_tracking_uri
 
-ROOT = Path(__file__).resolve().parents[2]
-
 
 # Not marked slow: this is CI's one end-to-end run of a shipped study (issue: runs once, in CI).
-def test_smoke_study_runs_end_to_end(tmp_path):
-    cmd = [sys.executable, "-m", "benchmark", "run", "smoke", "--workers", "2", "--results-dir", str(tmp_path)]
-    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
-    assert done.returncode == 0, done.stdout + done.stderr
+def test_smoke_study_runs_end_to_end(smoke_run):
+    results, done = smoke_run  # the run itself: the session's fixture (tests/runner/conftest.py)
     study = load_study("smoke")
-    runs = StudyRecord(default_tracking_uri(tmp_path), "smoke", create=False).finished_cells()
+    runs = StudyRecord(default_tracking_uri(results), "smoke", create=False).finished_cells()
     assert sorted(runs) == sorted(c.cell_id for c in study.cells)
     assert {r.data.params[names.P_METHOD] for r in runs.values()} == {"bc", "noise_bc", "ccil"}
     assert all(r.data.metrics[names.M_N_TRIALS] == 48 for r in runs.values())

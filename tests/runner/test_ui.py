@@ -3,6 +3,7 @@ with everything it started when `ui` is stopped or killed."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -15,11 +16,12 @@ from pathlib import Path
 
 import pytest
 
-from benchmark import names
+from benchmark import names, saved_view
 from benchmark.cli import main, ui
 from benchmark.study import load_study
 from benchmark.tracking import StudyRecord, default_tracking_uri
 from tasks.errors import InputError
+from tests.runner import chromium
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -82,11 +84,16 @@ def test_ui_is_ready_on_the_study_and_leaves_nothing_behind(tmp_path, how):
                 break
         assert lines and lines[-1].startswith("ready after"), lines
         url = lines[-1].split(": ", 1)[1].split(" ")[0]
-        assert f"#/experiments/{record.experiment_id}/runs?searchFilter=" in url and "cell" in url
+        assert url.endswith(saved_view.page(record.experiment_id))
+        charts = proc.stdout.readline()
+        assert charts.startswith("charts") and charts.split(": ", 1)[1].strip().endswith(
+            saved_view.page(record.experiment_id, charts=True))
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/health", timeout=10) as response:
             assert response.status == 200  # ready means answering
         experiment = record.client.get_experiment(record.experiment_id)
         assert experiment.tags[names.T_EXPERIMENT_KIND] == names.EXPERIMENT_KIND  # the classic runs view
+        assert json.loads(json.loads(experiment.tags[names.T_SAVED_VIEW_PREFIX + names.SAVED_VIEW_ID])["state"]) \
+            == saved_view.state()
         server_pgid = next(int(p) for p in _children_pgids(proc.pid))
         os.kill(proc.pid, how)  # killed by PID, as a user does
         proc.wait(timeout=60)
@@ -103,3 +110,79 @@ def _children_pgids(pid: int) -> list[str]:
     """Process groups of `pid`'s children (the server's group, the guard's)."""
     out = subprocess.run(["ps", "-o", "pgid=", "--ppid", str(pid)], capture_output=True, text=True).stdout
     return [p for p in out.split() if p != str(os.getpgid(pid))]
+
+
+# Set to a directory (README: docs) to keep the browser test's screenshots of the two pages there.
+SCREENSHOTS = os.environ.get("CCIL_BENCH_UI_SCREENSHOTS")
+PAGE_TIMEOUT = 180.0  # seconds for a page's scripts to render the runs (a loaded CI machine is slow)
+
+
+@pytest.mark.skipif(chromium.executable() is None,
+                    reason="no chromium on this machine: the browser test needs Debian's chromium (.ci/run installs it)")
+def test_the_printed_addresses_show_the_comparison_in_a_browser(smoke_run):
+    results, _ = smoke_run
+    study = load_study("smoke")
+    run_names = names.run_names(study.cells)
+    expected = [run_names[c.cell_id] for c in sorted(study.cells, key=lambda c: (c.task, c.num_demos, c.method, c.seed))]
+    record = StudyRecord(default_tracking_uri(results), "smoke", create=False)
+    parent = record.invocations()[-1].info.run_name
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "benchmark", "ui", "smoke", "--port", str(port),
+                             "--results-dir", str(results)], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    browser = None
+    try:
+        lines = []
+        for line in proc.stdout:
+            lines.append(line)
+            if line.startswith("ready after"):
+                break
+        charts = proc.stdout.readline()
+        assert lines[-1].startswith("ready after") and charts.startswith("charts"), lines + [charts]
+        table_url, charts_url = lines[-1].split(": ", 1)[1].split(" ")[0], charts.split(": ", 1)[1].strip()
+        server_pgid = next(int(p) for p in _children_pgids(proc.pid))
+
+        browser = chromium.Browser(1800, 1000)
+        browser.open(table_url)
+        # The runs table as rendered: every cell's run, flat (no parent row), in order, with the comparison's
+        # columns (MLflow draws the table's body and its header as separate grids: read both).
+        rows = browser.wait_for(f"""(() => {{
+            const names = Array.from(document.querySelectorAll('.ag-center-cols-container .ag-row, '
+                + '.ag-pinned-left-cols-container .ag-row')).map(r => r.innerText);
+            return {json.dumps(expected)}.every(n => names.some(t => t.includes(n))) ? names : null;
+        }})()""", PAGE_TIMEOUT)
+        assert rows, f"the page did not show every cell's run within {PAGE_TIMEOUT:.0f} s:\n{browser.text()[:3000]}"
+        text = browser.text()
+        assert [text.index(n) for n in expected] == sorted(text.index(n) for n in expected)  # task, size, method
+        assert parent not in text
+        headers = browser.evaluate("Array.from(document.querySelectorAll('.ag-header-cell')).map(c => c.innerText)")
+        for column in ("task", "method", "num_demos", "seed", names.M_N_SUCCESS, names.M_SUCCESS_RATE,
+                       names.M_CI_LOW, names.M_CI_HIGH):
+            assert any(h.strip() == column for h in headers), (column, headers)
+        if SCREENSHOTS:
+            browser.evaluate("document.querySelector('button[aria-label=Close]')?.click()")  # MLflow's assistant
+            time.sleep(2)
+            browser.screenshot(Path(SCREENSHOTS) / "ui-runs.png")
+
+        browser.open(charts_url)
+        plots = browser.wait_for("document.querySelectorAll('.js-plotly-plot').length", PAGE_TIMEOUT)
+        text = browser.text()
+        assert plots >= 3 and "Score against data size" in text and "train_loss" in text, text[:3000]
+        if SCREENSHOTS:
+            time.sleep(3)  # the charts' last drawing
+            browser.screenshot(Path(SCREENSHOTS) / "ui-charts.png")
+        browser_pgid = browser.process.pid
+        browser.close()
+        browser = None
+
+        os.kill(proc.pid, signal.SIGINT)  # Ctrl-C
+        assert proc.wait(timeout=60) == 0
+        deadline = time.monotonic() + 60
+        while any(map(group_alive, (server_pgid, browser_pgid))) or listening(port):
+            assert time.monotonic() < deadline, "left running after ui stopped"
+            time.sleep(0.2)
+    finally:
+        if browser is not None:
+            browser.close()
+        if proc.poll() is None:
+            proc.kill()
