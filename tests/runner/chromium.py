@@ -92,8 +92,13 @@ class Browser:
         """The first truthy value of `expression`, evaluated in the page until `timeout` seconds pass."""
         deadline = time.monotonic() + timeout
         while True:
-            value = self.evaluate(expression)
+            try:
+                value, error = self.evaluate(expression), None
+            except RuntimeError as exc:  # e.g. no document.body yet: the page is still loading
+                value, error = None, exc
             if value or time.monotonic() > deadline:
+                if error is not None:
+                    raise error
                 return value
             time.sleep(poll)
 

@@ -66,6 +66,20 @@ def test_ui_command_line(tmp_path):
     assert cmd[cmd.index("--workers") + 1] == "1" and "server" in cmd
 
 
+def test_the_view_orders_by_task_size_method_seed_and_is_written_once(tmp_path):
+    params = [{"task": t, "num_demos": n, "method": m, "seed": s} for t in ("B", "A") for n in ("200", "50", "100")
+              for m in ("noise_bc", "bc") for s in ("10", "2")]
+    ordered = sorted(params, key=lambda p: saved_view.order_key(p, "name"))
+    assert ordered == sorted(params, key=lambda p: (p["task"], int(p["num_demos"]), p["method"], int(p["seed"])))
+    record = StudyRecord(default_tracking_uri(tmp_path), "smoke")
+    record.start_invocation(load_study("smoke"), 1, 0)  # the record writes the view
+    key = names.T_SAVED_VIEW_PREFIX + names.SAVED_VIEW_ID
+    written = record.client.get_experiment(record.experiment_id).tags[key]
+    assert json.loads(json.loads(written)["state"])["orderByKey"] == f"tags.`{names.T_ORDER}`"
+    saved_view.publish(record.client, record.experiment_id)  # unchanged: not rewritten (same updatedAt)
+    assert record.client.get_experiment(record.experiment_id).tags[key] == written
+
+
 @pytest.mark.parametrize("how", [signal.SIGKILL, pytest.param(signal.SIGTERM, marks=pytest.mark.slow)],
                          ids=["SIGKILL", "SIGTERM"])
 def test_ui_is_ready_on_the_study_and_leaves_nothing_behind(tmp_path, how):
@@ -165,9 +179,12 @@ def test_the_printed_addresses_show_the_comparison_in_a_browser(smoke_run):
             browser.screenshot(Path(SCREENSHOTS) / "ui-runs.png")
 
         browser.open(charts_url)
-        plots = browser.wait_for("document.querySelectorAll('.js-plotly-plot').length", PAGE_TIMEOUT)
-        text = browser.text()
-        assert plots >= 3 and "Score against data size" in text and "train_loss" in text, text[:3000]
+        # The score against data size (a scatter, parallel coordinates), then a curve per training loop.
+        curves = sorted({k for r in record.cell_runs() for k in r.data.metrics if k.startswith("train_loss/")})
+        titles = ["Score against data size", f"num_demos vs. {names.M_SUCCESS_RATE}", "Parallel Coordinates", *curves]
+        drawn = browser.wait_for(f"""document.querySelectorAll('.js-plotly-plot').length >= {1 + len(curves)}
+            && {json.dumps(titles)}.every(t => document.body.innerText.includes(t))""", PAGE_TIMEOUT)
+        assert len(curves) == 3 and drawn, browser.text()[:3000]
         if SCREENSHOTS:
             time.sleep(3)  # the charts' last drawing
             browser.screenshot(Path(SCREENSHOTS) / "ui-charts.png")
@@ -175,7 +192,7 @@ def test_the_printed_addresses_show_the_comparison_in_a_browser(smoke_run):
         browser.close()
         browser = None
 
-        os.kill(proc.pid, signal.SIGINT)  # Ctrl-C
+        os.kill(proc.pid, signal.SIGTERM)  # as a service manager stops it (SIGINT may be ignored in a background job)
         assert proc.wait(timeout=60) == 0
         deadline = time.monotonic() + 60
         while any(map(group_alive, (server_pgid, browser_pgid))) or listening(port):
