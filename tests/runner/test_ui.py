@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import json
 import os
+import queue
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 import urllib.request
 from argparse import Namespace
@@ -144,16 +146,23 @@ def test_the_printed_addresses_show_the_comparison_in_a_browser(smoke_run):
     proc = subprocess.Popen([sys.executable, "-m", "benchmark", "ui", "smoke", "--port", str(port),
                              "--results-dir", str(results)], cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.DEVNULL, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    output: queue.Queue[str] = queue.Queue()  # ui's lines, read aside: a missing line fails, never hangs
+    threading.Thread(target=lambda: [output.put(line) for line in proc.stdout], daemon=True).start()
+
+    def next_line(prefix: str, timeout: float) -> str:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                line = output.get(timeout=max(0.0, deadline - time.monotonic()))
+            except queue.Empty:
+                break
+            if line.startswith(prefix):
+                return line
+        raise AssertionError(f"ui printed no line starting {prefix!r} within {timeout:.0f} s")
+
     browser = None
     try:
-        lines = []
-        for line in proc.stdout:
-            lines.append(line)
-            if line.startswith("ready after"):
-                break
-        charts = proc.stdout.readline()
-        assert lines[-1].startswith("ready after") and charts.startswith("charts"), lines + [charts]
-        table_url, charts_url = lines[-1].split(": ", 1)[1].split(" ")[0], charts.split(": ", 1)[1].strip()
+        table_url = next_line("ready after", 600).split(": ", 1)[1].split(" ")[0]
         server_pgid = next(int(p) for p in _children_pgids(proc.pid))
 
         browser = chromium.Browser(1800, 1000)
@@ -161,14 +170,14 @@ def test_the_printed_addresses_show_the_comparison_in_a_browser(smoke_run):
         # The runs table as rendered: every cell's run, flat (no parent row), in order, with the comparison's
         # columns (MLflow draws the table's body and its header as separate grids: read both).
         rows = browser.wait_for(f"""(() => {{
-            const names = Array.from(document.querySelectorAll('.ag-center-cols-container .ag-row, '
-                + '.ag-pinned-left-cols-container .ag-row')).map(r => r.innerText);
-            return {json.dumps(expected)}.every(n => names.some(t => t.includes(n))) ? names : null;
+            const rows = Array.from(document.querySelectorAll('.ag-center-cols-container .ag-row, '
+                + '.ag-pinned-left-cols-container .ag-row')).map(r => [Number(r.getAttribute('row-index')), r.innerText]);
+            return {json.dumps(expected)}.every(n => rows.some(([, t]) => t.includes(n))) ? rows : null;
         }})()""", PAGE_TIMEOUT)
         assert rows, f"the page did not show every cell's run within {PAGE_TIMEOUT:.0f} s:\n{browser.text()[:3000]}"
-        text = browser.text()
-        assert [text.index(n) for n in expected] == sorted(text.index(n) for n in expected)  # task, size, method
-        assert parent not in text
+        at = [next(i for i, t in rows if name in t) for name in expected]
+        assert at == sorted(at) == list(range(len(expected))), rows  # task, size, method; one row each, no parent
+        assert parent not in browser.text()
         headers = browser.evaluate("Array.from(document.querySelectorAll('.ag-header-cell')).map(c => c.innerText)")
         for column in ("task", "method", "num_demos", "seed", names.M_N_SUCCESS, names.M_SUCCESS_RATE,
                        names.M_CI_LOW, names.M_CI_HIGH):
@@ -178,6 +187,7 @@ def test_the_printed_addresses_show_the_comparison_in_a_browser(smoke_run):
             time.sleep(2)
             browser.screenshot(Path(SCREENSHOTS) / "ui-runs.png")
 
+        charts_url = next_line("charts", 10).split(": ", 1)[1].strip()
         browser.open(charts_url)
         # The score against data size (a scatter, parallel coordinates), then a curve per training loop.
         curves = sorted({k for r in record.cell_runs() for k in r.data.metrics if k.startswith("train_loss/")})
