@@ -451,13 +451,28 @@ def _check_config(path: Path, config: Any, cell_id: str, params: dict[str, str])
 
 
 class _RecordedConfig:
-    """Hyperparameters exactly as recorded (what an agent's id hashes), for `make_cell`."""
+    """Hyperparameters exactly as recorded, for `make_cell`: `identity()` leaves out, as the method's config
+    does, the hyperparameters declared `added` that have their default (`baselines.config`); a method no
+    longer registered hashes them all."""
 
-    def __init__(self, values: dict[str, Any]):
-        self.values = values
+    def __init__(self, method: str, values: dict[str, Any]):
+        self.method, self.values = method, values
 
     def to_dict(self) -> dict[str, Any]:
         return self.values
+
+    def identity(self) -> dict[str, Any]:
+        from dataclasses import fields
+
+        from baselines.registry import get_method
+
+        try:
+            cls = get_method(self.method).config_cls
+        except InputError:
+            return self.values
+        defaults = cls().to_dict()
+        added = {f.name for f in fields(cls) if f.metadata.get("added")}
+        return {k: v for k, v in self.values.items() if not (k in added and k in defaults and v == defaults[k])}
 
 
 def _config_cell_id(path: Path, config: dict[str, Any]) -> str:
@@ -470,15 +485,16 @@ def _config_cell_id(path: Path, config: dict[str, Any]) -> str:
         kind, data = config["kind"], config["data"]
         task = SimpleNamespace(name=config["task"], version=config["task_version"])
         if kind == names.CELL_KIND_AGENT:
-            stages, hyper = (), _RecordedConfig(dict(config["config"]))
+            stages, hyper = (), _RecordedConfig(config["method"], dict(config["config"]))
         else:  # a stage's id hashes its key, which the method's code computes from the configuration
             from baselines.registry import get_method
 
             method = get_method(config["method"])
             stages, hyper = method.stages, method.config_cls.from_dict(config["config"])
         method = SimpleNamespace(name=config["method"], version=config["method_version"], stages=stages)
+        noise = (config.get("eval_noise", "none"), config.get("eval_noise_size", 0.0))
         return make_cell(kind, task, method, config["num_demos"], config["seed"], config["data_seed"],
-                         config["eval_seed"], hyper, DataRef(**data) if data else None).cell_id
+                         config["eval_seed"], hyper, DataRef(**data) if data else None, noise).cell_id
     except Exception as exc:  # a field missing or of the wrong kind: this is no cell configuration
         raise InputError(f"{path}: not a cell configuration whose id can be checked ({type(exc).__name__}: "
                          f"{exc})") from None

@@ -157,3 +157,20 @@ def test_task_help_is_the_registry_s(capsys: pytest.CaptureFixture) -> None:
         text = " ".join(capsys.readouterr().out.split())
         assert all(name in text for name in task_names()), (command, text)
         assert "any installed gymnasium env id" in text, command
+
+
+def test_an_export_checks_the_ids_of_cells_with_added_options_and_evaluation_noise(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # import recomputes every cell id from its cell_config.json: options added since records existed (left
+    # out of ids at their defaults) and the evaluation noise must hash as the study does, or such a record
+    # could never be imported
+    import json
+
+    from benchmark.transfer import _config_cell_id
+
+    monkeypatch.setenv(ENV, str(_pickle(tmp_path / "hopper.pkl")))
+    cells = load_study("locomotion_authors").cells
+    assert {c.config["train_epochs"] for c in cells} == {0, 200}  # an added option, at and off its default
+    for cell in cells:
+        config = json.loads(json.dumps(cell.resolved()))
+        assert _config_cell_id(tmp_path / "cell_config.json", config) == cell.cell_id, cell.cell_id
