@@ -22,7 +22,7 @@ class BCConfig(PolicyConfig):
 
 def fit(demos: Demos, config: BCConfig, seed: int, *, stages: dict[str, Any]) -> FitResult:
     policy = fit_policy(demos.obs, demos.actions, demos.obs_layout, demos.act_layout, config, seed,
-                        METHOD.meta(demos, config, seed))
+                        METHOD.meta(demos, config, seed), demo_index=demos.demo_index)
     return FitResult(policy)
 
 

@@ -54,7 +54,7 @@ SUMMARY = (P_LIPSCHITZ, P_QUANTILE, P_LABEL_SELECTION, P_GENERATOR)
 
 _DYNAMICS_FIELDS = ("lipschitz", "dynamics_hidden_sizes", "dynamics_steps", "dynamics_batch_size",
                     "dynamics_lr", "dynamics_weight_decay", "dynamics_epochs", "soft_lipschitz",
-                    "soft_lipschitz_weight", "soft_lipschitz_eps", "soft_lipschitz_samples")
+                    "soft_lipschitz_weight", "soft_lipschitz_eps", "soft_lipschitz_samples", "state_scale_floor")
 
 
 @dataclass
@@ -77,6 +77,11 @@ class CCILConfig(PolicyConfig):
     soft_lipschitz_eps: float = hp(3e-4, "soft Lipschitz penalty: std of the sampled input perturbations",
                                    added=True)
     soft_lipschitz_samples: int = hp(5, "soft Lipschitz penalty: perturbations per training row", added=True)
+    state_scale_floor: float = hp(0.0, "floor on the dynamics model's state standardisation scale, in each "
+                                       "observation dim's own units (m; a quaternion component's): a dim whose "
+                                       "data barely varies (an upright gear's quaternion w, std 5e-5) no longer "
+                                       "dominates the label distances and bounds; 0 = the data's std",
+                                  added=True)
     dynamics_batch_size: int = hp(512, "dynamics minibatch size")
     dynamics_lr: float = hp(1e-3, "dynamics Adam learning rate")
     dynamics_weight_decay: float = hp(1e-5, "dynamics Adam weight decay")
@@ -115,6 +120,7 @@ class CCILConfig(PolicyConfig):
         self._check("soft_lipschitz_weight", 0 <= self.soft_lipschitz_weight < math.inf, "a finite number >= 0")
         self._check("soft_lipschitz_eps", 0 < self.soft_lipschitz_eps < math.inf, "a finite number > 0")
         self._check("soft_lipschitz_samples", self.soft_lipschitz_samples >= 1, "an integer >= 1")
+        self._check("state_scale_floor", 0 <= self.state_scale_floor < math.inf, "a finite number >= 0")
         self._check("euler_iterations", self.euler_iterations >= 1, "an integer >= 1")
         self._check("euler_tolerance", self.euler_tolerance > 0, "a number > 0, or inf (keep every label)")
         self._check("label_epsilon", self.label_epsilon > 0, "a number > 0, or inf")
@@ -151,7 +157,8 @@ def train_dynamics(demos: Demos, config: CCILConfig | dict[str, Any] | None, see
                         hidden_sizes=config.dynamics_hidden_sizes, lipschitz=config.lipschitz,
                         steps=config.dynamics_steps, batch_size=config.dynamics_batch_size, lr=config.dynamics_lr,
                         weight_decay=config.dynamics_weight_decay, seed=seed, meta=meta,
-                        epochs=config.dynamics_epochs, soft=config.soft())
+                        epochs=config.dynamics_epochs, soft=config.soft(),
+                        state_scale_floor=config.state_scale_floor)
 
 
 def generate_labels(model: DynamicsModel, demos: Demos, config: CCILConfig, seed: int) -> Labels:
@@ -200,7 +207,8 @@ def fit(demos: Demos, config: CCILConfig, seed: int, *, stages: dict[str, Any]) 
     actions = np.concatenate([demos.actions, labels.actions[selected]])
     policy = fit_policy(obs, actions, demos.obs_layout, demos.act_layout, config, seed,
                         METHOD.meta(demos, config, seed),
-                        stats_from=None if config.normalize_with_labels else len(demos.obs))
+                        stats_from=None if config.normalize_with_labels else len(demos.obs),
+                        demo_index=np.concatenate([demos.demo_index, labels.demo_index[selected]]))
     metrics = {M_NUM_LABELS: float(len(labels)), M_NUM_LABELS_SELECTED: float(selected.sum())}
     metrics |= summary_metrics(labels.local_lipschitz, dynamics.train_mse)
     diagnostics = {

@@ -163,6 +163,10 @@ class PolicyConfig(MethodConfig):
                               "rows in full minibatches without replacement (d3rlpy's schedule, the CCIL reference's: "
                               "a method with more rows, CCIL with its labels, takes more steps); 0 = train_steps",
                            added=True)
+    holdout_fraction: float = hp(0.0, "fraction of the demos held out of policy training (whole demos, drawn "
+                                      "from the training seed; CCIL's labels of a held-out demo are dropped): "
+                                      "their loss is recorded along the loss curve; 0 = train on every demo",
+                                 added=True)
     batch_size: int = hp(512, "policy minibatch size (sampled with replacement; without, per epoch)")
     lr: float = hp(1e-3, "policy Adam learning rate")
     weight_decay: float = hp(0.0, "policy Adam weight decay")
@@ -178,6 +182,7 @@ class PolicyConfig(MethodConfig):
                     "one or more positive integers")
         self._check("train_steps", self.train_steps >= 1, "an integer >= 1")
         self._check("train_epochs", self.train_epochs >= 0, "an integer >= 0 (0: train_steps)")
+        self._check("holdout_fraction", 0 <= self.holdout_fraction < 1, "a number in [0, 1)")
         self._check("batch_size", self.batch_size >= 1, "an integer >= 1")
         self._check("lr", 0 < self.lr < math.inf, "a finite number > 0")
         self._check("weight_decay", 0 <= self.weight_decay < math.inf, "a finite number >= 0")

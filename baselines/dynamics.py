@@ -147,16 +147,18 @@ class DynamicsModel:
 def fit_dynamics(obs: np.ndarray, actions: np.ndarray, next_obs: np.ndarray, obs_layout: Layout,
                  act_layout: Layout, *, hidden_sizes: tuple[int, ...], lipschitz: float, steps: int,
                  batch_size: int, lr: float, weight_decay: float, seed: int, meta: dict[str, Any],
-                 epochs: int = 0, soft: SoftLipschitz | None = None) -> DynamicsModel:
+                 epochs: int = 0, soft: SoftLipschitz | None = None, state_scale_floor: float = 0.0) -> DynamicsModel:
     """Train f on the transitions (MSE on the standardised delta, plus the soft penalty if `soft` is
-    active), then freeze its Lipschitz cap. `epochs` > 0: that many epochs instead of `steps`."""
+    active), then freeze its Lipschitz cap. `epochs` > 0: that many epochs instead of `steps`.
+    `state_scale_floor` > 0: the floor of the state standardisation's scale (`Normalizer.fit`'s `floor`)."""
     s = torch.as_tensor(obs, dtype=torch.float32)
     a = torch.as_tensor(actions, dtype=torch.float32)
     s_next = torch.as_tensor(next_obs, dtype=torch.float32)
     delta_norm = Normalizer.fit(next_obs.astype(np.float64) - obs.astype(np.float64))
     net = MLP([obs_layout.dim + act_layout.dim, *hidden_sizes, obs_layout.dim],
               generator(seed, STREAM_DYNAMICS_INIT), lipschitz=lipschitz)
-    model = DynamicsModel(net, Normalizer.fit(obs), Normalizer.fit(actions), delta_norm, obs_layout, act_layout,
+    model = DynamicsModel(net, Normalizer.fit(obs, floor=state_scale_floor), Normalizer.fit(actions), delta_norm,
+                          obs_layout, act_layout,
                           dict(meta, lipschitz=float(lipschitz)))
     z = model.inputs(s, a)
     target = delta_norm.normalize(s_next - s) * delta_norm.mask

@@ -22,7 +22,8 @@ from baselines.files import mlp_from_tensors, mlp_shapes, normalizer_shapes, rea
 from baselines.losses import ActionLoss
 from baselines.networks import MLP
 from baselines.normalization import Normalizer
-from baselines.training import STREAM_POLICY_BATCHES, STREAM_POLICY_INIT, generator, train
+from baselines.training import STREAM_HOLDOUT, STREAM_POLICY_BATCHES, STREAM_POLICY_INIT, generator, train
+from tasks.errors import InputError
 from tasks.layout import Layout
 
 KIND = "policy"
@@ -105,15 +106,29 @@ class MLPPolicy:
 
 def fit_policy(obs: np.ndarray, actions: np.ndarray, obs_layout: Layout, act_layout: Layout,
                config: PolicyConfig, seed: int, meta: dict[str, Any], *, stats_from: int | None = None,
-               noise_std: float = 0.0, noise_fraction: float = 0.0) -> MLPPolicy:
+               noise_std: float | np.ndarray = 0.0, noise_fraction: float = 0.0,
+               demo_index: np.ndarray | None = None, noise_in_obs_units: bool = False) -> MLPPolicy:
     """Train an MLPPolicy on (obs, actions) rows, equally weighted.
 
     `stats_from`: normalisation statistics from the first `stats_from` rows only (CCIL: the expert rows,
     so that with no labels its policy is BC's bit for bit). `noise_std`: Gaussian noise of this standard
     deviation is added to the standardised observations of the first round(noise_fraction * batch) rows
-    of each minibatch (NoiseBC).
+    of each minibatch (NoiseBC); with `noise_in_obs_units`, `noise_std` is one std per observation dim in
+    observation units, divided here by the data's std (obs_norm.scale) into the standardised units the noise
+    is added in (recorded as meta["noise_std_applied"]). `demo_index`: the demo of every row (a label: its source state's), for
+    `config.holdout_fraction` > 0: the rows of the held-out demos (`held_out_rows`) are left out of training
+    and their expert rows' loss (no noise) is passed to the loss curves (`baselines.training.train`).
     """
     n = stats_from if stats_from is not None else len(obs)
+    held_obs = held_actions = None
+    if config.holdout_fraction > 0:
+        if demo_index is None:
+            raise ValueError("fit_policy: holdout_fraction > 0 needs the demo_index of every row")
+        held = held_out_rows(np.asarray(demo_index), config.holdout_fraction, seed)
+        expert = np.arange(len(obs)) < n
+        held_obs, held_actions = obs[held & expert], actions[held & expert]
+        meta = dict(meta, held_out_demos=sorted(int(d) for d in np.unique(np.asarray(demo_index)[held])))
+        obs, actions, n = obs[~held], actions[~held], int((~held & expert).sum())
     # Quaternion parts are unit-norm already; standardising a nearly constant one (an upright gear: std
     # 4e-5) turned a 1-degree tilt into -4 sigma and a tipped gear into -4000 (BC's outputs went wild).
     obs_norm = Normalizer.fit(obs[:n], skip=quaternion_dims(obs_layout))
@@ -125,7 +140,11 @@ def fit_policy(obs: np.ndarray, actions: np.ndarray, obs_layout: Layout, act_lay
     policy = MLPPolicy(net, obs_norm, act_norm, obs_layout, act_layout, meta, config.action_head)
     loss_fn = ActionLoss(act_layout, config.position_weight, config.rotation_weight, config.opening_weight)
     batches = generator(seed, STREAM_POLICY_BATCHES)
-    num_noisy = round(noise_fraction * config.batch_size) if noise_std > 0 else 0
+    num_noisy = round(noise_fraction * config.batch_size) if np.any(np.asarray(noise_std) > 0) else 0
+    if noise_in_obs_units:  # one std per dim: into standardised units (a dim left unscaled keeps its own)
+        applied = np.asarray(noise_std, dtype=np.float64) / obs_norm.scale.double().numpy()
+        policy.meta = dict(policy.meta, noise_std_applied=[float(v) for v in applied])
+        noise_std = torch.as_tensor(applied, dtype=torch.float32)
 
     def loss_of_batch(indices: torch.Tensor) -> torch.Tensor:
         x = obs_t[indices]
@@ -134,9 +153,31 @@ def fit_policy(obs: np.ndarray, actions: np.ndarray, obs_layout: Layout, act_lay
             x = torch.cat([x[:num_noisy] + noise, x[num_noisy:]])
         return loss_fn(policy.output(x), target[indices])
 
+    held_out = None
+    if held_obs is not None:
+        held_x = obs_norm.normalize(torch.as_tensor(held_obs, dtype=torch.float32))
+        held_target = unit_quaternions(act_norm.normalize(torch.as_tensor(held_actions, dtype=torch.float32)),
+                                       act_layout)
+
+        @torch.no_grad()
+        def held_out() -> float:
+            return float(loss_fn(policy.output(held_x), held_target))
+
     net.train()
     train(net.parameters(), loss_of_batch, len(obs), steps=config.train_steps, batch_size=config.batch_size,
           lr=config.lr, weight_decay=config.weight_decay, batches=batches, what=f"{meta.get('method', '')} policy",
-          epochs=config.train_epochs)
+          epochs=config.train_epochs, held_out=held_out)
     net.eval()
     return policy
+
+
+def held_out_rows(demo_index: np.ndarray, fraction: float, seed: int) -> np.ndarray:
+    """Which rows belong to the held-out demos: round(fraction x demos) whole demos (at least 1, at most
+    all but 1), drawn without replacement from the training seed's own stream (STREAM_HOLDOUT)."""
+    demos = np.unique(demo_index)
+    if len(demos) < 2:
+        raise InputError(f"holdout_fraction = {fraction}: needs at least 2 demos to hold one out "
+                         f"(the data has {len(demos)})")
+    count = min(len(demos) - 1, max(1, round(fraction * len(demos))))
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), STREAM_HOLDOUT]))
+    return np.isin(demo_index, rng.choice(demos, size=count, replace=False))

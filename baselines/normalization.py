@@ -26,10 +26,11 @@ class Normalizer:
 
     @classmethod
     def fit(cls, data: np.ndarray | torch.Tensor, skip: slice | list[int] | None = None,
-            by: str = "std") -> Normalizer:
+            by: str = "std", floor: float = 0.0) -> Normalizer:
         """Statistics of `data` [n, d]; dims in `skip` are left as they are (mean 0, scale 1).
         `by` = "std": centre on the mean, scale by the std; "range": centre on the midpoint of [min, max],
-        scale by half the range (the data then spans [-1, 1])."""
+        scale by half the range (the data then spans [-1, 1]). `floor` > 0: no varying dim's scale is
+        below it (in the data's units), so a dim with a tiny spread does not magnify its small steps."""
         x = torch.as_tensor(np.asarray(data, dtype=np.float64))
         if by == "range":
             low, high = x.min(0).values, x.max(0).values
@@ -38,6 +39,8 @@ class Normalizer:
             mean, spread = x.mean(0), x.std(0, correction=0)
         varies = spread > (_ABS_SPREAD + _REL_SPREAD * mean.abs())
         scale = torch.where(varies, spread, torch.ones_like(spread))
+        if floor > 0:
+            scale = torch.where(varies, scale.clamp(min=floor), scale)
         if skip is not None:
             mean[skip], scale[skip], varies[skip] = 0.0, 1.0, True
         return cls(mean.float(), scale.float(), varies.float())

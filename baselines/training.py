@@ -21,6 +21,11 @@ STREAM_DYNAMICS_INIT = 3
 STREAM_DYNAMICS_BATCHES = 4
 STREAM_LABELS = 5
 STREAM_DYNAMICS_PENALTY = 6  # the soft Lipschitz penalty's input perturbations
+STREAM_HOLDOUT = 7  # which demos a policy holds out (holdout_fraction)
+
+# A held-out loss is computed at about this many evenly spaced steps of a loop (and its last one): the
+# points of the record's loss curves (benchmark.progress.CURVE_POINTS), without an evaluation every step.
+HELD_OUT_POINTS = 100
 
 # Magnitudes below this are set to zero after every step: far below anything that changes a float32 result
 # of the standardised networks, and far enough above float32's smallest normal (1.2e-38) that products of
@@ -28,7 +33,8 @@ STREAM_DYNAMICS_PENALTY = 6  # the soft Lipschitz penalty's input perturbations
 FLUSH_BELOW = 1e-30
 
 
-# (what, step, steps, loss): called after every optimizer step of every `train` inside `observe(...)`
+# (what, step, steps, loss): called after every optimizer step of every `train` inside `observe(...)`.
+# An observer that also has a method `held_out(what, step, loss)` gets the held-out loss at its points.
 Observer = Callable[[str, int, int, float], None]
 _OBSERVERS: contextvars.ContextVar[tuple[Observer, ...]] = contextvars.ContextVar("observers", default=())
 
@@ -69,14 +75,16 @@ def schedule_steps(num_examples: int, batch_size: int, steps: int, epochs: int) 
 def train(parameters: Iterable[torch.nn.Parameter], loss_of_batch: Callable[[torch.Tensor], torch.Tensor],
           num_examples: int, *, steps: int, batch_size: int, lr: float, weight_decay: float,
           batches: torch.Generator, what: str, after_step: Callable[[], None] | None = None,
-          epochs: int = 0) -> float:
+          epochs: int = 0, held_out: Callable[[], float] | None = None) -> float:
     """Run `steps` Adam steps on `loss_of_batch(indices)`; returns the last loss. With `epochs` > 0
     instead: `epochs` passes, each over a fresh permutation of the examples in `epoch_batches` full
     minibatches (without replacement within an epoch); `steps` is then unused.
 
     `after_step` runs after every optimizer step (the Lipschitz projection); near-subnormal weights,
     gradients and Adam moments are set to zero (see `flush_subnormals`); then the observers run (see
-    `observe`). Raises TrainingError as soon as the loss is not finite (a NaN policy is never returned).
+    `observe`). `held_out()` (the loss on held-out data, no gradient) is computed every
+    steps // HELD_OUT_POINTS steps and at the last, and passed to the observers' `held_out`.
+    Raises TrainingError as soon as the loss is not finite (a NaN policy is never returned).
     """
     if num_examples < 1:
         raise ValueError(f"{what}: nothing to train on")
@@ -89,7 +97,8 @@ def train(parameters: Iterable[torch.nn.Parameter], loss_of_batch: Callable[[tor
             steps = epochs * epoch_batches(num_examples, batch_size)
         else:
             indices = (torch.randint(num_examples, (batch_size,), generator=batches) for _ in range(steps))
-        return _train_loop(parameters, optimizer, observers, loss_of_batch, indices, steps, lr, what, after_step)
+        return _train_loop(parameters, optimizer, observers, loss_of_batch, indices, steps, lr, what, after_step,
+                           held_out)
 
 
 def _epoch_indices(num_examples: int, batch_size: int, epochs: int, batches: torch.Generator) -> Iterator[torch.Tensor]:
@@ -102,8 +111,10 @@ def _epoch_indices(num_examples: int, batch_size: int, epochs: int, batches: tor
 
 def _train_loop(parameters: list[torch.nn.Parameter], optimizer: torch.optim.Optimizer, observers: tuple,
                 loss_of_batch: Callable[[torch.Tensor], torch.Tensor], batch_indices: Iterable[torch.Tensor],
-                steps: int, lr: float, what: str, after_step: Callable[[], None] | None) -> float:
+                steps: int, lr: float, what: str, after_step: Callable[[], None] | None,
+                held_out: Callable[[], float] | None = None) -> float:
     loss_value = math.nan
+    every = max(1, steps // HELD_OUT_POINTS)
     # The minibatch indices are drawn lazily, each just before its step: a loss that draws from the same
     # generator (NoiseBC's noise) interleaves with them exactly as before.
     for step, indices in enumerate(batch_indices):
@@ -121,6 +132,11 @@ def _train_loop(parameters: list[torch.nn.Parameter], optimizer: torch.optim.Opt
         flush_subnormals(parameters, optimizer)
         for observer in observers:
             observer(what, step + 1, steps, loss_value)
+        if held_out is not None and ((step + 1) % every == 0 or step + 1 == steps):
+            value = held_out()
+            for observer in observers:
+                if hasattr(observer, "held_out"):
+                    observer.held_out(what, step + 1, value)
     return loss_value
 
 

@@ -155,7 +155,7 @@ def run_job(job: DatasetJob | StageJob | CellJob) -> JobResult | CellResult:
 def run_cell(job: CellJob) -> CellResult:
     """Train and evaluate one agent (or analyse one stage product); never raises."""
     from baselines.training import observe
-    from benchmark.progress import LossCurves
+    from benchmark.progress import LossCurves, curve_metrics
 
     started_at, start = time.time(), time.perf_counter()
     cell = job.cell
@@ -171,6 +171,8 @@ def run_cell(job: CellJob) -> CellResult:
         result.artifact_dir = job.artifact_dir if job.artifact_dir.exists() else None
     result.seconds = time.perf_counter() - start
     result.started_at, result.ended_at, result.curves = started_at, time.time(), curves.curves
+    if result.status == names.STATUS_FINISHED and cell.kind == names.CELL_KIND_AGENT:
+        result.metrics |= curve_metrics(curves.curves)
     result.tags |= numerics_tags()
     return result
 

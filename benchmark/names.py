@@ -53,6 +53,13 @@ M_WALL_SECONDS = "wall_seconds"  # on an invocation run: its wall time
 SHARED_PREFIX = "shared_"  # on an invocation run: shared_<phase>_seconds, shared_<phase>_jobs (datasets, stages)
 # A method's own metrics (CCIL's label counts, ...) are named in its declaration: `Method.metrics`.
 M_TRAIN_LOSS_PREFIX = "train_loss/"  # step metrics: one curve per training loop of a cell (loss_metric)
+M_HELDOUT_LOSS_PREFIX = "heldout_loss/"  # step metrics: a loop's loss on held-out demos (holdout_fraction > 0)
+# The cell's last training loop (its policy's), summarised from its curves (benchmark.progress.curve_metrics):
+M_FINAL_TRAIN_LOSS = "final_train_loss"  # the curve's last point (mean minibatch loss of its last interval)
+M_FINAL_HELDOUT_LOSS = "final_heldout_loss"  # only where demos were held out
+M_LOSS_TAIL_IMPROVEMENT = "loss_tail_improvement"  # relative improvement over the last 20% of training
+M_LOSS_FLATTENED = "loss_flattened"  # 1 = training had flattened by the rule of curve_metrics, 0 = not
+CURVE_METRICS = (M_FINAL_TRAIN_LOSS, M_FINAL_HELDOUT_LOSS, M_LOSS_TAIL_IMPROVEMENT, M_LOSS_FLATTENED)
 # tasks scored by return (tasks.family score_kind "return")
 M_MEAN_RETURN = "mean_return"  # mean episode return over the evaluation plan
 M_RETURN_STD = "return_std"  # standard deviation over episodes
@@ -93,7 +100,16 @@ def _value(value: object) -> str:
 
 def loss_metric(what: str) -> str:
     """The step metric of one training loop's loss, e.g. "train_loss/dynamics_model", "train_loss/bc_policy"."""
-    return M_TRAIN_LOSS_PREFIX + "_".join("".join(c if c.isalnum() else " " for c in what).split())
+    return M_TRAIN_LOSS_PREFIX + _slug(what)
+
+
+def heldout_metric(what: str) -> str:
+    """The step metric of one training loop's held-out loss, e.g. "heldout_loss/bc_policy"."""
+    return M_HELDOUT_LOSS_PREFIX + _slug(what)
+
+
+def _slug(what: str) -> str:
+    return "_".join("".join(c if c.isalnum() else " " for c in what).split())
 
 
 # --- tags ------------------------------------------------------------------------------------------

@@ -224,8 +224,20 @@ def study_file_pages(record: Record) -> list[Figure]:
 # --- results tables ----------------------------------------------------------------------------------
 
 AGENT_COLUMNS = ["agent", "demos", "seed", "successes", "rate", "Wilson 95%", "p z-test", "p Boschloo",
-                 "p Boschloo (Holm)", "detects (80%)"]
-AGENT_WIDTHS = [0.26, 0.06, 0.05, 0.08, 0.06, 0.1, 0.1, 0.1, 0.12, 0.09]
+                 "p Boschloo (Holm)", "detects (80%)", "final loss"]
+AGENT_WIDTHS = [0.21, 0.06, 0.05, 0.08, 0.06, 0.1, 0.1, 0.1, 0.12, 0.09, 0.08]
+
+
+def loss_cell(row: object) -> str:
+    """The per-agent table's last column: the final loss (held-out where demos were held out) and whether
+    training had flattened (benchmark.progress.curve_metrics); blank for a cell recorded before either."""
+    held = getattr(row, names.M_FINAL_HELDOUT_LOSS, math.nan)
+    loss = held if not math.isnan(held) else getattr(row, names.M_FINAL_TRAIN_LOSS, math.nan)
+    if math.isnan(loss):
+        return ""
+    flat = getattr(row, names.M_LOSS_FLATTENED, math.nan)
+    judged = "" if math.isnan(flat) else (" flat" if flat else " falling")
+    return f"{loss:.3g}{' (h)' if not math.isnan(held) else ''}{judged}"
 
 
 def agent_table(record: Record, task: str) -> list[Figure]:
@@ -247,13 +259,16 @@ def agent_table(record: Record, task: str) -> list[Figure]:
             gain = pw.agent_detectable_effect(a.trials_a, a.trials_b, base)
             cells += [f"{_p(a.p_z)} {a.stars_z}", f"{_p(a.p_exact)} {a.stars_exact}",
                       f"{_p(holm_p)} {st.stars(holm_p)}", pw.format_effect(gain, base)]
+        cells.append(loss_cell(line.row))
     notes = [f"Each row is one trained agent (one training seed): claims here are about that agent, not about its "
              f"method. p-values against the paired BC agent, two-sided: the paper's pooled two-proportion z-test, "
              f"Boschloo's exact test, and the exact test Holm-adjusted over this table's {len(present)} comparisons. "
              "**** p<0.001, *** p<0.01, ** p<0.05, * p<0.1, ns otherwise. A table of all failures (or all successes) "
              "on both sides has p = 1. Detects (80%): the gain over the BC agent's rate that the exact test detects at "
              "p < 0.05 with power 0.8 at this many trials, at most (computed exactly for Fisher's test, which "
-             "Boschloo's is never less powerful than; before the Holm adjustment)."]
+             "Boschloo's is never less powerful than; before the Holm adjustment). Final loss: the policy's "
+             "training loss at the end (its held-out loss, marked (h), where demos were held out), and whether "
+             "training had flattened: improved by under 2% over its last 20% of steps (flat) or not (falling)."]
     return table_pages(f"Results: {task} (per agent)", AGENT_COLUMNS, rows, notes, AGENT_WIDTHS)
 
 

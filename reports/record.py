@@ -247,7 +247,8 @@ def load_record(study: str, tracking_uri: str) -> Record:
         rows.append(row)
     cells = _add_config_columns(pd.DataFrame(rows), tuple(hyper))
     # Columns the figures read exist even when no cell of this study has them (e.g. no CCIL at all).
-    for column in (*names.EVAL_METRICS, *names.RETURN_METRICS, *_method_metrics(), *FLOAT_PARAMS):
+    for column in (*names.EVAL_METRICS, *names.RETURN_METRICS, *names.CURVE_METRICS, *_method_metrics(),
+                   *FLOAT_PARAMS):
         if column not in cells:
             cells[column] = math.nan
     for column in (ccil.P_LABEL_SELECTION, ccil.P_GENERATOR):

@@ -39,6 +39,22 @@ class NoiseModel:
     def to_dict(self) -> dict[str, float]:
         return asdict(self)
 
+    def sensor_std(self, layout: Layout) -> np.ndarray:
+        """The std of the sensor noise on each dimension of `layout`, in its observation units (what
+        SensorNoise adds): `sensor_pos` on positions, `sensor_opening` on openings, none on other kinds;
+        on each quaternion component sqrt(3)/4 x `sensor_rot`, the component's std under a rotation by
+        N(0, sensor_rot^2) per axis averaged over the 4 components (q <- q exp(w/2): the 3 axes' variance
+        (sensor_rot/2)^2 each, spread over the 4 components; exact to first order in sensor_rot)."""
+        std = np.zeros(layout.dim)
+        for part in layout.parts:
+            if part.kind == "position":
+                std[part.slice] = self.sensor_pos
+            elif part.kind == "opening":
+                std[part.slice] = self.sensor_opening
+            elif part.kind == "quaternion":
+                std[part.slice] = np.sqrt(3) / 4 * self.sensor_rot
+        return std
+
     def initial_actuation(self, rng: np.random.Generator) -> np.ndarray:
         """A draw from the stationary distribution of the actuation error: [pos(3), rotvec(3), opening]."""
         return self._scale * rng.standard_normal(7)

@@ -8,6 +8,9 @@ of their error bounds, and suggests:
 - q: the fraction of labels whose bound lies at or below the upper Tukey fence Q3 + 1.5 (Q3 - Q1) of the
   bounds, rounded down to a multiple of 0.05 (it rejects the long tail of the bound distribution).
 Neither looks at task success: choose K and q before evaluating.
+It also prints the labels' geometry per observation dimension (`baselines.label_geometry`): each dim's data
+std, its share of the squared label distance (and so of the bounds), its median step, and a flag on a dim
+with a tiny spread that dominates.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import numpy as np
 import torch
 
 from baselines import ccil
+from baselines.label_geometry import label_geometry
 from benchmark.cli._checks import check_seed
 from benchmark.cli._training_inputs import add_data_arguments, check_data, parse_sets, task_demos
 from tasks.registry import get_task
@@ -70,6 +74,7 @@ def run(args: argparse.Namespace) -> int:
         "local_lipschitz": summary(local), "label_distance": summary(labels.distance),
         "label_bound": summary(labels.bound),
         "suggested_lipschitz": suggest_lipschitz(local), "suggested_quantile": suggest_quantile(labels.bound),
+        "label_geometry": [vars(g) for g in label_geometry(model, labels)],
     }
     if args.json:
         print(json.dumps(report))
@@ -83,4 +88,15 @@ def run(args: argparse.Namespace) -> int:
     print(f"suggested lipschitz K = {report['suggested_lipschitz']:g}  (97.5th percentile of the local coefficients)")
     print(f"suggested quantile q = {report['suggested_quantile']:.2f}  (fraction of bounds at or below the upper "
           f"Tukey fence Q3 + 1.5 IQR, rounded down to 0.05)")
+    print_geometry(report["label_geometry"])
     return 0
+
+
+def print_geometry(rows: list[dict]) -> None:
+    print("label geometry per observation dim (standardised by the dynamics model's state std; share = of the "
+          "squared label distance, also of the bounds):")
+    print(f"{'dim':20}{'kind':>12}{'data std':>11}{'share':>8}{'median step':>13}{'(raw)':>11}")
+    for g in rows:
+        flag = "  <- tiny spread dominates" if g["flagged"] else ""
+        print(f"{g['name']:20}{g['kind']:>12}{g['std']:11.3g}{g['share']:8.3f}{g['median_step']:13.3g}"
+              f"{g['median_step_raw']:11.3g}{flag}")
