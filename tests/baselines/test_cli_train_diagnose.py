@@ -78,3 +78,7 @@ def test_diagnose_prints_distributions_and_suggestions(results_dir, capsys):
     assert local["p0"] <= local["p50"] <= local["p100"]
     assert 0 < report["suggested_lipschitz"] <= local["p100"] * 1.05
     assert 0 <= report["suggested_quantile"] <= 1
+    geometry = report["label_geometry"]  # one row per observation dim, shares summing to 1
+    assert [g["name"] for g in geometry][:4] == ["ee_pos[0]", "ee_pos[1]", "ee_pos[2]", "ee_quat[0]"]
+    assert sum(g["share"] for g in geometry) == pytest.approx(1.0)
+    assert all(g["std"] > 0 and g["median_step"] >= 0 for g in geometry)
