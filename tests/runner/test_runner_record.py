@@ -243,6 +243,12 @@ def test_runs_read_well_in_the_ui(two_workers, study_file):
             steps = [m.step for m in curve]
             assert steps and steps[-1] == 30 and steps == sorted(steps) and len(set(steps)) == len(steps)
             assert all(run.info.start_time <= m.timestamp <= run.info.end_time for m in curve)
+            # the policy curve's last point is the cell's final training loss, judged flat or not (30 points)
+            policy = [k for k in metrics if k.startswith(names.M_TRAIN_LOSS_PREFIX) and k.endswith("policy")]
+            history = record.client.get_metric_history(run.info.run_id, policy[0])
+            assert metrics[names.M_FINAL_TRAIN_LOSS] == pytest.approx(max(history, key=lambda m: m.step).value)
+            assert metrics[names.M_LOSS_FLATTENED] in (0.0, 1.0) and names.M_LOSS_TAIL_IMPROVEMENT in metrics
+            assert names.M_FINAL_HELDOUT_LOSS not in metrics  # no demos held out
 
 
 def test_serial_executor_gives_the_pools_record(two_workers, study_file, small_dataset, tmp_path):
