@@ -13,7 +13,7 @@ from baselines.registry import get_method, method_names
 from baselines.training import observe
 from benchmark.cli._checks import check_output, check_seed
 from benchmark.cli._training_inputs import add_data_arguments, check_data, parse_sets, task_demos
-from benchmark.progress import CURVE_POINTS, LossCurves, ProgressBars
+from benchmark.progress import CURVE_POINTS, LossCurves, ProgressBars, curve_metrics
 from tasks.registry import get_task
 
 HELP = "train one agent (bc, noise_bc or ccil) on the first N demos of a task's dataset and write its policy file"
@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"  loss curves -> {curve}")
     print(f"{method.name} v{method.version} on {task.name} v{task.version}, {demos.num_demos} demos "
           f"({len(demos.obs)} transitions), seed {seed}: trained in {result.train_seconds:.1f} s -> {out}")
-    for name, value in result.metrics.items():
+    for name, value in (result.metrics | curve_metrics(curves.curves)).items():  # what a cell would record
         print(f"  {name} = {value:.6g}")
     if result.diagnostics:
         path = diagnostics_path(out)
