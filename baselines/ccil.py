@@ -208,7 +208,8 @@ def fit(demos: Demos, config: CCILConfig, seed: int, *, stages: dict[str, Any]) 
     policy = fit_policy(obs, actions, demos.obs_layout, demos.act_layout, config, seed,
                         METHOD.meta(demos, config, seed),
                         stats_from=None if config.normalize_with_labels else len(demos.obs),
-                        demo_index=np.concatenate([demos.demo_index, labels.demo_index[selected]]))
+                        demo_index=np.concatenate([demos.demo_index, labels.demo_index[selected]]),
+                        num_expert=len(demos.obs))
     metrics = {M_NUM_LABELS: float(len(labels)), M_NUM_LABELS_SELECTED: float(selected.sum())}
     metrics |= summary_metrics(labels.local_lipschitz, dynamics.train_mse)
     diagnostics = {

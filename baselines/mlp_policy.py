@@ -107,7 +107,8 @@ class MLPPolicy:
 def fit_policy(obs: np.ndarray, actions: np.ndarray, obs_layout: Layout, act_layout: Layout,
                config: PolicyConfig, seed: int, meta: dict[str, Any], *, stats_from: int | None = None,
                noise_std: float | np.ndarray = 0.0, noise_fraction: float = 0.0,
-               demo_index: np.ndarray | None = None, noise_in_obs_units: bool = False) -> MLPPolicy:
+               demo_index: np.ndarray | None = None, noise_in_obs_units: bool = False,
+               num_expert: int | None = None) -> MLPPolicy:
     """Train an MLPPolicy on (obs, actions) rows, equally weighted.
 
     `stats_from`: normalisation statistics from the first `stats_from` rows only (CCIL: the expert rows,
@@ -117,7 +118,8 @@ def fit_policy(obs: np.ndarray, actions: np.ndarray, obs_layout: Layout, act_lay
     observation units, divided here by the data's std (obs_norm.scale) into the standardised units the noise
     is added in (recorded as meta["noise_std_applied"]). `demo_index`: the demo of every row (a label: its source state's), for
     `config.holdout_fraction` > 0: the rows of the held-out demos (`held_out_rows`) are left out of training
-    and their expert rows' loss (no noise) is passed to the loss curves (`baselines.training.train`).
+    and their expert rows' loss (no noise) is passed to the loss curves (`baselines.training.train`); the
+    expert rows are the first `num_expert` (default: `stats_from`, else all), the rest labels.
     """
     n = stats_from if stats_from is not None else len(obs)
     held_obs = held_actions = None
@@ -125,10 +127,11 @@ def fit_policy(obs: np.ndarray, actions: np.ndarray, obs_layout: Layout, act_lay
         if demo_index is None:
             raise ValueError("fit_policy: holdout_fraction > 0 needs the demo_index of every row")
         held = held_out_rows(np.asarray(demo_index), config.holdout_fraction, seed)
-        expert = np.arange(len(obs)) < n
+        expert = np.arange(len(obs)) < (num_expert if num_expert is not None else n)
         held_obs, held_actions = obs[held & expert], actions[held & expert]
         meta = dict(meta, held_out_demos=sorted(int(d) for d in np.unique(np.asarray(demo_index)[held])))
-        obs, actions, n = obs[~held], actions[~held], int((~held & expert).sum())
+        n = int((~held[:n]).sum())  # the statistics' rows that remain (they come first)
+        obs, actions = obs[~held], actions[~held]
     # Quaternion parts are unit-norm already; standardising a nearly constant one (an upright gear: std
     # 4e-5) turned a 1-degree tilt into -4 sigma and a tipped gear into -4000 (BC's outputs went wild).
     obs_norm = Normalizer.fit(obs[:n], skip=quaternion_dims(obs_layout))

@@ -114,3 +114,18 @@ def test_flattened_rule_on_known_curves():
     assert both[names.M_FINAL_TRAIN_LOSS] == flat[-1][1]
     assert names.M_LOSS_FLATTENED not in curve_metrics({train: _curve([1.0] * 5)})  # too short to judge
     assert curve_metrics({}) == {}
+
+
+def test_ccil_held_out_loss_is_on_expert_rows_only_even_with_label_statistics():
+    demos = linear_demos(linear_system(), num_demos=6, steps=10)
+    config = {**SMALL, "holdout_fraction": 0.34, "dynamics_steps": 30, "dynamics_hidden_sizes": [16],
+              "label_selection": "all", "normalize_with_labels": True}
+    curves = LossCurves()
+    with observe(curves):
+        policy = ccil.METHOD.fit(demos, config, seed=1).policy
+    rows = np.isin(demos.demo_index, policy.meta["held_out_demos"])
+    x = policy.obs_norm.normalize(torch.as_tensor(demos.obs[rows]))
+    target = policy.act_norm.normalize(torch.as_tensor(demos.actions[rows]))
+    with torch.no_grad():
+        expected = float(((policy.output(x) - target) ** 2).mean())
+    assert curves.curves[names.heldout_metric("ccil policy")][-1][1] == pytest.approx(expected, rel=1e-5)
