@@ -142,15 +142,6 @@ def load_stage_product(stage: Any, path: Path) -> Any:
     return stage.load(path)
 
 
-def run_job(job: DatasetJob | StageJob | CellJob) -> JobResult | CellResult:
-    """The one function the executor runs: a job of any kind."""
-    if isinstance(job, DatasetJob):
-        return collect_dataset(job)
-    if isinstance(job, StageJob):
-        return run_stage(job)
-    return run_cell(job)
-
-
 # --- one cell ----------------------------------------------------------------------------------------
 def run_cell(job: CellJob) -> CellResult:
     """Train and evaluate one agent (or analyse one stage product); never raises."""

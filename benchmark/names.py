@@ -14,7 +14,6 @@ if TYPE_CHECKING:
     from benchmark.study import Cell
 
 # --- experiments and runs -------------------------------------------------------------------------
-EXPERIMENT_PREFIX = ""  # one experiment per study, named exactly as the study's `name`
 RUN_KIND = "ccil_bench.kind"  # tag on every run: one of the RUN_KIND_* values
 RUN_KIND_PARENT = "study"  # one parent run per `benchmark run` invocation
 RUN_KIND_CELL = "cell"  # one child run per cell (trained + evaluated agent, or dynamics-only)

@@ -1,6 +1,6 @@
 """One scheduler for every executor: jobs with dependencies, each handed in as soon as what it needs is done.
 
-    schedule(executor, run_job, nodes, on_done=..., on_failed=...)
+    schedule(executor, run, nodes, on_done=..., on_failed=...)
 
 A node is a job and the keys of the nodes it depends on; its job is built when those are done (`make`
 receives their results, e.g. the path of a dataset or a model). Ready nodes start in the order given,

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import shutil
 import tempfile
 from dataclasses import dataclass
@@ -23,11 +22,9 @@ DEFAULT_REPORTS_DIR = Path("results") / "reports"
 
 
 def default_tracking_uri() -> str:
-    """The store the runner writes by default (benchmark.tracking owns the rule when it exists)."""
-    try:
-        from benchmark.tracking import resolve_tracking_uri
-    except ImportError:
-        return os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{Path.cwd() / 'results' / 'mlflow.db'}"
+    """The store the runner writes by default (benchmark.tracking owns the rule)."""
+    from benchmark.tracking import resolve_tracking_uri
+
     return resolve_tracking_uri(None)
 
 

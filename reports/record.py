@@ -212,7 +212,7 @@ def load_record(study: str, tracking_uri: str) -> Record:
         raise InputError(f"no MLflow store at {db} (tracking URI {tracking_uri!r}): run the study first")
     open_store(tracking_uri, create=False)  # a half-made store: named, not MLflow's traceback
     client = MlflowClient(tracking_uri=tracking_uri)
-    experiment = client.get_experiment_by_name(names.EXPERIMENT_PREFIX + study)
+    experiment = client.get_experiment_by_name(study)
     if experiment is None or experiment.lifecycle_stage != "active":
         known = sorted(e.name for e in client.search_experiments() if e.name != "Default")
         raise InputError(f"unknown study {study!r}: no experiment of that name at {tracking_uri}; "

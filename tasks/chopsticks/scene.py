@@ -57,10 +57,6 @@ def opening_to_angle(opening: float | np.ndarray) -> float | np.ndarray:
     return np.arcsin(np.clip(np.asarray(opening) / (2 * TIP_ARM), -1.0, 1.0))
 
 
-def angles_to_opening(left: float, right: float) -> float:
-    return float(TIP_ARM * (np.sin(left) + np.sin(right)))
-
-
 def _joint(name: str, kind: str, axis: str, gains: tuple[float, float, float, float], extra: str = "") -> str:
     return f'<joint name="{name}" type="{kind}" axis="{axis}" armature="{gains[3]}" {extra}/>'
 

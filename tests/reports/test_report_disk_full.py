@@ -13,7 +13,7 @@ from tests.small_disk import fill, small_disk
 
 def report_runs(uri: str) -> list:
     client = MlflowClient(uri)
-    experiment = client.get_experiment_by_name(names.EXPERIMENT_PREFIX + "tiny")
+    experiment = client.get_experiment_by_name("tiny")
     return client.search_runs([experiment.experiment_id], f"tags.`{names.RUN_KIND}` = '{names.RUN_KIND_REPORT}'",
                               run_view_type=3)  # active and deleted
 
