@@ -317,10 +317,8 @@ def findings(record: Record) -> list[str]:
         agent_v = [(c, versus_bc(record, [c])) for c in a[names.T_CELL_ID]]
         agent_v = [(c, v) for c, v in agent_v if v is not None]
         adjusted = st.holm([v.agent.p_exact for _, v in agent_v])
-        up = sum(p < 0.05 and v.agent.z > 0 for (_, v), p in zip(agent_v, adjusted, strict=True))
-        down = sum(p < 0.05 and v.agent.z < 0 for (_, v), p in zip(agent_v, adjusted, strict=True))
-        z_up = sum(v.agent.p_z < 0.05 and v.agent.z > 0 for _, v in agent_v)
-        z_down = sum(v.agent.p_z < 0.05 and v.agent.z < 0 for _, v in agent_v)
+        up, down = st.better_worse((v.agent.z, p) for (_, v), p in zip(agent_v, adjusted, strict=True))
+        z_up, z_down = st.better_worse((v.agent.z, v.agent.p_z) for _, v in agent_v)
         line = (f"{task}: of {len(agent_v)} agents compared with their paired BC agent, {up} succeed more often and "
                 f"{down} less often at p < 0.05 by the exact test (Holm over the task's table); by the paper's "
                 f"unadjusted z-test {z_up} more often and {z_down} less often.")

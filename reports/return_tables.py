@@ -89,8 +89,7 @@ def findings(record: Record, task: str) -> str:
     a = tables.non_bc_agents(record, task)
     agent_v = [v for c in a[names.T_CELL_ID] if (v := versus_bc(record, [c])) is not None]
     adjusted = st.holm([v.p for v in agent_v])
-    up = sum(p < 0.05 and v.agent.difference > 0 for v, p in zip(agent_v, adjusted, strict=True))
-    down = sum(p < 0.05 and v.agent.difference < 0 for v, p in zip(agent_v, adjusted, strict=True))
+    up, down = st.better_worse((v.agent.difference, p) for v, p in zip(agent_v, adjusted, strict=True))
     line = (f"{task} (scored by episode return): of {len(agent_v)} agents compared with their paired BC agent, "
             f"{up} have a higher and {down} a lower mean return at p < 0.05 (Welch's t, Holm over the task's table).")
     method_v = tables.method_comparisons(record, a)

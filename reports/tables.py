@@ -10,6 +10,7 @@ from typing import Any
 import pandas as pd
 
 from benchmark import names
+from benchmark import statistics as st
 
 from .estimates import Estimate, Versus, estimate, versus_bc
 from .record import Record
@@ -90,7 +91,6 @@ def method_comparisons(record: Record, agents: pd.DataFrame) -> list[Versus]:
 
 def seed_test_sentence(method_v: list[Versus]) -> str:
     """The findings' sentence on the seed t-tests of `method_v` (non-empty), with its leading space."""
-    better = sum(v.method.p_value < 0.05 and v.method.mean_difference > 0 for v in method_v)
-    worse = sum(v.method.p_value < 0.05 and v.method.mean_difference < 0 for v in method_v)
+    better, worse = st.better_worse((v.method.mean_difference, v.method.p_value) for v in method_v)
     return (f" Over training seeds, {better} of {len(method_v)} method configs beat BC and {worse} fall behind it "
             "at p < 0.05 (seed t-test).")
