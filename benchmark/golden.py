@@ -6,7 +6,7 @@
 Parts: `datasets` (a content digest of each task's first GOLDEN_DEMOS demos for data seed 0: the arrays,
 not the file's bytes), `weights` (digests of a short training run per method on GraspCube's golden
 demos), `evaluation` (the 48 trial rows of the GraspCube expert, eval seed 0) and `quick` (the `quick`
-study's 18 success counts: the README's table is this part). Values are keyed by the platform
+study's 18 success counts: docs/results.md's table is this part). Values are keyed by the platform
 fingerprint (`baselines.numerics.platform_fingerprint`) and hold for the pinned packages recorded beside
 them. A change of any value is either a bug or deliberate: then bump the task's or method's version and
 rewrite the part, saying why in the commit.
@@ -162,7 +162,7 @@ def write(parts: list[str]) -> None:
 
 
 def quick_table(counts: dict[str, dict[str, list[int]]]) -> str:
-    """The README's table of the quick study, from the record: the registry's methods in its order, then any
+    """docs/results.md's table of the quick study, from the record: the registry's methods in its order, then any
     other recorded method by name."""
     from baselines.registry import method_names
 

@@ -103,7 +103,7 @@ def format_p(p: float) -> str:
 
 
 def test_row(t: an.ClaimTest) -> list[str]:
-    """One test as the page's (and the README's) table shows it."""
+    """One test as the page's (and docs/results.md's) table shows it."""
     sizes = len({n for _, n in t.levels})
     pooled = f"{len(t.levels)} cells" if t.task == an.ALL_TASKS else f"{sizes} size{'s' if sizes != 1 else ''}"
     lead = [t.claim, f"{t.method} - {t.reference}", t.task, pooled]

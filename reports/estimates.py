@@ -81,7 +81,7 @@ class Versus:
 
     def seed_counts(self) -> str:
         """How many seeds' agents their own test (z-test; Welch's t for returns) finds better and worse than
-        their BC agent at p < 0.05: 'z/seed 2+ 0- of 5' (the README tables' "better / worse" counts)."""
+        their BC agent at p < 0.05: 'z/seed 2+ 0- of 5' (docs/results.md's "better / worse" counts)."""
         better, worse = st.better_worse((c.difference, c.p) if isinstance(c, rs.AgentReturnComparison) else (c.z, c.p_z)
                                         for c in self.per_seed)
         return f"{'W' if self.by_return else 'z'}/seed {better}+ {worse}- of {len(self.per_seed)}"

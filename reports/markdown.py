@@ -1,17 +1,18 @@
-"""A data ablation of an exported record as a Markdown table, for the README and closing notes.
+"""A data ablation of an exported record as a Markdown table, for the results document
+(docs/results.md) and closing notes.
 
     python -m reports.markdown results/published/paper data_ablation_GraspCube
 
 Also `python -m reports.markdown EXPORT exploratory`: the pooled tests of the export's data ablations,
-chosen after the fact (`exploratory_table`, the README's exploratory section).
+chosen after the fact (`exploratory_table`, docs/results.md's exploratory section).
 
 Reads the export's plain files (`benchmark.transfer`: `study.toml` says which cells belong to the
 experiment, `cells.csv` has their counts), keeps the training seeds whose cells are all finished, and
 prints one row per data size: each method's mean success
 over its training seeds with the per-seed counts, and every other method against BC by the method-level
 test (`benchmark.statistics.seed_t_test`, paired over seeds) and by the paper's per-agent z-test (how many
-of the paired agents it calls better or worse at p < 0.05). The same function builds the README's tables
-and the test that checks them.
+of the paired agents it calls better or worse at p < 0.05). The same function builds docs/results.md's
+tables and the test that checks them.
 """
 
 from __future__ import annotations
@@ -126,7 +127,7 @@ def export_scores(export: Path, study: Study | None = None) -> list[CellScore]:
 
 def exploratory_table(export: Path) -> str:
     """The pooled tests of an export's data ablations, chosen after the fact (benchmark.analysis.exploratory),
-    as the report's claims page shows them: a Markdown table for the README's exploratory section."""
+    as the report's claims page shows them: a Markdown table for docs/results.md's exploratory section."""
     from baselines.registry import method_names
     from benchmark import analysis as an
     from benchmark.study import load_study

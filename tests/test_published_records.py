@@ -1,5 +1,5 @@
-"""The records committed under results/published/ (exports of studies run to the end, see README): each
-reads back as a valid export, and the README's tables quote them."""
+"""The records committed under results/published/ (exports of studies run to the end): each reads
+back as a valid export, and the results document's tables (docs/results.md) quote them."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import pytest
 from benchmark.transfer import read_export
 
 ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "docs" / "results.md"  # the recorded results, linked from the README
 PUBLISHED = sorted(p for p in (ROOT / "results" / "published").glob("*") if (p / "manifest.json").is_file())
 
 
@@ -20,16 +21,21 @@ def test_a_published_record_is_a_valid_export(record: Path) -> None:
     assert manifest["study"] == record.name and len(cells) == len(manifest["cells"]) > 0
 
 
-def test_readme_locomotion_table_quotes_the_published_record() -> None:
+def test_results_locomotion_table_quotes_the_published_record() -> None:
     cells = pd.read_csv(ROOT / "results" / "published" / "locomotion" / "cells.csv")
-    readme = (ROOT / "README.md").read_text()
+    results = RESULTS.read_text()
     for method, label in (("bc", "| BC |"), ("noise_bc", "| NoiseBC |"), ("ccil", "| CCIL (")):
         rows = cells[cells["method"] == method].sort_values("seed")
         assert list(rows["seed"]) == [0, 1, 2, 3, 4]
         per_seed = ", ".join(f"{r:.0f}" for r in rows["mean_return"])
-        lines = [line for line in readme.splitlines() if line.startswith(label) and per_seed in line]
-        assert len(lines) == 1, f"README has no {label} row with the record's per-seed returns {per_seed}"
+        lines = [line for line in results.splitlines() if line.startswith(label) and per_seed in line]
+        assert len(lines) == 1, f"docs/results.md has no {label} row with the record's per-seed returns {per_seed}"
         assert f"{rows['mean_return'].mean():.0f} +- {rows['mean_return'].std(ddof=1):.0f}" in lines[0]
+
+
+def test_readme_links_to_the_recorded_results() -> None:
+    readme = (ROOT / "README.md").read_text()
+    assert "## Results" in readme and "](docs/results.md)" in readme
 
 
 PAPER_ABLATIONS = ("data_ablation_GraspCube", "data_ablation_GearInsertion", "data_ablation_GraspCoin",
@@ -37,31 +43,31 @@ PAPER_ABLATIONS = ("data_ablation_GraspCube", "data_ablation_GearInsertion", "da
 
 
 @pytest.mark.parametrize("experiment", PAPER_ABLATIONS)
-def test_readme_paper_tables_are_the_published_record(experiment: str) -> None:
+def test_results_paper_tables_are_the_published_record(experiment: str) -> None:
     from reports.markdown import experiment_table
 
     table = experiment_table(ROOT / "results" / "published" / "paper", experiment)
-    assert table in (ROOT / "README.md").read_text(), (
-        f"README's {experiment} table differs from the published record: paste `python -m reports.markdown "
+    assert table in RESULTS.read_text(), (
+        f"docs/results.md's {experiment} table differs from the published record: paste `python -m reports.markdown "
         f"results/published/paper {experiment}`")
 
 
-def test_readme_exploratory_table_is_the_published_record_pooled_post_hoc() -> None:
-    """The README's exploratory section quotes the pooled tests of the committed paper record, and says so: the
+def test_results_exploratory_table_is_the_published_record_pooled_post_hoc() -> None:
+    """The results document's exploratory section quotes the pooled tests of the committed paper record, and says so: the
     record's study file declared no analysis, so the tests are exploratory, never primary."""
     from reports.markdown import exploratory_table
 
     table = exploratory_table(ROOT / "results" / "published" / "paper")
-    readme = (ROOT / "README.md").read_text()
-    assert table in readme, ("README's exploratory table differs from the published record: paste `python -m "
+    results = RESULTS.read_text()
+    assert table in results, ("docs/results.md's exploratory table differs from the published record: paste `python -m "
                              "reports.markdown results/published/paper exploratory`")
-    section = readme[readme.index("#### Exploratory, post hoc"):readme.index(table)]
+    section = results[results.index("### Exploratory, post hoc"):results.index(table)]
     assert "Not a primary claim" in section
     rows = {tuple(cell.strip() for cell in line.split("|")[2:4]): line for line in table.splitlines()[2:]}
-    # the values the README's prose quotes, from the exact counts
+    # the values the document's prose quotes, from the exact counts
     assert "+5.75 pts" in rows[("ccil - bc", "GraspCube")] and "+11.92 pts" in rows[("ccil - bc", "GraspCoin")]
     assert "(of 8)" in rows[("ccil - bc", "all tasks")]
-    assert "+5.75" in readme and "+11.92" in readme and "smallest p x 15 = 0.157" in readme
+    assert "+5.75" in results and "+11.92" in results and "smallest p x 15 = 0.157" in results
 
 
 @pytest.mark.slow

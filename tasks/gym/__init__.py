@@ -12,7 +12,7 @@ D4RL-normalised return: 100 * (R - random) / (expert - random) with D4RL's refer
 `d4rl/infos.py`, REF_MIN_SCORE / REF_MAX_SCORE, the same for every dataset of an environment):
 Hopper random -20.272305, expert 3234.3; HalfCheetah random -280.178953, expert 12135.0; Walker2d random
 1.629008, expert 4592.3. D4RL measured them on the gym v2 environments (mujoco-py); gymnasium's v5 of the
-same robot is close but not identical (see the `locomotion` study in the README).
+same robot is close but not identical (see the `locomotion` study in docs/results.md).
 """
 
 from tasks.family import Family

@@ -50,11 +50,11 @@ def test_expert_evaluation_trial_rows(scratch):
     _check("evaluation", golden.compute_evaluation(scratch), want)
 
 
-def test_readme_table_is_the_record():
+def test_results_table_is_the_record():
     want = _expected("quick")
-    readme = (ROOT / "README.md").read_text()
-    assert golden.quick_table(want) in readme, (
-        "README's quick-study table differs from the golden record: paste `python -m benchmark.golden table`")
+    results = (ROOT / "docs" / "results.md").read_text()  # the recorded results, linked from the README
+    assert golden.quick_table(want) in results, (
+        "docs/results.md's quick-study table differs from the golden record: paste `python -m benchmark.golden table`")
 
 
 @pytest.mark.slow
