@@ -4,7 +4,12 @@ per cell. Every name comes from benchmark.names.
 Only the runner's parent process writes here (workers return results), in batches. A cell counts as
 finished only when its tag `ccil_bench.status = finished` is set, and that is the cell's last write: a
 runner killed at any moment leaves at worst a run without it, which the next invocation closes as
-KILLED and redoes. So the store always holds at most one finished run per cell id.
+KILLED and redoes. So an invocation leaves at most one finished run per cell id; where a store holds two
+(an import beside a resumed run, two drivers on one server), `newest_finished` says which one counts, for
+the runner, the export and the report alike.
+
+The reading helpers here (`sqlite_path`, `search_runs`, `download_artifact`, `StudyRecord.study_file`,
+`newest_finished`) are the one reader of the record: `benchmark.transfer` and `reports.record` use them.
 
 `import mlflow` takes about 2 s: it happens here, on first use, and nowhere else in the runner.
 """
@@ -18,8 +23,9 @@ import logging
 import os
 import platform
 import subprocess
+import tempfile
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from itertools import zip_longest
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -181,6 +187,43 @@ def git_commit() -> str:
         return "unknown"
 
 
+def search_runs(client: Any, experiment_id: str, filter_string: str) -> list[Any]:
+    """Every run of the experiment matching `filter_string`, all pages."""
+    runs, token = [], None
+    while True:
+        page = client.search_runs([experiment_id], filter_string, max_results=1000, page_token=token)
+        runs.extend(page)
+        token = page.token
+        if not token:
+            return runs
+
+
+def download_artifact(client: Any, run_id: str, artifact: str, into: Path) -> Path | None:
+    """The run's artifact file, downloaded into the folder `into`; None if the run has no such file."""
+    try:
+        path = Path(client.download_artifacts(run_id, artifact, str(into)))
+    except Exception:  # MLflow raises different types per artifact store for a missing file
+        return None
+    return path if path.is_file() else None
+
+
+def artifact_bytes(client: Any, run_id: str, artifact: str) -> bytes | None:
+    """The contents of the run's artifact file, or None if it has none."""
+    with tempfile.TemporaryDirectory() as tmp:
+        path = download_artifact(client, run_id, artifact, Path(tmp))
+        return None if path is None else path.read_bytes()
+
+
+def newest_finished(runs: Iterable[Any]) -> dict[str, Any]:
+    """cell id -> the run that counts for it among `runs` tagged finished: the newest by end time (then by
+    run id, for the same millisecond). The one rule for the runner (what is done), the export and the report."""
+    by_cell: dict[str, Any] = {}
+    finished = (r for r in runs if r.data.tags.get(names.T_STATUS) == names.STATUS_FINISHED)
+    for run in sorted(finished, key=lambda r: (r.info.end_time or 0, r.info.run_id)):
+        by_cell[run.data.tags.get(names.T_CELL_ID, run.info.run_id)] = run
+    return by_cell
+
+
 def _chunks(items: list, size: int) -> Iterator[list]:
     for i in range(0, len(items), size):
         yield items[i:i + size]
@@ -272,6 +315,8 @@ class StudyRecord:
         self.analysis = ""  # the invocation's study analysis identity (start_invocation)
         self.client = MlflowClient(tracking_uri=uri)
         experiment = self.client.get_experiment_by_name(study_name)
+        # False for a study never recorded here, or one whose experiment was deleted
+        self.active = experiment.lifecycle_stage == "active" if experiment is not None else create
         if experiment is None and create:
             db = sqlite_path(uri)
             # Embedded store: artifacts beside the database, not in an `mlruns/` of whatever the cwd is.
@@ -295,19 +340,19 @@ class StudyRecord:
     def _runs_of_kind(self, kind: str) -> list[Any]:
         if self.experiment_id is None:
             return []
-        runs, token = [], None
-        while True:
-            page = self.client.search_runs([self.experiment_id], f"tags.`{names.RUN_KIND}` = '{kind}'",
-                                           max_results=1000, page_token=token)
-            runs.extend(page)
-            token = page.token
-            if not token:
-                return runs
+        return search_runs(self.client, self.experiment_id, f"tags.`{names.RUN_KIND}` = '{kind}'")
 
     def finished_cells(self) -> dict[str, Any]:
-        """cell id -> its finished run."""
-        return {r.data.tags[names.T_CELL_ID]: r for r in self.cell_runs()
-                if r.data.tags.get(names.T_STATUS) == names.STATUS_FINISHED}
+        """cell id -> its finished run (`newest_finished` picks one where the store holds two)."""
+        return newest_finished(self.cell_runs())
+
+    def study_file(self) -> str:
+        """The study file of the newest invocation that logged one ("" if none did)."""
+        for run in reversed(self.invocations()):
+            data = artifact_bytes(self.client, run.info.run_id, names.A_STUDY_FILE)
+            if data is not None:
+                return data.decode("utf-8", errors="replace")
+        return ""
 
     def alive(self, parent_run_id: str) -> bool:
         """Whether that invocation is still running (its heartbeat is fresh); ours always is."""

@@ -82,13 +82,6 @@ def _number(value: float) -> float | str:
     return value if math.isfinite(value) else str(value)
 
 
-def _download(client: Any, run_id: str, artifact: str, tmp: Path) -> Path | None:
-    try:
-        return Path(client.download_artifacts(run_id, artifact, str(tmp)))
-    except Exception:  # MLflow raises different types per artifact store for a missing file
-        return None
-
-
 def _run_json(client: Any, run: Any) -> dict[str, Any]:
     metrics, history = {}, {}
     for key in sorted(run.data.metrics):
@@ -136,6 +129,8 @@ def export_study(study: str, tracking_uri: str, out: Path, diagnostics: str = "a
     if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / MANIFEST).is_file())):
         raise InputError(f"--out {out}: exists and is not an export directory (no {MANIFEST}); allowed: a new "
                          "or empty directory, or an earlier export to replace")
+    from benchmark.tracking import download_artifact
+
     record = _open_study(tracking_uri, study)
     finished = record.finished_cells()
     if not finished:
@@ -157,8 +152,8 @@ def export_study(study: str, tracking_uri: str, out: Path, diagnostics: str = "a
                 for artifact in ARTIFACTS:
                     if artifact == names.A_DIAGNOSTICS and not keep_diagnostics:
                         continue
-                    path = _download(client, run.info.run_id, artifact, Path(tmp))
-                    if path is not None and path.is_file():
+                    path = download_artifact(client, run.info.run_id, artifact, Path(tmp))
+                    if path is not None:
                         shutil.copyfile(path, cell_dir / artifact)
             rows.append({names.T_CELL_ID: cell_id, "run_name": data["run_name"], **data["params"],
                          **{k: v for k, v in data["metrics"].items() if k not in data["metric_history"]}})
@@ -166,7 +161,7 @@ def export_study(study: str, tracking_uri: str, out: Path, diagnostics: str = "a
                         "metrics": {k: _number(v) for k, v in sorted(r.data.metrics.items()) if _is_time(k)}}
                        for r in record.invocations()]
         (staging / INVOCATIONS).write_text(json.dumps(invocations, indent=1, sort_keys=True) + "\n")
-        study_file = _study_file(record)
+        study_file = record.study_file()
         if study_file:
             (staging / names.A_STUDY_FILE).write_text(study_file)
         _write_csv(rows, staging / CELLS_CSV)
@@ -196,16 +191,6 @@ def _first_cells(finished: dict[str, Any]) -> set[str]:
 
 def _is_time(metric: str) -> bool:
     return metric == names.M_WALL_SECONDS or metric.startswith(names.SHARED_PREFIX)
-
-
-def _study_file(record: Any) -> str:
-    """The study file of the newest invocation that logged one ("" if none did)."""
-    with tempfile.TemporaryDirectory() as tmp:
-        for run in reversed(record.invocations()):
-            path = _download(record.client, run.info.run_id, names.A_STUDY_FILE, Path(tmp))
-            if path is not None and path.is_file():
-                return path.read_text()
-    return ""
 
 
 def _write_csv(rows: list[dict[str, Any]], path: Path) -> None:

@@ -1,7 +1,9 @@
 """Read a study's MLflow record into pandas frames (the only input of the figures and the PDF).
 
-Only cell runs tagged finished count. Everything is sorted by cell id, so the same record always
-gives the same frames in the same order (and the report the same bytes).
+Only cell runs tagged finished count, one per cell (`benchmark.tracking.newest_finished`: the runner's
+rule). The store is read through benchmark.tracking's reader (`StudyRecord`, `search_runs`,
+`artifact_bytes`), the same code as the runner's and the export's. Everything is sorted by cell id, so the
+same record always gives the same frames in the same order (and the report the same bytes).
 """
 
 from __future__ import annotations
@@ -9,18 +11,16 @@ from __future__ import annotations
 import io
 import json
 import math
-import tempfile
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from functools import cached_property
-from pathlib import Path
-from urllib.parse import unquote, urlparse
 
 import numpy as np
 import pandas as pd
 
 from baselines import ccil, noise_bc
 from benchmark import names
+from benchmark.tracking import StudyRecord, artifact_bytes, newest_finished, search_runs, sqlite_path
 from tasks.errors import InputError
 
 # Params that are integers or floats in the record (MLflow stores every param as a string).
@@ -40,14 +40,6 @@ def _param_value(key: str, value: str | None) -> object:
     if key in FLOAT_PARAMS:
         return float(value)  # float("inf") is the unconstrained Lipschitz constraint
     return value
-
-
-def sqlite_path(tracking_uri: str) -> Path | None:
-    """The database file of a `sqlite:///...` tracking URI, or None for other stores."""
-    parsed = urlparse(tracking_uri)
-    if parsed.scheme != "sqlite":
-        return None
-    return Path(unquote(parsed.path[1:] if parsed.path.startswith("//") else parsed.path))
 
 
 @dataclass
@@ -89,7 +81,7 @@ class Record:
         """The cell's ccil_diagnostics.npz arrays, or None if it has none."""
         if cell_id not in self._diagnostics:
             run_id = self._rows.at[cell_id, "run_id"]
-            data = _download(self._client, run_id, names.A_DIAGNOSTICS)
+            data = artifact_bytes(self._client, run_id, names.A_DIAGNOSTICS)
             self._diagnostics[cell_id] = None if data is None else dict(np.load(io.BytesIO(data)))
         return self._diagnostics[cell_id]
 
@@ -126,26 +118,6 @@ class Record:
         """"return" if the task's agents were scored by episode return (trial rows with a return), else
         "success"."""
         return self._score_kinds.get(task, "success")
-
-
-def _download(client, run_id: str, artifact: str) -> bytes | None:
-    with tempfile.TemporaryDirectory() as tmp:
-        try:
-            path = client.download_artifacts(run_id, artifact, tmp)
-        except Exception:  # MLflow raises different types per artifact store for a missing file
-            return None
-        return Path(path).read_bytes()
-
-
-def _search(client, experiment_id: str, filter_string: str) -> list:
-    runs, token = [], None
-    while True:
-        page = client.search_runs([experiment_id], filter_string=filter_string, max_results=1000,
-                                  page_token=token)
-        runs += list(page)
-        token = page.token
-        if not token:
-            return runs
 
 
 def _method_metrics() -> list[str]:
@@ -201,33 +173,22 @@ def _add_config_columns(cells: pd.DataFrame, hyper: tuple[str, ...]) -> pd.DataF
 
 def load_record(study: str, tracking_uri: str) -> Record:
     """The study's record; InputError for an unknown study or one without finished cell runs."""
-    from mlflow.tracking import MlflowClient  # heavy (about 2 s): only when a record is read
-
-    from benchmark.tracking import open_store, quiet_store_logs
-
-    quiet_store_logs()
-
     db = sqlite_path(tracking_uri)
     if db is not None and not db.is_file():
         raise InputError(f"no MLflow store at {db} (tracking URI {tracking_uri!r}): run the study first")
-    open_store(tracking_uri, create=False)  # a half-made store: named, not MLflow's traceback
-    client = MlflowClient(tracking_uri=tracking_uri)
-    experiment = client.get_experiment_by_name(study)
-    if experiment is None or experiment.lifecycle_stage != "active":
+    # opens a half-made store with its problem named, not MLflow's traceback; mlflow (about 2 s) loads here
+    record = StudyRecord(tracking_uri, study, create=False)
+    client = record.client
+    if not record.active:
         known = sorted(e.name for e in client.search_experiments() if e.name != "Default")
         raise InputError(f"unknown study {study!r}: no experiment of that name at {tracking_uri}; "
                          f"experiments there: {', '.join(known) or 'none'}")
-    runs = _search(client, experiment.experiment_id,
-                   f"tags.`{names.RUN_KIND}` = '{names.RUN_KIND_CELL}' and "
-                   f"tags.`{names.T_STATUS}` = '{names.STATUS_FINISHED}'")
-    if not runs:
+    by_cell = newest_finished(search_runs(client, record.experiment_id,
+                                          f"tags.`{names.RUN_KIND}` = '{names.RUN_KIND_CELL}' and "
+                                          f"tags.`{names.T_STATUS}` = '{names.STATUS_FINISHED}'"))
+    if not by_cell:
         raise InputError(f"experiment {study!r} at {tracking_uri} has no finished cell runs: "
                          f"run `python -m benchmark run {study}` first")
-
-    # A resumed study may hold an older finished run of the same cell: the newest wins.
-    by_cell: dict[str, object] = {}
-    for run in sorted(runs, key=lambda r: (r.info.end_time or 0, r.info.run_id)):
-        by_cell[run.data.tags.get(names.T_CELL_ID, run.info.run_id)] = run
     hyper = sorted({k for run in by_cell.values() for k in run.data.params} - NON_HYPER_PARAMS)
     rows = []
     for cell_id in sorted(by_cell):
@@ -256,7 +217,7 @@ def load_record(study: str, tracking_uri: str) -> Record:
 
     trials = []
     for row in cells[cells[names.P_CELL_KIND] == "agent"].itertuples():
-        data = _download(client, row.run_id, names.A_TRIALS_CSV)
+        data = artifact_bytes(client, row.run_id, names.A_TRIALS_CSV)
         if data is None:
             raise InputError(f"cell {getattr(row, names.T_CELL_ID)} of study {study!r} is finished but "
                              f"has no {names.A_TRIALS_CSV} artifact")
@@ -276,19 +237,17 @@ def load_record(study: str, tracking_uri: str) -> Record:
         "numerics": sorted({_format_numerics(v) for v in cells[names.T_NUMERICS]} - {""}),
         "package versions": sorted({_format_versions(v) for v in cells[names.T_PACKAGE_VERSIONS]} - {""}),
     }
-    return Record(study=study, tracking_uri=tracking_uri, experiment_id=experiment.experiment_id,
+    return Record(study=study, tracking_uri=tracking_uri, experiment_id=record.experiment_id,
                   cells=cells, trials=trials_frame, hyperparameters=tuple(hyper), provenance=provenance,
                   newest_time_ms=int(cells["end_time"].max()),
-                  study_file=_study_file(client, experiment.experiment_id),
-                  incomplete=_incomplete(client, experiment.experiment_id, set(by_cell)), _client=client)
+                  study_file=record.study_file(), incomplete=_incomplete(record, set(by_cell)), _client=client)
 
 
-def _incomplete(client, experiment_id: str, finished: set[str]) -> tuple[str, ...]:
+def _incomplete(record: StudyRecord, finished: set[str]) -> tuple[str, ...]:
     """What the first page must say when the record is not the whole study: invocations not closed (still
     running, or killed before closing), and cells of the study file as last run that are not finished."""
-    parents = _search(client, experiment_id, f"tags.`{names.RUN_KIND}` = '{names.RUN_KIND_PARENT}'")
-    running = sorted((r for r in parents if r.info.status == "RUNNING"), key=lambda r: (r.info.start_time or 0,
-                                                                                      r.info.run_id))
+    parents = record.invocations()  # oldest first
+    running = [r for r in parents if r.info.status == "RUNNING"]
     lines = []
     if running:
         started = datetime.fromtimestamp((running[-1].info.start_time or 0) / 1000, tz=UTC).strftime("%Y-%m-%d %H:%M UTC")
@@ -297,29 +256,18 @@ def _incomplete(client, experiment_id: str, finished: set[str]) -> tuple[str, ..
                 else f"{len(running)} invocations have not ended (the newest {newest})")
         lines.append(f"{what}: still running, or killed before it could close its run. Cells not finished yet "
                      "are missing here.")
-    newest = max(parents, key=lambda r: (r.info.start_time or 0, r.info.run_id), default=None)
+    newest = parents[-1] if parents else None
     try:
         study_cells = int(newest.data.params.get("n_cells", 0)) if newest is not None else 0
     except ValueError:
         study_cells = 0
     if study_cells > len(finished):
-        failed = {r.data.tags.get(names.T_CELL_ID) for r in _search(
-            client, experiment_id, f"tags.`{names.RUN_KIND}` = '{names.RUN_KIND_CELL}' and "
-            f"tags.`{names.T_STATUS}` = '{names.STATUS_FAILED}'")} - finished - {None}
+        failed = {r.data.tags.get(names.T_CELL_ID) for r in record.cell_runs()
+                  if r.data.tags.get(names.T_STATUS) == names.STATUS_FAILED} - finished - {None}
         lines.append(f"Only {len(finished)} of the {study_cells} cells of the study file as last run are finished "
                      f"({len(failed)} failed, {study_cells - len(finished) - len(failed)} not run yet or "
                      "interrupted): every table and figure covers the finished cells only.")
     return tuple(lines)
-
-
-def _study_file(client, experiment_id: str) -> str:
-    """The study file of the newest invocation that logged one ("" if none did)."""
-    parents = _search(client, experiment_id, f"tags.`{names.RUN_KIND}` = '{names.RUN_KIND_PARENT}'")
-    for run in sorted(parents, key=lambda r: (r.info.start_time or 0, r.info.run_id), reverse=True):
-        data = _download(client, run.info.run_id, names.A_STUDY_FILE)
-        if data is not None:
-            return data.decode("utf-8", errors="replace")
-    return ""
 
 
 def _as_success(column: pd.Series) -> pd.Series:

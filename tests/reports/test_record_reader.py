@@ -1,0 +1,51 @@
+"""The report reads the record through the runner's reader: the same finished run per cell, the same paths."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from synthetic_study import START_MS, write_study
+
+from benchmark import names
+from benchmark.tracking import StudyRecord
+from reports.record import load_record
+from tasks.errors import InputError
+
+
+def test_report_and_runner_agree_which_finished_run_of_a_cell_counts(tmp_path: Path) -> None:
+    """Two finished runs of one cell (an import beside a resumed run): the newest by end time counts, for
+    the report's reader and for the runner's record (and so the export) alike."""
+    from mlflow.tracking import MlflowClient
+
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    cells = [{"task": "GraspCube", "method": "bc", "num_demos": 20, "seed": 0, "cell_kind": "agent"}]
+    write_study(uri, tmp_path / "artifacts", "twice", cells=cells, diagnostics=False)
+    client = MlflowClient(tracking_uri=uri)
+    record = StudyRecord(uri, "twice", create=False)
+    (first,) = record.finished_cells().values()
+    cell_id = first.data.tags[names.T_CELL_ID]
+    # a later run of the same cell: started and ended after the first, every trial a success
+    later = client.create_run(record.experiment_id, start_time=START_MS + 3_600_000, tags=first.data.tags)
+    for key, value in first.data.params.items():
+        client.log_param(later.info.run_id, key, value)
+    trials = pd.DataFrame({"ic": range(48), "trial": 0, "success": 1, "steps": 10})
+    trials.to_csv(tmp_path / names.A_TRIALS_CSV, index=False)
+    client.log_artifact(later.info.run_id, str(tmp_path / names.A_TRIALS_CSV))
+    client.log_metric(later.info.run_id, names.M_N_SUCCESS, 48)
+    client.set_terminated(later.info.run_id, end_time=START_MS + 3_700_000)
+
+    runner_run = StudyRecord(uri, "twice", create=False).finished_cells()[cell_id]
+    report = load_record("twice", uri)
+    assert runner_run.info.run_id == later.info.run_id
+    assert report.cell(cell_id)["run_id"] == later.info.run_id
+    assert report.outcomes(cell_id).sum() == 48
+
+
+def test_a_relative_sqlite_uri_is_read_from_the_working_folder(tmp_path: Path,
+                                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(InputError, match=re.escape(f"no MLflow store at {tmp_path.resolve() / 'sub' / 'mlflow.db'} ")):
+        load_record("any", "sqlite:///sub/mlflow.db")
