@@ -9,7 +9,7 @@ KILLED and redoes. So an invocation leaves at most one finished run per cell id;
 the runner, the export and the report alike.
 
 The reading helpers here (`sqlite_path`, `search_runs`, `download_artifact`, `StudyRecord.study_file`,
-`newest_finished`) are the one reader of the record: `benchmark.transfer` and `reports.record` use them.
+`newest_finished`, `open_study`) are the one reader of the record: `benchmark.transfer` and `reports.record` use them.
 
 `import mlflow` takes about 2 s: it happens here, on first use, and nowhere else in the runner.
 """
@@ -227,6 +227,20 @@ def newest_finished(runs: Iterable[Any]) -> dict[str, Any]:
 def _chunks(items: list, size: int) -> Iterator[list]:
     for i in range(0, len(items), size):
         yield items[i:i + size]
+
+
+def open_study(uri: str, study: str) -> StudyRecord:
+    """The recorded study, for reading (the export, the report); InputError naming the store or the study
+    (and the studies there) when there is none."""
+    db = sqlite_path(uri)
+    if db is not None and not db.is_file():
+        raise InputError(f"no MLflow store at {db} (tracking URI {uri!r}): run the study first")
+    record = StudyRecord(uri, study, create=False)  # a half-made store: named, not MLflow's traceback
+    if not record.active:
+        known = sorted(e.name for e in record.client.search_experiments() if e.name != "Default")
+        raise InputError(f"unknown study {study!r}: no experiment of that name at {uri}; "
+                         f"experiments there: {', '.join(known) or 'none'}")
+    return record
 
 
 class StoreLock:

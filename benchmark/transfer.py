@@ -102,19 +102,6 @@ def _run_json(client: Any, run: Any) -> dict[str, Any]:
     }
 
 
-def _open_study(tracking_uri: str, study: str) -> Any:
-    from benchmark.tracking import StudyRecord, sqlite_path, store_exists
-
-    if not store_exists(tracking_uri):
-        raise InputError(f"no MLflow store at {sqlite_path(tracking_uri)} (tracking URI {tracking_uri!r})")
-    record = StudyRecord(tracking_uri, study, create=False)
-    if record.experiment_id is None:
-        known = sorted(e.name for e in record.client.search_experiments() if e.name != "Default")
-        raise InputError(f"unknown study {study!r}: no experiment of that name at {tracking_uri}; "
-                         f"experiments there: {', '.join(known) or 'none'}")
-    return record
-
-
 DIAGNOSTICS = ("all", "figures", "none")  # which cells' label diagnostics (the large artifact) to export
 
 
@@ -129,9 +116,9 @@ def export_study(study: str, tracking_uri: str, out: Path, diagnostics: str = "a
     if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / MANIFEST).is_file())):
         raise InputError(f"--out {out}: exists and is not an export directory (no {MANIFEST}); allowed: a new "
                          "or empty directory, or an earlier export to replace")
-    from benchmark.tracking import download_artifact
+    from benchmark.tracking import download_artifact, open_study
 
-    record = _open_study(tracking_uri, study)
+    record = open_study(tracking_uri, study)
     finished = record.finished_cells()
     if not finished:
         raise InputError(f"study {study!r} at {tracking_uri} has no finished cell runs: nothing to export")

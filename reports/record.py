@@ -20,7 +20,7 @@ import pandas as pd
 
 from baselines import ccil, noise_bc
 from benchmark import names
-from benchmark.tracking import StudyRecord, artifact_bytes, newest_finished, search_runs, sqlite_path
+from benchmark.tracking import StudyRecord, artifact_bytes, newest_finished, open_study, search_runs
 from tasks.errors import InputError
 
 # Params that are integers or floats in the record (MLflow stores every param as a string).
@@ -173,16 +173,8 @@ def _add_config_columns(cells: pd.DataFrame, hyper: tuple[str, ...]) -> pd.DataF
 
 def load_record(study: str, tracking_uri: str) -> Record:
     """The study's record; InputError for an unknown study or one without finished cell runs."""
-    db = sqlite_path(tracking_uri)
-    if db is not None and not db.is_file():
-        raise InputError(f"no MLflow store at {db} (tracking URI {tracking_uri!r}): run the study first")
-    # opens a half-made store with its problem named, not MLflow's traceback; mlflow (about 2 s) loads here
-    record = StudyRecord(tracking_uri, study, create=False)
+    record = open_study(tracking_uri, study)  # mlflow (about 2 s) loads here, when a record is read
     client = record.client
-    if not record.active:
-        known = sorted(e.name for e in client.search_experiments() if e.name != "Default")
-        raise InputError(f"unknown study {study!r}: no experiment of that name at {tracking_uri}; "
-                         f"experiments there: {', '.join(known) or 'none'}")
     by_cell = newest_finished(search_runs(client, record.experiment_id,
                                           f"tags.`{names.RUN_KIND}` = '{names.RUN_KIND_CELL}' and "
                                           f"tags.`{names.T_STATUS}` = '{names.STATUS_FINISHED}'"))
