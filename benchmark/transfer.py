@@ -423,22 +423,13 @@ def _check_config(path: Path, config: Any, cell_id: str, params: dict[str, str])
 
 
 class _RecordedConfig:
-    """Hyperparameters exactly as recorded, for `make_cell`: an agent's id hashes their `identity()`."""
+    """Hyperparameters exactly as recorded (what an agent's id hashes), for `make_cell`."""
 
-    def __init__(self, method: str, values: dict[str, Any]):
-        self.method, self.values = method, values
+    def __init__(self, values: dict[str, Any]):
+        self.values = values
 
     def to_dict(self) -> dict[str, Any]:
         return self.values
-
-    def identity(self) -> dict[str, Any]:
-        """The recorded values without the hyperparameters added after records existed, at their defaults
-        (`MethodConfig.identity`), as the method's config class says; as recorded for a method not installed."""
-        from baselines.registry import METHODS
-
-        if self.method not in METHODS:
-            return self.values
-        return METHODS[self.method].config_cls.from_dict(self.values).identity()
 
 
 def _config_cell_id(path: Path, config: dict[str, Any]) -> str:
@@ -451,7 +442,7 @@ def _config_cell_id(path: Path, config: dict[str, Any]) -> str:
         kind, data = config["kind"], config["data"]
         task = SimpleNamespace(name=config["task"], version=config["task_version"])
         if kind == names.CELL_KIND_AGENT:
-            stages, hyper = (), _RecordedConfig(config["method"], dict(config["config"]))
+            stages, hyper = (), _RecordedConfig(dict(config["config"]))
         else:  # a stage's id hashes its key, which the method's code computes from the configuration
             from baselines.registry import get_method
 
