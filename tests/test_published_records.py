@@ -82,9 +82,13 @@ def test_a_published_record_imports_and_reports(record: Path, tmp_path: Path) ->
     assert main(["report", record.name, "--results-dir", str(tmp_path), "--out", str(tmp_path / "r.pdf")]) == 0
     text = " ".join(page.extract_text() for page in PdfReader(tmp_path / "r.pdf").pages)
     assert f"ccil-bench report: {record.name}" in text and "what these statistics can and cannot claim" in text
-    # the published records declared no [analysis]: their first page after the title is exploratory
+    # a record whose study file declared claims before its cells ran opens on them; one that declared none
+    # (the paper and locomotion records predate [analysis]) opens on the exploratory tests, titled post hoc
     second = PdfReader(tmp_path / "r.pdf").pages[1].extract_text()
-    assert "Exploratory (post hoc)" in second and "Primary claims" not in second
+    if "[[analysis.claim]]" in (record / "study.toml").read_text():
+        assert "Primary claims (declared in the study file before the run)" in second
+    else:
+        assert "Exploratory (post hoc)" in second and "Primary claims" not in second
 
 
 def test_the_published_paper_cells_are_cells_of_the_paper_study_today() -> None:
