@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import textwrap
+from collections.abc import Callable
 from datetime import datetime
 
 from matplotlib.figure import Figure
@@ -387,26 +388,23 @@ def closing_pages(record: Record) -> list[Figure]:
     return text_pages("What these statistics can and cannot claim", blocks)
 
 
-def _tables_of(record: Record, task: str):
-    return return_tables if record.score_kind(task) == "return" else None
+def _per_task(record: Record, by_success: Callable[[Record, str], list[Figure]],
+              by_return: Callable[[Record, str], list[Figure]]) -> list[Figure]:
+    """Every task's pages of one table: `by_return` for a task scored by return, `by_success` otherwise."""
+    pages = []
+    for task in sorted(record.agents[names.P_TASK].unique()):
+        pages += (by_return if record.score_kind(task) == "return" else by_success)(record, task)
+    return pages
 
 
 def method_tables(record: Record) -> list[Figure]:
     """Per task, the configs run with several training seeds: the claims about methods."""
-    pages = []
-    for task in sorted(record.agents[names.P_TASK].unique()):
-        by_kind = _tables_of(record, task)
-        pages += by_kind.method_table(record, task) if by_kind else method_table(record, task)
-    return pages
+    return _per_task(record, method_table, return_tables.method_table)
 
 
 def agent_tables(record: Record) -> list[Figure]:
     """Per task, one row per trained agent: the claims about single agents (the report's appendix)."""
-    pages = []
-    for task in sorted(record.agents[names.P_TASK].unique()):
-        by_kind = _tables_of(record, task)
-        pages += by_kind.agent_table(record, task) if by_kind else agent_table(record, task)
-    return pages
+    return _per_task(record, agent_table, return_tables.agent_table)
 
 
 def appendix_page(parts: list[tuple[str, str]]) -> Figure:
