@@ -125,9 +125,11 @@ class CCILConfig(PolicyConfig):
         self._check("euler_tolerance", self.euler_tolerance > 0, "a number > 0, or inf (keep every label)")
         self._check("label_epsilon", self.label_epsilon > 0, "a number > 0, or inf")
 
-    def policy_steps(self, rows: int) -> int:
-        """With epochs, an upper bound: every generated label kept (rows expert rows, one label set each)."""
-        return super().policy_steps(rows * (1 + self.labels_per_transition) if self.train_epochs else rows)
+    def policy_steps(self, rows: int, expert_rows: int | None = None) -> int:
+        """`rows` expert rows: with train_epochs an upper bound, every generated label kept (one label set
+        each); with expert_epochs exact (labels add no steps)."""
+        return super().policy_steps(rows * (1 + self.labels_per_transition) if self.train_epochs else rows,
+                                    rows if expert_rows is None else expert_rows)
 
     def soft(self) -> SoftLipschitz:
         return SoftLipschitz(self.soft_lipschitz, self.soft_lipschitz_weight, self.soft_lipschitz_eps,

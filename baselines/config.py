@@ -163,6 +163,11 @@ class PolicyConfig(MethodConfig):
                               "rows in full minibatches without replacement (d3rlpy's schedule, the CCIL reference's: "
                               "a method with more rows, CCIL with its labels, takes more steps); 0 = train_steps",
                            added=True)
+    expert_epochs: float = hp(0.0, "when > 0, the policy's steps are round(expert_epochs x expert rows / "
+                                   "batch_size), minibatches sampled as with train_steps: a length in epochs of "
+                                   "the expert transitions alone, so every method takes the same steps on the same "
+                                   "demos (CCIL's labels and NoiseBC's noise add none); 0 = train_steps",
+                               added=True)
     holdout_fraction: float = hp(0.0, "fraction of the demos held out of policy training (whole demos, drawn "
                                       "from the training seed; CCIL's labels of a held-out demo are dropped): "
                                       "their loss is recorded along the loss curve; 0 = train on every demo",
@@ -182,6 +187,9 @@ class PolicyConfig(MethodConfig):
                     "one or more positive integers")
         self._check("train_steps", self.train_steps >= 1, "an integer >= 1")
         self._check("train_epochs", self.train_epochs >= 0, "an integer >= 0 (0: train_steps)")
+        self._check("expert_epochs", 0 <= self.expert_epochs < math.inf, "a finite number >= 0 (0: train_steps)")
+        self._check("expert_epochs", not (self.expert_epochs and self.train_epochs),
+                    "0 when train_epochs is set (one schedule at a time)")
         self._check("holdout_fraction", 0 <= self.holdout_fraction < 1, "a number in [0, 1)")
         self._check("batch_size", self.batch_size >= 1, "an integer >= 1")
         self._check("lr", 0 < self.lr < math.inf, "a finite number > 0")
@@ -190,8 +198,11 @@ class PolicyConfig(MethodConfig):
             self._check(name, 0 <= getattr(self, name) < math.inf, "a finite number >= 0")
         self._check_choice("action_head", ACTION_HEADS)
 
-    def policy_steps(self, rows: int) -> int:
-        """The policy's optimizer steps on `rows` training rows (expert rows plus any labels)."""
+    def policy_steps(self, rows: int, expert_rows: int | None = None) -> int:
+        """The policy's optimizer steps on `rows` training rows (expert rows plus any labels), of which
+        `expert_rows` (default: all) are the expert's."""
         from baselines.training import schedule_steps
 
+        if self.expert_epochs > 0:
+            return max(1, round(self.expert_epochs * (rows if expert_rows is None else expert_rows) / self.batch_size))
         return schedule_steps(rows, self.batch_size, self.train_steps, self.train_epochs)

@@ -122,6 +122,7 @@ def fit_policy(obs: np.ndarray, actions: np.ndarray, obs_layout: Layout, act_lay
     expert rows are the first `num_expert` (default: `stats_from`, else all), the rest labels.
     """
     n = stats_from if stats_from is not None else len(obs)
+    expert_rows = num_expert if num_expert is not None else n
     held_obs = held_actions = None
     if config.holdout_fraction > 0:
         if demo_index is None:
@@ -131,6 +132,7 @@ def fit_policy(obs: np.ndarray, actions: np.ndarray, obs_layout: Layout, act_lay
         held_obs, held_actions = obs[held & expert], actions[held & expert]
         meta = dict(meta, held_out_demos=sorted(int(d) for d in np.unique(np.asarray(demo_index)[held])))
         n = int((~held[:n]).sum())  # the statistics' rows that remain (they come first)
+        expert_rows = int((~held & expert).sum())
         obs, actions = obs[~held], actions[~held]
     # Quaternion parts are unit-norm already; standardising a nearly constant one (an upright gear: std
     # 4e-5) turned a 1-degree tilt into -4 sigma and a tipped gear into -4000 (BC's outputs went wild).
@@ -167,7 +169,8 @@ def fit_policy(obs: np.ndarray, actions: np.ndarray, obs_layout: Layout, act_lay
             return float(loss_fn(policy.output(held_x), held_target))
 
     net.train()
-    train(net.parameters(), loss_of_batch, len(obs), steps=config.train_steps, batch_size=config.batch_size,
+    train(net.parameters(), loss_of_batch, len(obs), steps=config.policy_steps(len(obs), expert_rows),
+          batch_size=config.batch_size,
           lr=config.lr, weight_decay=config.weight_decay, batches=batches, what=f"{meta.get('method', '')} policy",
           epochs=config.train_epochs, held_out=held_out)
     net.eval()

@@ -65,7 +65,8 @@ def _calibration(history: Sequence[Any]) -> tuple[dict[tuple[str, str], float], 
             continue
         key = (params.get(names.P_TASK, ""), params.get(names.P_METHOD, ""))
         steps = float(params.get("train_steps", DEFAULT_TRAIN_STEPS))
-        epochs = float(params.get("train_epochs", 0))  # an epochs schedule: its steps are not in the params
+        # an epochs schedule (train_epochs, expert_epochs): its steps are not in the params
+        epochs = float(params.get("train_epochs", 0)) + float(params.get("expert_epochs", 0))
         if names.M_TRAIN_SECONDS in metrics and steps > 0 and epochs == 0:
             per_step.setdefault(key, []).append(metrics[names.M_TRAIN_SECONDS] / steps)
         if names.M_EVAL_SECONDS in metrics:
