@@ -24,7 +24,7 @@ STREAM_DYNAMICS_PENALTY = 6  # the soft Lipschitz penalty's input perturbations
 STREAM_HOLDOUT = 7  # which demos a policy holds out (holdout_fraction)
 
 # A held-out loss is computed at about this many evenly spaced steps of a loop (and its last one): the
-# points of the record's loss curves (benchmark.progress.CURVE_POINTS), without an evaluation every step.
+# points of the record's loss curves (benchmark.study.progress.CURVE_POINTS), without an evaluation every step.
 HELD_OUT_POINTS = 100
 
 # Magnitudes below this are set to zero after every step: far below anything that changes a float32 result

@@ -23,8 +23,8 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from baselines.method import FitResult
-    from benchmark.protocol import Evaluation
     from benchmark.runner import Summary
+    from benchmark.study.protocol import Evaluation
     from reports.record import Record
     from tasks.demos import Demos
     from tasks.policy import Policy
@@ -67,15 +67,15 @@ def train(method: str, demos: Demos, *, seed: int = 0, **hyperparameters: Any) -
 def evaluate(policy: Policy | str | Path, task: str, *, seed: int = 0, policy_file: str | Path | None = None
              ) -> Evaluation:
     """The task's evaluation plan (chopsticks: 16 initial conditions x 3 trials) for `policy`: a Policy
-    object, "expert", the path of a policy file, or "module:factory" (benchmark.policy_factory; given
+    object, "expert", the path of a policy file, or "module:factory" (benchmark.study.policy_factory; given
     `policy_file`, factory(task, policy_file)). `result.success_rate`, `.trials`, `.to_dict()`.
 
     >>> evaluate(fit.policy, "GraspCube").n_trials  # doctest: +SKIP
     48
     """
-    from benchmark import policy_factory
     from benchmark.cli.evaluate import load
-    from benchmark.protocol import evaluate as run_plan
+    from benchmark.study import policy_factory
+    from benchmark.study.protocol import evaluate as run_plan
     from tasks.registry import get_task
 
     spec = get_task(task)
@@ -95,9 +95,9 @@ def run_study(study: str | Path, *, results_dir: str | Path = "results", trackin
     >>> run_study("smoke", results_dir="/tmp/ccil").ok  # doctest: +SKIP
     True
     """
-    from benchmark.executor import make_executor
+    from benchmark.execution.executor import make_executor
     from benchmark.runner import run_study as run
-    from benchmark.study import load_study
+    from benchmark.study.design import load_study
 
     loaded = load_study(study, data_path=data)
     if experiments:
@@ -113,7 +113,7 @@ def build_report(study: str, *, results_dir: str | Path = "results", tracking_ur
     >>> build_report("smoke", results_dir="/tmp/ccil")  # doctest: +SKIP
     PosixPath('/tmp/ccil/reports/smoke.pdf')
     """
-    from benchmark.tracking import resolve_tracking_uri
+    from benchmark.record.tracking import resolve_tracking_uri
     from reports import build_report as build
 
     out = Path(out) if out is not None else Path(results_dir) / "reports" / f"{study}.pdf"
@@ -127,7 +127,7 @@ def read_record(study: str, *, results_dir: str | Path = "results", tracking_uri
     >>> read_record("smoke", results_dir="/tmp/ccil").cells["method"].tolist()  # doctest: +SKIP
     ['bc', 'noise_bc', 'ccil']
     """
-    from benchmark.tracking import resolve_tracking_uri
+    from benchmark.record.tracking import resolve_tracking_uri
     from reports.record import load_record
 
     return load_record(study, resolve_tracking_uri(tracking_uri, Path(results_dir)))

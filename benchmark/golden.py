@@ -83,7 +83,7 @@ def compute_weights(scratch: Path) -> dict[str, str]:
 
 
 def compute_evaluation(scratch: Path) -> dict[str, Any]:
-    from benchmark.protocol import evaluate
+    from benchmark.study.protocol import evaluate
     from tasks.registry import get_task
 
     spec = get_task(WEIGHT_TASK)
@@ -98,9 +98,9 @@ def compute_quick(scratch: Path) -> dict[str, dict[str, list[int]]]:
     import io
 
     from benchmark import names
+    from benchmark.record.tracking import StudyRecord, default_tracking_uri
     from benchmark.runner import run_study
-    from benchmark.study import load_study
-    from benchmark.tracking import StudyRecord, default_tracking_uri
+    from benchmark.study.design import load_study
 
     study = load_study(QUICK)
     results = scratch / "quick-results"

@@ -11,7 +11,7 @@ from collections.abc import Iterable
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from benchmark.study import Cell
+    from benchmark.study.design import Cell
 
 # --- experiments and runs -------------------------------------------------------------------------
 RUN_KIND = "ccil_bench.kind"  # tag on every run: one of the RUN_KIND_* values
@@ -22,7 +22,7 @@ PARENT_RUN_ID = "mlflow.parentRunId"  # MLflow's own tag for nesting
 T_EXPERIMENT_KIND = "mlflow.experimentKind"  # MLflow's own experiment tag: which UI view opens (before 3.18)
 EXPERIMENT_KIND = "custom_model_development"  # the classic runs table, not the GenAI (traces) view
 T_SAVED_VIEW_PREFIX = "mlflow.sharedViewState."  # MLflow's own experiment tags: its saved views (by id)
-SAVED_VIEW_ID = "ccil-bench-compare"  # the study's comparison view (benchmark.saved_view)
+SAVED_VIEW_ID = "ccil-bench-compare"  # the study's comparison view (benchmark.record.saved_view)
 
 # --- params of a cell run ------------------------------------------------------------------------
 P_TASK = "task"
@@ -55,7 +55,7 @@ SHARED_PREFIX = "shared_"  # on an invocation run: shared_<phase>_seconds, share
 # A method's own metrics (CCIL's label counts, ...) are named in its declaration: `Method.metrics`.
 M_TRAIN_LOSS_PREFIX = "train_loss/"  # step metrics: one curve per training loop of a cell (loss_metric)
 M_HELDOUT_LOSS_PREFIX = "heldout_loss/"  # step metrics: a loop's loss on held-out demos (holdout_fraction > 0)
-# The cell's last training loop (its policy's), summarised from its curves (benchmark.progress.curve_metrics):
+# The cell's last training loop (its policy's), summarised from its curves (benchmark.study.progress.curve_metrics):
 M_FINAL_TRAIN_LOSS = "final_train_loss"  # the curve's last point (mean minibatch loss of its last interval)
 M_FINAL_HELDOUT_LOSS = "final_heldout_loss"  # only where demos were held out
 M_LOSS_TAIL_IMPROVEMENT = "loss_tail_improvement"  # relative improvement over the last 20% of training
@@ -64,7 +64,7 @@ CURVE_METRICS = (M_FINAL_TRAIN_LOSS, M_FINAL_HELDOUT_LOSS, M_LOSS_TAIL_IMPROVEME
 # tasks scored by return (tasks.family score_kind "return")
 M_MEAN_RETURN = "mean_return"  # mean episode return over the evaluation plan
 M_RETURN_STD = "return_std"  # standard deviation over episodes
-M_RETURN_CI_LOW = "return_ci_low"  # bootstrap 95% over episodes (benchmark.returns.agent_interval)
+M_RETURN_CI_LOW = "return_ci_low"  # bootstrap 95% over episodes (benchmark.stats.returns.agent_interval)
 M_RETURN_CI_HIGH = "return_ci_high"
 M_D4RL_SCORE = "d4rl_score"  # 100 (R - random) / (expert - random), the task's reference returns (if it has any)
 RETURN_METRICS = (M_MEAN_RETURN, M_RETURN_STD, M_RETURN_CI_LOW, M_RETURN_CI_HIGH, M_D4RL_SCORE)
@@ -132,7 +132,7 @@ T_ANALYSIS = "ccil_bench.analysis"  # the identity of the study file's [analysis
 T_VIDEO_ERROR = "ccil_bench.video_error"  # why no rollout video was recorded (rendering unavailable)
 T_STUDY_FILE = "ccil_bench.study_file"  # on the parent run: the study file's path
 T_HEARTBEAT = "ccil_bench.heartbeat"  # on a live parent run: its driver's clock (unix seconds), renewed often
-T_ORDER = "ccil_bench.order"  # on a cell run: its place in the saved view (benchmark.saved_view.order_key)
+T_ORDER = "ccil_bench.order"  # on a cell run: its place in the saved view (benchmark.record.saved_view.order_key)
 T_CLAIM_HOLDER = "ccil_bench.claim_holder"  # on a claim: the parent run id of the invocation running the cell
 CLAIM_PREFIX = ".ccil_bench_claims"  # claims are deleted (hidden) experiments "<prefix>/<study>/<cell id>/<n>"
 STATUS_KILLED = "killed"  # a cell run left unfinished by an interrupted invocation, closed by the next one

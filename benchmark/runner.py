@@ -7,9 +7,9 @@ Shared work is computed once and reused: one dataset per (task, task version, da
 nested subsets from it), one product per method stage id (`baselines.method.Stage`; CCIL's dynamics
 model per task, num_demos, seed, data_seed and dynamics hyperparameters), cached under
 `results/cache/<stage>/` for every cell that shares it. The jobs form a dependency graph (`job_graph`)
-that `benchmark.scheduler` runs on any executor: a job is handed in as soon as what it needs is done (a
+that `benchmark.execution.scheduler` runs on any executor: a job is handed in as soon as what it needs is done (a
 CCIL cell when its dynamics model is trained, BC cells at once), files travel by value
-(`benchmark.byvalue`), and a cell another driver on the same tracking server has claimed is left to it. A
+(`benchmark.execution.byvalue`), and a cell another driver on the same tracking server has claimed is left to it. A
 failed dataset or product fails only the cells that depend on it. The parent process logs each cell as it
 finishes, so a killed runner loses at most the cells in flight.
 """
@@ -29,8 +29,19 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from benchmark import names
-from benchmark.byvalue import ByValue, receive, run_by_value
-from benchmark.cell import (
+from benchmark.execution.byvalue import ByValue, receive, run_by_value
+from benchmark.execution.disk import DiskFull, Reserve, disk_full_line, free_space, is_disk_full
+from benchmark.execution.executor import Executor, LocalPool
+from benchmark.execution.scheduler import Node, schedule, simulate
+from benchmark.record.tracking import (
+    Heartbeat,
+    StoreLock,
+    StudyRecord,
+    resolve_tracking_uri,
+    sqlite_path,
+    store_exists,
+)
+from benchmark.study.cell import (
     CellJob,
     CellResult,
     DatasetJob,
@@ -40,19 +51,8 @@ from benchmark.cell import (
     run_cell,
     run_stage,
 )
-from benchmark.disk import DiskFull, Reserve, disk_full_line, free_space, is_disk_full
-from benchmark.estimate import estimate_seconds, format_seconds
-from benchmark.executor import Executor, LocalPool
-from benchmark.scheduler import Node, schedule, simulate
-from benchmark.study import Cell, Study
-from benchmark.tracking import (
-    Heartbeat,
-    StoreLock,
-    StudyRecord,
-    resolve_tracking_uri,
-    sqlite_path,
-    store_exists,
-)
+from benchmark.study.design import Cell, Study
+from benchmark.study.estimate import estimate_seconds, format_seconds
 from tasks import integrity
 
 
@@ -93,7 +93,7 @@ class Plan:
     datasets_missing: list[tuple[str, int]]  # ... and not collected yet
     stages: dict[str, StageWork]  # stage id -> its work, needed by `todo`
     stages_missing: dict[str, StageWork]  # ... and not computed yet (or their cached file failed its check)
-    estimate_seconds: float  # on the planned workers, the scheduler's policy played out (benchmark.scheduler)
+    estimate_seconds: float  # on the planned workers, the scheduler's policy played out (benchmark.execution.scheduler)
     damaged: dict[Path, str] = field(default_factory=dict)  # cached file -> why it cannot be used
     results_dir: Path = Path("results")
     critical_path_seconds: float = 0.0  # the longest chain of dependent jobs: no number of workers beats it

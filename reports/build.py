@@ -22,8 +22,8 @@ DEFAULT_REPORTS_DIR = Path("results") / "reports"
 
 
 def default_tracking_uri() -> str:
-    """The store the runner writes by default (benchmark.tracking owns the rule)."""
-    from benchmark.tracking import resolve_tracking_uri
+    """The store the runner writes by default (benchmark.record.tracking owns the rule)."""
+    from benchmark.record.tracking import resolve_tracking_uri
 
     return resolve_tracking_uri(None)
 

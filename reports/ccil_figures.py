@@ -14,7 +14,7 @@ from matplotlib.ticker import MaxNLocator
 
 from baselines import ccil
 from benchmark import names
-from benchmark import statistics as st
+from benchmark.stats import statistics as st
 
 from .estimates import estimate, versus_bc
 from .general_figures import (

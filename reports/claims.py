@@ -5,7 +5,7 @@ Three cases, said in the page's title:
   tag): "Primary claims (declared in the study file before the run)";
 - it declares one that differs from what some cells (the first ones, typically) were run under, or that they
   were run without: the same tests, titled and marked as declared after the run began, not primary;
-- it declares none: the pooled tests of the record's data ablations (`benchmark.analysis.exploratory`), titled
+- it declares none: the pooled tests of the record's data ablations (`benchmark.study.analysis.exploratory`), titled
   exploratory (post hoc), never primary.
 Everything after this page is secondary.
 """
@@ -17,8 +17,8 @@ from types import SimpleNamespace
 
 from matplotlib.figure import Figure
 
-from benchmark import analysis as an
 from benchmark import names
+from benchmark.study import analysis as an
 from tasks.errors import InputError
 
 from .record import Record
@@ -131,7 +131,7 @@ def notes(claims: Claims) -> list[str]:
         "p Holm: Holm's step-down adjustment over every test of the family: "
         + "; ".join(f"'{f}' {m} tests at alpha {a:g}" for f, m, a in families) + ".",
         "Detects (80%): the smallest mean pooled difference the t-test over this many replicates finds with power 0.8 "
-        "at the spread of the per-replicate differences this record shows (noncentral t; benchmark.power; the trials' "
+        "at the spread of the per-replicate differences this record shows (noncentral t; benchmark.stats.power; the trials' "
         "binomial noise where every replicate's difference is equal), before the Holm adjustment.",
         "What each claim covers: " + "; ".join(covers) + ".",
         "Everything after this page is secondary: per-size and per-agent tables and figures test or describe one "

@@ -4,10 +4,10 @@ One seed: the claim is about that trained agent; its interval is Wilson's and it
 paired BC agent by the paper's z-test and by Boschloo's exact test. Several seeds: the claim is about
 the method; the interval is the bootstrap over seeds and initial conditions (descriptive) and the
 comparison is the seed t-test on per-seed paired differences, with the sign-flip test beside it
-(benchmark.statistics says why). Beside every method comparison, the smallest gain the design could
-detect with power 0.8 at the seed variance the record shows (benchmark.power).
+(benchmark.stats.statistics says why). Beside every method comparison, the smallest gain the design could
+detect with power 0.8 at the seed variance the record shows (benchmark.stats.power).
 
-A task scored by episode return (`Record.score_kind`) gets the same structure from benchmark.returns:
+A task scored by episode return (`Record.score_kind`) gets the same structure from benchmark.stats.returns:
 mean return with a bootstrap interval over episodes (one seed) or seeds and episodes (several), Welch's
 t-test per agent, the paired t-test over seeds (sign-flip beside it) per method.
 """
@@ -20,9 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from benchmark import names
-from benchmark import power as pw
-from benchmark import returns as rs
-from benchmark import statistics as st
+from benchmark.stats import power as pw
+from benchmark.stats import returns as rs
+from benchmark.stats import statistics as st
 
 from .record import Record
 
@@ -169,7 +169,7 @@ class SeedSpread:
 
 
 def seed_spread(record: Record, task: str) -> SeedSpread:
-    """Pooled over every config of the task trained with several seeds (benchmark.power.seed_sd_estimate)."""
+    """Pooled over every config of the task trained with several seeds (benchmark.stats.power.seed_sd_estimate)."""
     agents = record.agents[record.agents[names.P_TASK] == task]
     groups, n_trials = [], 0
     for _, g in agents.groupby(["config", names.P_NUM_DEMOS], sort=True):

@@ -14,7 +14,7 @@ from matplotlib.colors import BoundaryNorm, ListedColormap
 from matplotlib.figure import Figure
 
 from benchmark import names
-from benchmark import statistics as st
+from benchmark.stats import statistics as st
 
 from .estimates import Estimate, Versus, estimate, versus_bc
 from .layout import (

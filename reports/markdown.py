@@ -6,11 +6,11 @@
 Also `python -m reports.markdown EXPORT exploratory`: the pooled tests of the export's data ablations,
 chosen after the fact (`exploratory_table`, docs/results.md's exploratory section).
 
-Reads the export's plain files (`benchmark.transfer`: `study.toml` says which cells belong to the
+Reads the export's plain files (`benchmark.record.transfer`: `study.toml` says which cells belong to the
 experiment, `cells.csv` has their counts), keeps the training seeds whose cells are all finished, and
 prints one row per data size: each method's mean success
 over its training seeds with the per-seed counts, and every other method against BC by the method-level
-test (`benchmark.statistics.seed_t_test`, paired over seeds) and by the paper's per-agent z-test (how many
+test (`benchmark.stats.statistics.seed_t_test`, paired over seeds) and by the paper's per-agent z-test (how many
 of the paired agents it calls better or worse at p < 0.05). The same function builds docs/results.md's
 tables and the test that checks them.
 """
@@ -25,11 +25,11 @@ import numpy as np
 import pandas as pd
 
 from benchmark import names
-from benchmark import statistics as st
+from benchmark.stats import statistics as st
 
 if TYPE_CHECKING:
-    from benchmark.analysis import CellScore
-    from benchmark.study import Study
+    from benchmark.study.analysis import CellScore
+    from benchmark.study.design import Study
 
 BC = "bc"
 # The paper's own success rates, BC -> CCIL, by data size: the numbers its text gives (section V; its
@@ -43,7 +43,7 @@ PAPER_FIGURES: dict[str, dict[int, str]] = {
 
 def experiment_cells(export: Path, experiment: str) -> pd.DataFrame:
     """The exported agent cells of one experiment of the study (one row per cell, cells.csv's columns)."""
-    from benchmark.study import load_study
+    from benchmark.study.design import load_study
 
     study = load_study(Path(export) / names.A_STUDY_FILE)
     ids = {c.cell_id for c in study.cells if experiment in c.experiments and c.kind == names.CELL_KIND_AGENT}
@@ -113,10 +113,10 @@ def complete_seeds(cells: pd.DataFrame) -> pd.DataFrame:
 
 
 def export_scores(export: Path, study: Study | None = None) -> list[CellScore]:
-    """Every finished agent cell of an export as the claims need it (benchmark.analysis.CellScore): its
+    """Every finished agent cell of an export as the claims need it (benchmark.study.analysis.CellScore): its
     experiments from the export's study file (`study`, if already loaded), its score from cells.csv."""
-    from benchmark import analysis as an
-    from benchmark.study import load_study
+    from benchmark.study import analysis as an
+    from benchmark.study.design import load_study
     from tasks.registry import get_task
 
     study = study or load_study(Path(export) / names.A_STUDY_FILE)
@@ -126,11 +126,11 @@ def export_scores(export: Path, study: Study | None = None) -> list[CellScore]:
 
 
 def exploratory_table(export: Path) -> str:
-    """The pooled tests of an export's data ablations, chosen after the fact (benchmark.analysis.exploratory),
+    """The pooled tests of an export's data ablations, chosen after the fact (benchmark.study.analysis.exploratory),
     as the report's claims page shows them: a Markdown table for docs/results.md's exploratory section."""
     from baselines.registry import method_names
-    from benchmark import analysis as an
-    from benchmark.study import load_study
+    from benchmark.study import analysis as an
+    from benchmark.study.design import load_study
 
     from .claims import COLUMNS, test_row
 

@@ -10,8 +10,8 @@ from datetime import datetime
 from matplotlib.figure import Figure
 
 from benchmark import names
-from benchmark import power as pw
-from benchmark import statistics as st
+from benchmark.stats import power as pw
+from benchmark.stats import statistics as st
 from tasks.errors import InputError
 
 from . import return_tables, tables
@@ -231,7 +231,7 @@ AGENT_WIDTHS = [0.21, 0.06, 0.05, 0.08, 0.06, 0.1, 0.1, 0.1, 0.12, 0.09, 0.08]
 
 def loss_cell(row: object) -> str:
     """The per-agent table's last column: the final loss (held-out where demos were held out) and whether
-    training had flattened (benchmark.progress.curve_metrics); blank for a cell recorded before either."""
+    training had flattened (benchmark.study.progress.curve_metrics); blank for a cell recorded before either."""
     held = getattr(row, names.M_FINAL_HELDOUT_LOSS, math.nan)
     loss = held if not math.isnan(held) else getattr(row, names.M_FINAL_TRAIN_LOSS, math.nan)
     if math.isnan(loss):
@@ -306,7 +306,7 @@ def method_table(record: Record, task: str) -> list[Figure]:
              "distribution but cannot go below 2/2^k (k = 5: 0.0625). The mean's bootstrap interval (seeds, then "
              "initial conditions) is descriptive: with few seeds it is too narrow.",
              f"Detectable (80%): the smallest gain over BC's mean rate that this many seeds and trials detect by the seed "
-             f"t-test at p < 0.05 with power 0.8 (simulated, benchmark.power) at this task's {spread.text}. A 'ns' "
+             f"t-test at p < 0.05 with power 0.8 (simulated, benchmark.stats.power) at this task's {spread.text}. A 'ns' "
              "row says only that no gain of at least that size was likely to be missed."]
     return table_pages(f"Results: {task} (per method, over training seeds)", METHOD_COLUMNS, rows, notes,
                        METHOD_WIDTHS)

@@ -1,7 +1,7 @@
 """Read a study's MLflow record into pandas frames (the only input of the figures and the PDF).
 
-Only cell runs tagged finished count, one per cell (`benchmark.tracking.newest_finished`: the runner's
-rule). The store is read through benchmark.tracking's reader (`StudyRecord`, `search_runs`,
+Only cell runs tagged finished count, one per cell (`benchmark.record.tracking.newest_finished`: the runner's
+rule). The store is read through benchmark.record.tracking's reader (`StudyRecord`, `search_runs`,
 `artifact_bytes`), the same code as the runner's and the export's. Everything is sorted by cell id, so the
 same record always gives the same frames in the same order (and the report the same bytes).
 """
@@ -20,7 +20,7 @@ import pandas as pd
 
 from baselines import ccil, noise_bc
 from benchmark import names
-from benchmark.tracking import StudyRecord, artifact_bytes, newest_finished, open_study, search_runs
+from benchmark.record.tracking import StudyRecord, artifact_bytes, newest_finished, open_study, search_runs
 from tasks.errors import InputError
 
 # Params that are integers or floats in the record (MLflow stores every param as a string).

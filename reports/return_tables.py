@@ -7,7 +7,7 @@ import math
 from matplotlib.figure import Figure
 
 from benchmark import names
-from benchmark import statistics as st
+from benchmark.stats import statistics as st
 
 from . import tables
 from .estimates import versus_bc

@@ -10,7 +10,7 @@ from typing import Any
 import pandas as pd
 
 from benchmark import names
-from benchmark import statistics as st
+from benchmark.stats import statistics as st
 
 from .estimates import Estimate, Versus, estimate, versus_bc
 from .record import Record

@@ -1,5 +1,5 @@
 """Declared claims: the study file's [analysis] and `reference`, `data_seed = "per_seed"`, and the pooled
-test the claims are evaluated by (benchmark.analysis, benchmark.statistics.compare_pooled)."""
+test the claims are evaluated by (benchmark.study.analysis, benchmark.stats.statistics.compare_pooled)."""
 
 from __future__ import annotations
 
@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from scipy.stats import ttest_1samp, ttest_rel
 
-from benchmark import analysis as an
 from benchmark import names
-from benchmark import returns as rs
-from benchmark import statistics as st
-from benchmark.study import load_study
+from benchmark.stats import returns as rs
+from benchmark.stats import statistics as st
+from benchmark.study import analysis as an
+from benchmark.study.design import load_study
 from tasks.errors import InputError
 from tests.runner.conftest import write_study
 

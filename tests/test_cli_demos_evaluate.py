@@ -12,7 +12,7 @@ import time
 import pytest
 
 from benchmark.cli import main
-from benchmark.tracking import git_commit
+from benchmark.record.tracking import git_commit
 from tasks.registry import get_task
 
 

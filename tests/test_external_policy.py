@@ -11,9 +11,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from benchmark import policy_factory
 from benchmark.cli import main
-from benchmark.protocol import evaluate
+from benchmark.study import policy_factory
+from benchmark.study.protocol import evaluate
 from tasks.errors import InputError
 from tasks.registry import get_task
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from benchmark import power as pw
 from benchmark.cli import main
-from benchmark.estimate import format_seconds
+from benchmark.stats import power as pw
+from benchmark.study.estimate import format_seconds
 
 
 def test_plan_of_a_design_prints_the_planner_answers(capsys: pytest.CaptureFixture) -> None:

@@ -62,7 +62,7 @@ BROKEN = {
 
 def test_every_shipped_entry_is_an_entry_point_of_the_harness():
     from baselines.registry import METHODS, shipped_method_names
-    from benchmark.executor import EXECUTORS
+    from benchmark.execution.executor import EXECUTORS
     from tasks.registry import FAMILIES
     from tasks.sources import SOURCES
 

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from benchmark.protocol import evaluate
+from benchmark.study.protocol import evaluate
 from tasks.registry import make_expert
 
 

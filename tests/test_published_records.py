@@ -8,7 +8,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from benchmark.transfer import read_export
+from benchmark.record.transfer import read_export
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results.md"  # the recorded results, linked from the README
@@ -96,7 +96,7 @@ def test_the_published_paper_cells_are_cells_of_the_paper_study_today() -> None:
     cell id: every published cell is still a cell of the shipped study, so a rerun resumes it."""
     import json
 
-    from benchmark.study import load_study
+    from benchmark.study.design import load_study
 
     published = set(json.loads((ROOT / "results" / "published" / "paper" / "manifest.json").read_text())["cells"])
     assert published <= {c.cell_id for c in load_study("paper").cells}

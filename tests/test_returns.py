@@ -1,4 +1,4 @@
-"""benchmark.returns (statistics of episode returns) against scipy and by construction."""
+"""benchmark.stats.returns (statistics of episode returns) against scipy and by construction."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.stats import ttest_ind, ttest_rel
 
-from benchmark import returns as rs
-from benchmark import statistics as st
+from benchmark.stats import returns as rs
+from benchmark.stats import statistics as st
 
 
 def _agents(seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

@@ -1,4 +1,4 @@
-"""benchmark.statistics against statsmodels and scipy, and the paper's headline numbers."""
+"""benchmark.stats.statistics against statsmodels and scipy, and the paper's headline numbers."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from scipy.stats import t as t_dist
 from statsmodels.stats.multitest import multipletests
 from statsmodels.stats.proportion import proportion_confint, proportions_ztest
 
-from benchmark import statistics as st
+from benchmark.stats import statistics as st
 
 N = 48
 

@@ -1,4 +1,4 @@
-"""The method-level tests' false-positive rate and power, by simulation through benchmark.statistics.
+"""The method-level tests' false-positive rate and power, by simulation through benchmark.stats.statistics.
 
 The issue's design: 48 trials per agent, per-seed success probability varying with SD 0.10 across
 training seeds, 2000 replications; equal methods at 50% for the false-positive rate, +15 points (50% ->
@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from benchmark import power as pw
-from benchmark import statistics as st
+from benchmark.stats import power as pw
+from benchmark.stats import statistics as st
 
 SEED_SD = 0.10
 N_TRIALS = 48
@@ -114,7 +114,7 @@ def test_agent_planner_is_exact_for_fisher_and_bounds_boschloo() -> None:
           f"+{100 * pw.agent_detectable_effect(N_TRIALS, N_TRIALS, 0.5):.0f})")
 
 
-# --- the pooled test of the declared claims (benchmark.statistics.pooled_t_test) --------------------------
+# --- the pooled test of the declared claims (benchmark.stats.statistics.pooled_t_test) --------------------------
 
 POOLED_BASE = (0.58, 0.60, 0.65, 0.60, 0.62)  # BC's rates at GraspCube's five sizes in the paper record
 POOLED_GAIN = 0.054  # a uniform gain at every size, the issue's +5.4 points

@@ -39,7 +39,7 @@ def version() -> str:
     from importlib.metadata import PackageNotFoundError
     from importlib.metadata import version as installed
 
-    from benchmark.tracking import PROJECT_ROOT, git_commit
+    from benchmark.record.tracking import PROJECT_ROOT, git_commit
 
     try:
         number = installed("ccil-bench")
@@ -80,7 +80,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     args = parser.parse_args(argv)
-    from benchmark.tracking import quiet_store_logs
+    from benchmark.record.tracking import quiet_store_logs
 
     quiet_store_logs()
     try:
@@ -96,10 +96,10 @@ def main(argv: Sequence[str] | None = None) -> int:
               file=sys.stderr)
         return 128 + signum
     except Exception as exc:
-        from benchmark.disk import DiskFull, disk_full_line, is_disk_full
+        from benchmark.execution.disk import DiskFull, disk_full_line, is_disk_full
 
         if not is_disk_full(exc):
             raise
-        # A full disk: the machine's state, not a bug: one line (the record is closed, see benchmark.disk).
+        # A full disk: the machine's state, not a bug: one line (the record is closed, see benchmark.execution.disk).
         print(f"error: {exc if isinstance(exc, DiskFull) else f'disk full: {disk_full_line(exc)}'}", file=sys.stderr)
         return 1

@@ -1,5 +1,5 @@
 """`python -m benchmark evaluate TASK --policy expert|PATH|module:factory [--seed S] [--json]`: the task's
-evaluation plan. A factory (`benchmark.policy_factory`) is a policy from elsewhere: `factory(task)`, or with
+evaluation plan. A factory (`benchmark.study.policy_factory`) is a policy from elsewhere: `factory(task)`, or with
 `--policy-file PATH` `factory(task, PATH)`, returns an object with the Policy interface.
 
 Besides what it prints, it writes an eval file in LeRobot's `eval_info.json` layout (`per_episode`,
@@ -18,9 +18,10 @@ import json
 import time
 from pathlib import Path
 
-from benchmark import names, policy_factory
+from benchmark import names
 from benchmark.cli._checks import check_output, check_seed
-from benchmark.protocol import Evaluation, evaluate, record_rollout, video_trials
+from benchmark.study import policy_factory
+from benchmark.study.protocol import Evaluation, evaluate, record_rollout, video_trials
 from tasks.errors import InputError
 from tasks.eval_noise import EVAL_NOISES, check_eval_noise
 from tasks.family import TaskSpec
@@ -123,9 +124,9 @@ def run(args: argparse.Namespace) -> int:
 def eval_info(result: Evaluation, task: TaskSpec, policy: str, meta: dict, seconds: float,
               video: Path | None, external: dict | None = None) -> dict:
     """The eval file: LeRobot's eval_info.json keys, and what this benchmark's record needs beside them.
-    `external`: a factory's identity (benchmark.policy_factory.identity), recorded as the policy."""
-    from benchmark.statistics import wilson_interval
-    from benchmark.tracking import environment_tags
+    `external`: a factory's identity (benchmark.study.policy_factory.identity), recorded as the policy."""
+    from benchmark.record.tracking import environment_tags
+    from benchmark.stats.statistics import wilson_interval
 
     low, high = wilson_interval(result.n_success, result.n_trials)
     made = {"method": meta.get("method"), "method_version": meta.get("method_version")}

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from benchmark.transfer import DIAGNOSTICS
+from benchmark.record.transfer import DIAGNOSTICS
 
 HELP = ("write a study's finished cells (params, metrics, tags, trial rows, diagnostics) as plain files to "
         "commit or send; `import` reads them into any MLflow store")
@@ -26,8 +26,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from benchmark.tracking import resolve_tracking_uri
-    from benchmark.transfer import MANIFEST, export_study, read_export
+    from benchmark.record.tracking import resolve_tracking_uri
+    from benchmark.record.transfer import MANIFEST, export_study, read_export
 
     out = export_study(args.study, resolve_tracking_uri(args.tracking_uri, args.results_dir), args.out,
                        args.diagnostics)

@@ -18,8 +18,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from benchmark.tracking import resolve_tracking_uri
-    from benchmark.transfer import import_record
+    from benchmark.record.tracking import resolve_tracking_uri
+    from benchmark.record.transfer import import_record
 
     print(import_record(args.directory, resolve_tracking_uri(args.tracking_uri, args.results_dir)).text())
     return 0

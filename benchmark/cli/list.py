@@ -14,8 +14,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from baselines.registry import METHODS, get_method
-    from benchmark.executor import EXECUTORS
-    from benchmark.study import load_study, shipped_studies
+    from benchmark.execution.executor import EXECUTORS
+    from benchmark.study.design import load_study, shipped_studies
     from tasks.errors import InputError
     from tasks.registry import FAMILIES, families, get_task, task_names
     from tasks.sources import EXPERT, SOURCES

@@ -14,7 +14,7 @@ HELP = ("the power of the method-level test: the smallest gain over BC each comp
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from benchmark import power as pw
+    from benchmark.stats import power as pw
 
     parser.add_argument("study", nargs="?", default=None,
                         help="a shipped study or a study file: its comparisons, at the seed SD its record shows")
@@ -34,7 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from benchmark import power as pw
+    from benchmark.stats import power as pw
 
     if args.trials < 1:
         raise InputError(f"--trials: got {args.trials}; allowed: an integer >= 1")
@@ -49,19 +49,20 @@ def run(args: argparse.Namespace) -> int:
         print(pw.describe_design(args.trials, args.base_rate, args.seed_sd, args.effect))
         return 0
 
-    from benchmark.study import load_study
-    from benchmark.tracking import StudyRecord, resolve_tracking_uri, store_exists
+    from benchmark.record.tracking import StudyRecord, resolve_tracking_uri, store_exists
+    from benchmark.study.design import load_study
+    from benchmark.study.plan import describe_study_power
 
     study = load_study(args.study)
     uri = resolve_tracking_uri(args.tracking_uri, args.results_dir)
     record = StudyRecord(uri, study.name, create=False) if store_exists(uri) else None
     finished = record.finished_cells() if record is not None else {}
-    print(pw.describe_study_power(study, finished, args.trials, args.effect))
-    from benchmark.analysis import describe_power
+    print(describe_study_power(study, finished, args.trials, args.effect))
+    from benchmark.study.analysis import describe_power
 
     print(describe_power(study, finished, args.trials, args.effect))
     if finished:
-        from benchmark.timing import describe_times
+        from benchmark.record.timing import describe_times
 
         print(describe_times(finished, record.invocations()))
     return 0

@@ -19,7 +19,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from benchmark.tracking import resolve_tracking_uri
+    from benchmark.record.tracking import resolve_tracking_uri
     from reports import build_report  # matplotlib and MLflow load only for this command
 
     out = args.out or args.results_dir / "reports" / f"{args.study}.pdf"

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from benchmark.executor import available_cores, executor_names
+from benchmark.execution.executor import available_cores, executor_names
 from tasks.errors import InputError
 
 HELP = "run a study (a shipped name or a .toml path): train and evaluate its unfinished cells, log them to MLflow"
@@ -36,7 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from benchmark.study import load_study
+    from benchmark.study.design import load_study
 
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers: got {args.workers}; allowed: an integer >= 1")
@@ -47,17 +47,17 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--address {args.address}: only --executor ray connects to a cluster")
     workers = args.workers or (1 if args.executor == "serial" else available_cores())
     if args.dry_run:
-        from benchmark.power import describe_study_power
         from benchmark.runner import dry_run
+        from benchmark.study.plan import describe_study_power
 
         plan = dry_run(study, workers=workers, tracking_uri=args.tracking_uri, results_dir=args.results_dir)
         print(plan.describe(workers))
         print(describe_study_power(study, plan.finished))
         return 0
 
-    from benchmark.executor import make_executor
+    from benchmark.execution.executor import make_executor
+    from benchmark.record.tracking import resolve_tracking_uri
     from benchmark.runner import run_study
-    from benchmark.tracking import resolve_tracking_uri
 
     executor = make_executor(args.executor, args.workers if args.address else workers, args.address)
     summary = run_study(study, tracking_uri=args.tracking_uri, results_dir=args.results_dir, executor=executor)

@@ -14,7 +14,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from benchmark.transfer import MANIFEST, T_IMPORTED_EDITED, read_export, sign_export
+    from benchmark.record.transfer import MANIFEST, T_IMPORTED_EDITED, read_export, sign_export
 
     changed = sign_export(args.directory)
     if not changed:

@@ -13,7 +13,7 @@ from baselines.registry import get_method, method_names
 from baselines.training import observe
 from benchmark.cli._checks import check_output, check_seed
 from benchmark.cli._training_inputs import add_data_arguments, check_data, parse_sets, task_demos
-from benchmark.progress import CURVE_POINTS, LossCurves, ProgressBars, curve_metrics
+from benchmark.study.progress import CURVE_POINTS, LossCurves, ProgressBars, curve_metrics
 from tasks.registry import get_task
 
 HELP = "train one agent (bc, noise_bc or ccil) on the first N demos of a task's dataset and write its policy file"

@@ -3,7 +3,7 @@
 The MLflow server and everything it starts (uvicorn workers) run in a process group of their own, which
 `ui` stops when it stops: on Ctrl-C, on SIGTERM or SIGHUP, and, through a small guard process that
 watches `ui`, even when `ui` itself is killed with SIGKILL. `ui` says when the server answers and prints
-the address of the study's comparison (benchmark.saved_view: its agent cell runs, flat, with the columns
+the address of the study's comparison (benchmark.record.saved_view: its agent cell runs, flat, with the columns
 of a comparison, in MLflow's model-training view) and of the same runs' charts.
 """
 
@@ -19,7 +19,8 @@ import time
 import urllib.request
 from pathlib import Path
 
-from benchmark import names, saved_view
+from benchmark import names
+from benchmark.record import saved_view
 from tasks.errors import InputError
 
 HELP = "start the MLflow UI on the study record (127.0.0.1 unless --host and --allow-remote say otherwise)"
@@ -87,7 +88,7 @@ def check_host(host: str, allow_remote: bool) -> None:
 
 def command(args: argparse.Namespace) -> list[str]:
     """The `mlflow server` command line for these arguments."""
-    from benchmark.tracking import resolve_tracking_uri, sqlite_path, store_exists
+    from benchmark.record.tracking import resolve_tracking_uri, sqlite_path, store_exists
 
     uri = resolve_tracking_uri(args.tracking_uri, args.results_dir)
     if not store_exists(uri):
@@ -95,7 +96,7 @@ def command(args: argparse.Namespace) -> list[str]:
     cmd = [sys.executable, "-m", "mlflow", "server", "--backend-store-uri", uri, "--host", args.host,
            "--port", str(args.port), "--workers", "1"]
     db = sqlite_path(uri)
-    if db is not None:  # runs' artifacts live beside the database (see benchmark.tracking)
+    if db is not None:  # runs' artifacts live beside the database (see benchmark.record.tracking)
         cmd += ["--default-artifact-root", (db.parent / "mlartifacts").as_uri()]
     return cmd
 
@@ -123,8 +124,8 @@ def find_study(uri: str, study: str | None) -> tuple[str, str | None]:
 
 def prepare_view(uri: str, study: str) -> None:
     """Give the study's experiment its saved view and its cell runs their order tags, where a record
-    written before them lacks them (benchmark.saved_view)."""
-    from benchmark.tracking import StudyRecord
+    written before them lacks them (benchmark.record.saved_view)."""
+    from benchmark.record.tracking import StudyRecord
 
     record = StudyRecord(uri, study, create=False)
     saved_view.publish(record.client, record.experiment_id)

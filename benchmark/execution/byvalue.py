@@ -1,7 +1,7 @@
 """Jobs that assume no disk shared with the driver: inputs handed over by the executor, outputs returned
 by value.
 
-The runner's jobs (benchmark.cell) read and write paths. `ByValue` wraps one for any executor: its input
+The runner's jobs (benchmark.study.cell) read and write paths. `ByValue` wraps one for any executor: its input
 fields get files the executor shared (`Executor.share`, materialised in the worker), its output fields are
 paths relative to a fresh directory in the worker's own scratch space, and everything the job wrote there
 comes back as bytes with its result; `receive` writes those files under the driver's results dir and
@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from benchmark.executor import files_under, scratch_dir, write_files
+from benchmark.execution.executor import files_under, scratch_dir, write_files
 
 
 @dataclass(frozen=True)

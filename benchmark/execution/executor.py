@@ -2,7 +2,7 @@
 
 The runner hands an executor a function and a list of jobs and consumes the results as they finish; a
 distributed engine (Ray, Dask, a batch queue) can take the pool's place by implementing `map_unordered`.
-Job functions return their own failures as values (see benchmark.cell), so an executor only has to
+Job functions return their own failures as values (see benchmark.study.cell), so an executor only has to
 report what the function could not: a crashed worker process.
 
 Executors are chosen by name (`--executor local|serial|ray`, the EXECUTORS registry); a new engine is one

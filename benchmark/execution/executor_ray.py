@@ -24,10 +24,10 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from benchmark.executor import SCRATCH_ENV, Executor, Job, Result
+from benchmark.execution.executor import SCRATCH_ENV, Executor, Job, Result
 from tasks.errors import InputError
 
-PROJECT_ROOT = Path(__file__).resolve().parents[1]
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("tasks", "baselines", "benchmark")  # what a worker imports (reports stays with the driver)
 _ADDRESS_RE = re.compile(r"^(auto|(ray://)?[A-Za-z0-9_.\-]+:\d{1,5})$")
 
@@ -78,7 +78,7 @@ class RayFile:
     def local_path(self) -> Path:
         import ray
 
-        from benchmark.executor import scratch_dir
+        from benchmark.execution.executor import scratch_dir
 
         folder = scratch_dir() / "shared" / self.sha256
         path = folder / self.name
@@ -132,7 +132,7 @@ class RayExecutor(Executor):
         runtime_env = {"env_vars": numeric_env(),
                        "py_modules": [str(PROJECT_ROOT / p) for p in PACKAGES]}
         if not ray.is_initialized():
-            from benchmark.executor import available_cores
+            from benchmark.execution.executor import available_cores
 
             num_cpus = None if self.address else (self._requested_workers or available_cores())
             if self.address is not None:

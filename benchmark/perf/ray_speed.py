@@ -27,9 +27,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from benchmark.executor import make_executor
+from benchmark.execution.executor import make_executor
 from benchmark.runner import Summary, plan_study, run_study
-from benchmark.study import load_study
+from benchmark.study.design import load_study
 
 
 def load() -> str:

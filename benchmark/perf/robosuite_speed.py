@@ -8,7 +8,7 @@
    alone, on the same env and controller, after the same reset: the very actions the harness gave
    robosuite (checked to end in the same sim state, bit for bit). Printed: CPU ms per control step of
    each and their ratio. Target: the harness adds at most 15% (ratio <= 1.15).
-2. Evaluation wall time. `benchmark.protocol.evaluate` of the expert over the 48 trials with 1 process
+2. Evaluation wall time. `benchmark.study.protocol.evaluate` of the expert over the 48 trials with 1 process
    and with 2 (each pool warmed up by a first evaluation; the same trial rows are checked), their ratio
    and the load average beside it. Target: >= 1.8 on an idle machine with 2 free cores.
 
@@ -79,7 +79,7 @@ def env_step(task_name: str, trials: int, repeats: int) -> tuple[float, float]:
 
 def eval_wall(task_name: str, repeats: int) -> tuple[float, float]:
     """Best wall seconds of the expert's evaluation on 1 and 2 processes (pools warmed up first)."""
-    from benchmark.protocol import evaluate
+    from benchmark.study.protocol import evaluate
 
     spec = get_task(task_name)
     best = {}

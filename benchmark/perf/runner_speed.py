@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from benchmark.runner import Summary, run_study
-from benchmark.study import load_study
+from benchmark.study.design import load_study
 
 
 def timed_run(study_name: str, results_dir: Path, workers: int) -> tuple[float, Summary]:

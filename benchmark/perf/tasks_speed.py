@@ -26,7 +26,7 @@ import gymnasium
 import mujoco
 import numpy as np
 
-from benchmark.protocol import evaluate, policy_seed
+from benchmark.study.protocol import evaluate, policy_seed
 from tasks.chopsticks import scene
 from tasks.chopsticks.env import ChopstickEnv
 from tasks.registry import get_task, task_names

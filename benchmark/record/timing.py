@@ -11,7 +11,7 @@ from collections.abc import Iterable, Mapping
 from typing import Any
 
 from benchmark import names
-from benchmark.estimate import format_seconds
+from benchmark.study.estimate import format_seconds
 
 PHASES = (names.M_TRAIN_SECONDS, names.M_EVAL_SECONDS)
 

@@ -9,7 +9,7 @@ KILLED and redoes. So an invocation leaves at most one finished run per cell id;
 the runner, the export and the report alike.
 
 The reading helpers here (`sqlite_path`, `search_runs`, `download_artifact`, `StudyRecord.study_file`,
-`newest_finished`, `open_study`) are the one reader of the record: `benchmark.transfer` and `reports.record` use them.
+`newest_finished`, `open_study`) are the one reader of the record: `benchmark.record.transfer` and `reports.record` use them.
 
 `import mlflow` takes about 2 s: it happens here, on first use, and nowhere else in the runner.
 """
@@ -31,14 +31,15 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 from urllib.parse import unquote
 
-from benchmark import names, saved_view
+from benchmark import names
+from benchmark.record import saved_view
 from tasks.errors import InputError
 
 if TYPE_CHECKING:
-    from benchmark.cell import CellResult
-    from benchmark.study import Cell, Study
+    from benchmark.study.cell import CellResult
+    from benchmark.study.design import Cell, Study
 
-PROJECT_ROOT = Path(__file__).resolve().parents[1]
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
 _PACKAGES = ("torch", "mujoco", "numpy", "gymnasium", "mlflow", "h5py", "scipy")
 # MLflow's log_batch limits per call
 _MAX_PARAMS, _MAX_TAGS, _MAX_METRICS = 100, 100, 1000
@@ -114,7 +115,7 @@ def _check_whole(db: Path) -> None:
 def _create_store(db: Path) -> None:
     from mlflow.store.tracking.sqlalchemy_store import SqlAlchemyStore
 
-    from benchmark.disk import DiskFull, free_space, is_disk_full
+    from benchmark.execution.disk import DiskFull, free_space, is_disk_full
 
     db.parent.mkdir(parents=True, exist_ok=True)
     partial = db.with_name(f".{db.name}.partial-{os.getpid()}")

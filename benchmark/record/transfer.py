@@ -10,7 +10,7 @@ An export directory (one per study; the same record always gives the same bytes)
                                (`sha256`, over the manifest's other fields: it covers every file)
     study.toml                 the study file of the newest invocation that logged one (if any)
     cells.csv                  one row per cell: id, run name, params, latest metrics (for people)
-    invocations.json           each invocation's times: wall seconds, shared work per phase (benchmark.timing)
+    invocations.json           each invocation's times: wall seconds, shared work per phase (benchmark.record.timing)
     cells/<cell id>/run.json   run name, start and end time, params, metrics (step histories where a
                                metric has several points, e.g. loss curves), tags
     cells/<cell id>/trials.csv, ccil_diagnostics.npz, cell_config.json   those the run has
@@ -65,7 +65,7 @@ T_IMPORTED_FROM = "ccil_bench.imported_from"  # on an import's parent run: the e
 T_IMPORTED_EDITED = "ccil_bench.imported_edited"  # on an import of a re-signed export: the files edited
 TOP_FILES = (names.A_STUDY_FILE, CELLS_CSV, INVOCATIONS)  # beside the manifest (cells/ holds the rest)
 CELL_FILES = (RUN_JSON, *ARTIFACTS)
-# a study's name and a cell id: plain identifiers, as a study file names a study (benchmark.study); no
+# a study's name and a cell id: plain identifiers, as a study file names a study (benchmark.study.design); no
 # path separator or "..", so neither can lead a path out of the export or the store
 PLAIN_NAME = re.compile(r"^[A-Za-z0-9_-]{1,200}$")
 SIGN_HINT = "to import an export edited on purpose, sign it again: `python -m benchmark sign DIR`"
@@ -116,7 +116,7 @@ def export_study(study: str, tracking_uri: str, out: Path, diagnostics: str = "a
     if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / MANIFEST).is_file())):
         raise InputError(f"--out {out}: exists and is not an export directory (no {MANIFEST}); allowed: a new "
                          "or empty directory, or an earlier export to replace")
-    from benchmark.tracking import download_artifact, open_study
+    from benchmark.record.tracking import download_artifact, open_study
 
     record = open_study(tracking_uri, study)
     finished = record.finished_cells()
@@ -399,9 +399,9 @@ def _check_trials(path: Path, metrics: dict[str, Any]) -> None:
 
 
 def _check_config(path: Path, config: Any, cell_id: str, params: dict[str, str]) -> None:
-    """The cell configuration hashes to the cell's id (by `benchmark.study.make_cell`, as the runner
+    """The cell configuration hashes to the cell's id (by `benchmark.study.design.make_cell`, as the runner
     made it), and the run's params are that configuration's."""
-    from benchmark.tracking import param_value
+    from benchmark.record.tracking import param_value
 
     if not isinstance(config, dict) or config.get("cell_id") != cell_id:
         got = config.get("cell_id") if isinstance(config, dict) else config
@@ -450,7 +450,7 @@ class _RecordedConfig:
 def _config_cell_id(path: Path, config: dict[str, Any]) -> str:
     from types import SimpleNamespace
 
-    from benchmark.study import make_cell
+    from benchmark.study.design import make_cell
     from tasks.sources import DataRef
 
     try:
@@ -547,7 +547,7 @@ def _read_invocations(path: Path) -> list[dict[str, float]]:
 
 def import_record(directory: Path, tracking_uri: str) -> ImportSummary:
     """Import an export directory into the store at `tracking_uri` (see the module docstring)."""
-    from benchmark.tracking import StoreLock, StudyRecord
+    from benchmark.record.tracking import StoreLock, StudyRecord
 
     manifest, cells, study_file = read_export(directory)  # everything checked before the first write
     study = manifest["study"]
@@ -566,7 +566,7 @@ def import_record(directory: Path, tracking_uri: str) -> ImportSummary:
                       T_IMPORTED_FROM: str(Path(directory).resolve()), **marks})
             if study_file:
                 record.client.log_text(parent.info.run_id, study_file, names.A_STUDY_FILE)
-            times: dict[str, float] = {}  # the exported invocations' times, summed (benchmark.timing reads them)
+            times: dict[str, float] = {}  # the exported invocations' times, summed (benchmark.record.timing reads them)
             for invocation in manifest["invocations"]:
                 for key, value in invocation.items():
                     times[key] = times.get(key, 0.0) + value

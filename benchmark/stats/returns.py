@@ -1,16 +1,16 @@
 """Statistics for episode returns (tasks scored by return): means, intervals, agent and method tests.
 
-The same two kinds of claim as for success (`benchmark.statistics`), kept apart:
+The same two kinds of claim as for success (`benchmark.stats.statistics`), kept apart:
 
 - About one trained agent: its episodes (one per reset seed of the task's fixed plan) are the sample.
   Interval: percentile bootstrap over episodes. Test against another agent: Welch's t-test (unequal
   variances; returns are continuous and their spread differs a lot between agents). With 10 episodes
   and returns that are often bimodal (the robot falls or it does not) the t-test is approximate.
 - About a method (several training seeds): the seed is the unit. Test: a paired t-test on the
-  per-seed mean returns (the seed t-test of `benchmark.statistics` without its binomial variance floor,
+  per-seed mean returns (the seed t-test of `benchmark.stats.statistics` without its binomial variance floor,
   which means nothing for returns) with the interval that inverts it; beside it the exact sign-flip test
   (smallest p with k seeds: 2 / 2**k). Descriptive interval: the two-stage bootstrap over seeds, then
-  episodes within a seed. The bootstrap and the sign-flip test are `benchmark.statistics`' own, run on
+  episodes within a seed. The bootstrap and the sign-flip test are `benchmark.stats.statistics`' own, run on
   arrays [seeds, episodes, 1] (an episode plays the part of an initial condition, its return the part
   of the outcome).
 
@@ -29,7 +29,7 @@ import numpy as np
 from scipy.stats import t as student_t
 from scipy.stats import ttest_ind
 
-from benchmark import statistics as st
+from benchmark.stats import statistics as st
 
 WELCH_TEST = "Welch"  # two-sided Welch's t-test on two agents' episode returns
 
@@ -42,7 +42,7 @@ def _returns(values: np.ndarray | Sequence[float]) -> np.ndarray:
 
 
 def _per_seed(returns: np.ndarray | Sequence) -> np.ndarray:
-    """[seeds, episodes] -> [seeds, episodes, 1], the shape benchmark.statistics works on."""
+    """[seeds, episodes] -> [seeds, episodes, 1], the shape benchmark.stats.statistics works on."""
     array = np.asarray(returns, dtype=float)
     if array.ndim != 2 or array.size == 0 or not np.isfinite(array).all():
         raise ValueError(f"need finite returns [seeds, episodes], got shape {array.shape}")

@@ -11,7 +11,7 @@ Two kinds of claim, kept apart on purpose:
   in for the variance where the seeds' differences happen to be equal) and gives the matching t
   interval; beside it the exact sign-flip test (distribution-free, but with k seeds its smallest
   p-value is 2 / 2**k: 5 seeds cannot reach p < 0.05). Measured by simulation
-  (tests/test_statistics_simulation.py, through benchmark.power): the seed t-test holds its 5% level
+  (tests/test_statistics_simulation.py, through benchmark.stats.power): the seed t-test holds its 5% level
   from 2 to 10 seeds; the paired seed bootstrap (`MethodComparison.boot_low/high`) excludes 0 too
   often with few seeds, and like `seed_bootstrap_interval` (seeds, then initial conditions) it is
   descriptive only.

@@ -37,9 +37,9 @@ from typing import Any
 
 import numpy as np
 
-from benchmark import power as pw
-from benchmark import returns as rs
-from benchmark import statistics as st
+from benchmark.stats import power as pw
+from benchmark.stats import returns as rs
+from benchmark.stats import statistics as st
 
 DEFAULT_REFERENCE = "bc"
 DEFAULT_FAMILY = "primary"
@@ -92,7 +92,7 @@ class Analysis:
 
 def identity(raw_analysis: Mapping[str, Any] | None, reference: str) -> str:
     """The analysis's identity, recorded on every cell run: what it declares, not how the file spells it."""
-    from benchmark.study import stable_hash, to_jsonable
+    from benchmark.study.design import stable_hash, to_jsonable
 
     if not raw_analysis:
         return ""
@@ -442,7 +442,7 @@ def describe_power(study: Any, finished: Mapping[str, Any], n_trials: int = 48, 
               if c.cell_id in finished]
     seen = {(t.claim, t.method, t.task): t for t in evaluate(study.analysis, record)}
     lines = [f"power of the declared claims (pooled t over replicates, power {pw.POWER}, at each claim's alpha before "
-             "Holm's adjustment; benchmark.analysis):"]
+             "Holm's adjustment; benchmark.study.analysis):"]
     for t in evaluate(study.analysis, design):
         k = len(t.replicates)
         head = f"  {t.claim}: {t.method} - {t.reference} on {t.task} ({len(t.levels)} pooled cells, {k} replicates)"

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from benchmark import names
-from benchmark.study import Cell
+from benchmark.study.design import Cell
 from tasks import integrity
 
 
@@ -146,7 +146,7 @@ def load_stage_product(stage: Any, path: Path) -> Any:
 def run_cell(job: CellJob) -> CellResult:
     """Train and evaluate one agent (or analyse one stage product); never raises."""
     from baselines.training import observe
-    from benchmark.progress import LossCurves, curve_metrics
+    from benchmark.study.progress import LossCurves, curve_metrics
 
     started_at, start = time.time(), time.perf_counter()
     cell = job.cell
@@ -178,9 +178,9 @@ def numerics_tags() -> dict[str, str]:
 
 def _agent_cell(job: CellJob) -> CellResult:
     from baselines.registry import get_method
-    from benchmark.protocol import evaluate
-    from benchmark.returns import cell_metrics
-    from benchmark.statistics import wilson_interval
+    from benchmark.stats.returns import cell_metrics
+    from benchmark.stats.statistics import wilson_interval
+    from benchmark.study.protocol import evaluate
     from tasks.registry import get_task
 
     cell, out = job.cell, job.artifact_dir
@@ -248,7 +248,7 @@ def _record_video(policy: Any, cell: Cell, num_trials: int, path: Path) -> str:
     if num_trials <= 0:
         return ""
     try:
-        from benchmark.protocol import record_rollout, video_trials
+        from benchmark.study.protocol import record_rollout, video_trials
 
         record_rollout(policy, cell.task, cell.eval_seed, video_trials(cell.task, cell.eval_seed, num_trials), path,
                        noise=(cell.eval_noise, cell.eval_noise_size))

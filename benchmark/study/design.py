@@ -30,7 +30,7 @@ A study is one TOML file (see `benchmark/studies/quick.toml` for a commented exa
     num_demos = [20, 50, 100]
     seeds = [0, 1]                 # training seeds
     [experiment.hyperparameters.ccil]   # and [experiment.grid.ccil]: override the study-level tables
-    [[analysis.claim]]             # the primary claims, fixed before the run (see benchmark/analysis.py)
+    [[analysis.claim]]             # the primary claims, fixed before the run (see benchmark/study/analysis.py)
     name = "ccil_over_sizes"
     methods = ["ccil"]
     experiments = ["data_ablation"]
@@ -61,11 +61,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from benchmark import analysis as an
 from benchmark import names
+from benchmark.study import analysis as an
 from tasks.errors import InputError
 
-STUDIES_DIR = Path(__file__).resolve().parent / "studies"
+STUDIES_DIR = Path(__file__).resolve().parents[1] / "studies"
 CELL_ID_SCHEMA = 1  # bump when the meaning of a cell's identity changes
 PER_SEED = "per_seed"  # data_seed: each training seed on its own dataset draw
 
@@ -74,7 +74,7 @@ _STUDY_KEYS = {
     "description": "free text",
     "data_seed": f"int >= 0: the dataset every cell cuts its demos from, or {PER_SEED!r}: seed r on dataset r",
     "reference": "the method the others are paired with and compared to (default 'bc')",
-    "analysis": "table: the primary claims, [[analysis.claim]] (benchmark/analysis.py)",
+    "analysis": "table: the primary claims, [[analysis.claim]] (benchmark/study/analysis.py)",
     "eval_seed": "int >= 0: the protocol's trial noise, shared by all cells",
     "protocol": "table: video_trials, eval_noise, eval_noise_size",
     "data": "table: source, path, path_env, where (a fixed data file instead of the expert)",
@@ -107,7 +107,7 @@ _NAME_RE = re.compile(r"^[A-Za-z0-9_-]+$")
 @dataclass(frozen=True)
 class Protocol:
     """Protocol settings: `video_trials` does not change results (the trials are fixed by
-    benchmark.protocol); the evaluation noise does, and is part of every cell's identity and record."""
+    benchmark.study.protocol); the evaluation noise does, and is part of every cell's identity and record."""
 
     video_trials: int = 2
     eval_noise: str = "none"

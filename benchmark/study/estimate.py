@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from benchmark import names
-from benchmark.study import Cell, Protocol
+from benchmark.study.design import Cell, Protocol
 
 POLICY_STEPS_PER_SECOND = 200.0  # BC/NoiseBC/CCIL policy, 256x256 at batch 512
 STAGE_STEPS_PER_SECOND = 100.0  # a stage's network (CCIL's dynamics model, 2x512 at batch 512)

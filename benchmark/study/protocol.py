@@ -171,7 +171,7 @@ def _pool(processes: int) -> cf.ProcessPoolExecutor:
 
 
 def _init_worker(parent_pid: int) -> None:
-    from benchmark.executor import die_with_parent
+    from benchmark.execution.executor import die_with_parent
 
     die_with_parent(parent_pid)  # a runner's worker killed mid-evaluation takes its evaluation processes along
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):

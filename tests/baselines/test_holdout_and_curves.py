@@ -14,7 +14,7 @@ from baselines import bc, ccil, noise_bc
 from baselines.mlp_policy import held_out_rows
 from baselines.training import observe
 from benchmark import names
-from benchmark.progress import LossCurves, curve_metrics, tail_improvement
+from benchmark.study.progress import LossCurves, curve_metrics, tail_improvement
 from tasks.errors import InputError
 
 SMALL = {"train_steps": 60, "hidden_sizes": [16], "batch_size": 32}

@@ -1,7 +1,7 @@
 """The pinned numerics reach every worker process the runner starts, before torch computes anything."""
 
 from baselines import numerics
-from benchmark.executor import LocalPool
+from benchmark.execution.executor import LocalPool
 
 
 def _worker_numerics(_: int) -> dict[str, str]:

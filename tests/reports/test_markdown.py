@@ -6,7 +6,7 @@ import pandas as pd
 import pytest
 
 from benchmark import names
-from benchmark import statistics as st
+from benchmark.stats import statistics as st
 from reports.markdown import ablation_table
 
 

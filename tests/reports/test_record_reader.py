@@ -10,7 +10,7 @@ import pytest
 from synthetic_study import START_MS, write_study
 
 from benchmark import names
-from benchmark.tracking import StudyRecord
+from benchmark.record.tracking import StudyRecord
 from reports.record import load_record
 from tasks.errors import InputError
 

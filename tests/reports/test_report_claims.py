@@ -1,6 +1,6 @@
 """The report's first page: the study file's declared claims, primary only if declared before the first cell.
 
-The record is written by the runner's own tracking code (benchmark.tracking.StudyRecord) from a real study file
+The record is written by the runner's own tracking code (benchmark.record.tracking.StudyRecord) from a real study file
 with an [analysis]; the cells' results are made up (no training), their trials written as the runner does.
 """
 
@@ -14,10 +14,10 @@ import pandas as pd
 import pytest
 
 from benchmark import names
-from benchmark import statistics as st
-from benchmark.cell import CellResult
-from benchmark.study import load_study
-from benchmark.tracking import StudyRecord
+from benchmark.record.tracking import StudyRecord
+from benchmark.stats import statistics as st
+from benchmark.study.cell import CellResult
+from benchmark.study.design import load_study
 from reports import claims as rc
 from reports.record import load_record
 

@@ -153,7 +153,7 @@ def test_report_numbers_come_from_the_record(report: Path, synthetic_store: str)
     text = _flat(_text(report))
     assert f"{k_ccil}/48" in text and f"{k_bc}/48" in text
     assert (f"{p:.2g}" if p >= 1e-4 else f"{p:.1e}") in text
-    from benchmark import power as pw
+    from benchmark.stats import power as pw
 
     gain = pw.agent_detectable_effect(48, 48, k_bc / 48)  # beside each agent: what its test could detect
     assert "detects (80%)" in text and pw.format_effect(gain, k_bc / 48) in text
@@ -161,7 +161,7 @@ def test_report_numbers_come_from_the_record(report: Path, synthetic_store: str)
 
 def test_method_table_shows_what_each_comparison_could_detect(report: Path, synthetic_store: str) -> None:
     """Beside each method-level comparison: the planner's smallest detectable gain at the record's seed SD."""
-    from benchmark import power as pw
+    from benchmark.stats import power as pw
     from reports.estimates import seed_spread
 
     record = load_record(STUDY, synthetic_store)

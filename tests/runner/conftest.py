@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from benchmark.tracking import default_tracking_uri
+from benchmark.record.tracking import default_tracking_uri
 from tasks import integrity
 
 ROOT = Path(__file__).resolve().parents[2]

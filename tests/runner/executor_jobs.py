@@ -7,7 +7,7 @@ import hashlib
 import os
 
 from baselines.numerics import PINNED
-from benchmark.executor import scratch_dir
+from benchmark.execution.executor import scratch_dir
 
 
 def train_tiny(seed: int) -> dict:

@@ -10,7 +10,7 @@ import pytest
 
 from benchmark.cli import main
 from benchmark.runner import stage_path
-from benchmark.study import load_study
+from benchmark.study.design import load_study
 from tasks import integrity
 from tasks.datasets import dataset_path, load_demos
 from tasks.errors import InputError

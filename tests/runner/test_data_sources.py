@@ -9,8 +9,8 @@ import pytest
 
 from benchmark import names
 from benchmark.cli import main
-from benchmark.study import load_study
-from benchmark.tracking import StudyRecord
+from benchmark.record.tracking import StudyRecord
+from benchmark.study.design import load_study
 from tasks.datasets import load_demos
 from tasks.errors import InputError
 from tasks.sources import digest

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from benchmark import names
-from benchmark.study import load_study
-from benchmark.tracking import StudyRecord
+from benchmark.record.tracking import StudyRecord
+from benchmark.study.design import load_study
 from tasks.errors import InputError
 from tests.runner.conftest import store_uri, write_study
 
@@ -127,7 +127,7 @@ def test_a_bad_npz_is_one_line(tmp_path: Path):
 @pytest.mark.slow
 def test_ray_workers_resolve_the_plugin_by_name(tmp_path: Path, small_dataset: Path):
     ray = pytest.importorskip("ray")
-    from benchmark.executor import make_executor
+    from benchmark.execution.executor import make_executor
     from benchmark.runner import run_study
 
     data = npz_demos(small_dataset, tmp_path / "demos.npz")

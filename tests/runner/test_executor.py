@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-from benchmark.executor import LocalPool, WorkerLost
+from benchmark.execution.executor import LocalPool, WorkerLost
 
 
 def _threads_and_square(x: int) -> tuple[int, int, str]:
@@ -48,7 +48,7 @@ def test_a_worker_may_start_processes_of_its_own():
 
 
 def _scratch_of_this_worker(_: int) -> str:
-    from benchmark.executor import scratch_dir
+    from benchmark.execution.executor import scratch_dir
 
     (scratch_dir() / "left.bin").write_bytes(b"x")
     return str(scratch_dir())

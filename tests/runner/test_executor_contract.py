@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from benchmark.executor import EXECUTORS, Executor, LocalPool, SerialExecutor, make_executor
+from benchmark.execution.executor import EXECUTORS, Executor, LocalPool, SerialExecutor, make_executor
 from tasks.errors import InputError
 from tests.runner.executor_jobs import crash_on_two, read_shared, train_tiny
 
@@ -86,7 +86,7 @@ def test_registry_and_options():
         make_executor("local", address="auto")
     with pytest.raises(InputError, match="allowed: 1"):
         make_executor("serial", workers=2)
-    from benchmark.executor_ray import check_address
+    from benchmark.execution.executor_ray import check_address
 
     for bad in ("", "http://x:1", "host", "a b:1"):
         with pytest.raises(InputError, match="--address"):

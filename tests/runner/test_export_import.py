@@ -13,9 +13,9 @@ from pypdf import PdfReader
 
 from benchmark import names
 from benchmark.cli import main
-from benchmark.study import load_study
-from benchmark.tracking import StudyRecord
-from benchmark.transfer import ARTIFACTS, MANIFEST
+from benchmark.record.tracking import StudyRecord
+from benchmark.record.transfer import ARTIFACTS, MANIFEST
+from benchmark.study.design import load_study
 from tests.runner.conftest import MICRO, results_with_dataset, store_uri, write_study
 
 
@@ -318,7 +318,7 @@ def test_a_tampered_export_is_refused_naming_the_file(exported, tmp_path, case, 
 
 def _forge(export: Path) -> None:
     """What a forger can do that `sign` would not: recompute every digest by hand, mark nothing edited."""
-    from benchmark.transfer import _write_manifest
+    from benchmark.record.transfer import _write_manifest
 
     _write_manifest(export, json.loads((export / MANIFEST).read_text()))
 
@@ -356,7 +356,7 @@ def test_contents_that_disagree_are_refused_even_with_fresh_digests(exported, tm
 def test_a_signed_edit_imports_marked_and_a_clean_one_unmarked(exported, imported, tmp_path, capsys) -> None:
     """An export edited on purpose (a cell removed, say) imports once signed, and its runs carry the tag
     naming the files edited; the digest an import prints is the one the export printed."""
-    from benchmark.transfer import T_IMPORTED_EDITED
+    from benchmark.record.transfer import T_IMPORTED_EDITED
 
     manifest = json.loads((exported / MANIFEST).read_text())
     clean = StudyRecord(store_uri(imported), "micro", create=False)

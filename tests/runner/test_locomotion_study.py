@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from benchmark.study import load_study
+from benchmark.study.design import load_study
 from tasks.errors import InputError
 
 ENV = "CCIL_BENCH_HOPPER_DATA"
@@ -57,7 +57,7 @@ def test_data_of_other_dimensions_is_refused(tmp_path: Path, monkeypatch: pytest
 
 
 def test_its_power_lines_speak_of_returns_not_successes(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from benchmark.power import describe_study_power
+    from benchmark.study.plan import describe_study_power
 
     monkeypatch.setenv(ENV, str(_pickle(tmp_path / "hopper.pkl")))
     text = describe_study_power(load_study("locomotion"), finished={})
@@ -69,8 +69,8 @@ def test_its_power_lines_speak_of_returns_not_successes(tmp_path: Path, monkeypa
 def test_the_return_planner_matches_a_simulation_of_the_seed_t_test() -> None:
     """The noncentral-t answer against the test the report runs (`returns.seed_t`) on simulated seeds:
     at the planned difference the rejection rate is the planned power, at no difference the level."""
-    from benchmark.power import return_detectable_difference, return_seeds_needed
-    from benchmark.returns import seed_t
+    from benchmark.stats.power import return_detectable_difference, return_seeds_needed
+    from benchmark.stats.returns import seed_t
 
     rng = np.random.default_rng(0)
     k, sd = 5, 300.0
@@ -166,7 +166,7 @@ def test_an_export_checks_the_ids_of_cells_with_added_options_and_evaluation_noi
     # could never be imported
     import json
 
-    from benchmark.transfer import _config_cell_id
+    from benchmark.record.transfer import _config_cell_id
 
     monkeypatch.setenv(ENV, str(_pickle(tmp_path / "hopper.pkl")))
     cells = load_study("locomotion_authors").cells

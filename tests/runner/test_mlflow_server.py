@@ -12,8 +12,8 @@ import pytest
 
 from benchmark import names
 from benchmark.cli import main
-from benchmark.study import load_study
-from benchmark.tracking import StudyRecord
+from benchmark.record.tracking import StudyRecord
+from benchmark.study.design import load_study
 from tests.runner.conftest import MICRO, results_with_dataset, write_study
 from tests.runner.mlflow_server import mlflow_server
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from benchmark import names
-from benchmark.tracking import StudyRecord
+from benchmark.record.tracking import StudyRecord
 from tests.runner.conftest import MICRO, results_with_dataset, store_uri, write_study
 
 ROOT = Path(__file__).resolve().parents[2]

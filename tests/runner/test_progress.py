@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from benchmark import names
-from benchmark.progress import LossCurves
+from benchmark.study.progress import LossCurves
 
 
 def test_a_curve_point_is_the_mean_loss_since_the_previous_point(tmp_path) -> None:

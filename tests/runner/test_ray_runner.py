@@ -16,10 +16,10 @@ import pytest
 
 from baselines import ccil
 from benchmark import names
-from benchmark.executor import make_executor
+from benchmark.execution.executor import make_executor
+from benchmark.record.tracking import StudyRecord
 from benchmark.runner import run_study
-from benchmark.study import load_study
-from benchmark.tracking import StudyRecord
+from benchmark.study.design import load_study
 from tests.runner.conftest import MICRO, results_with_dataset, store_uri, write_study
 
 pytestmark = pytest.mark.slow

@@ -18,8 +18,8 @@ import pytest
 from baselines import ccil
 from benchmark import names
 from benchmark.cli import main
-from benchmark.study import load_study
-from benchmark.tracking import StudyRecord, git_commit
+from benchmark.record.tracking import StudyRecord, git_commit
+from benchmark.study.design import load_study
 from tests.runner.conftest import INVALID, MICRO, results_with_dataset, store_uri, write_study
 
 ROOT = Path(__file__).resolve().parents[2]

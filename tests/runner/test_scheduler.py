@@ -3,8 +3,8 @@ a refusal passed down to what depends on it, nothing else stopped."""
 
 from __future__ import annotations
 
-from benchmark.executor import SerialExecutor
-from benchmark.scheduler import Node, schedule
+from benchmark.execution.executor import SerialExecutor
+from benchmark.execution.scheduler import Node, schedule
 
 
 def work(job: tuple[str, int]) -> tuple[str, int]:
@@ -74,7 +74,7 @@ def test_a_failure_fails_its_dependents_only_and_a_refusal_skips_them():
 
 
 def test_simulated_wall_time_and_critical_path():
-    from benchmark.scheduler import simulate
+    from benchmark.execution.scheduler import simulate
 
     nodes = [Node("data", None), Node("model", None, deps=("data",)), Node("ccil", None, deps=("model",)),
              Node("bc1", None, deps=("data",)), Node("bc2", None, deps=("data",))]

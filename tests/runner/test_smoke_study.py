@@ -5,8 +5,8 @@ from __future__ import annotations
 import json
 
 from benchmark import names
-from benchmark.study import load_study
-from benchmark.tracking import StudyRecord, default_tracking_uri
+from benchmark.record.tracking import StudyRecord, default_tracking_uri
+from benchmark.study.design import load_study
 
 
 # Not marked slow: this is CI's one end-to-end run of a shipped study (issue: runs once, in CI).

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from benchmark.cli import main
-from benchmark.tracking import StudyRecord, default_tracking_uri
+from benchmark.record.tracking import StudyRecord, default_tracking_uri
 from tasks.errors import InputError
 from tests.small_disk import fill, small_disk
 

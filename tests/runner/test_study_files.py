@@ -6,7 +6,7 @@ import pytest
 
 from baselines import ccil
 from benchmark import names
-from benchmark.study import load_study, shipped_studies
+from benchmark.study.design import load_study, shipped_studies
 from tasks.errors import InputError
 from tests.runner.conftest import INVALID, MICRO, write_study
 

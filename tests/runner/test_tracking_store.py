@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from benchmark.cli import ui
-from benchmark.tracking import (
+from benchmark.record.tracking import (
     PROJECT_ROOT,
     StoreLock,
     default_tracking_uri,
@@ -65,8 +65,8 @@ def test_git_commit_is_head():
 
 def test_claims_one_holder_per_cell_superseded_when_it_dies(tmp_path):
     from benchmark import names
-    from benchmark.study import load_study
-    from benchmark.tracking import StudyRecord
+    from benchmark.record.tracking import StudyRecord
+    from benchmark.study.design import load_study
 
     study = load_study("smoke")
     uri = default_tracking_uri(tmp_path)
@@ -89,7 +89,7 @@ def test_claims_one_holder_per_cell_superseded_when_it_dies(tmp_path):
 
 def test_run_names_are_unique_in_every_shipped_study_and_show_varied_hyperparameters(tmp_path, monkeypatch):
     from benchmark import names
-    from benchmark.study import load_study, shipped_studies
+    from benchmark.study.design import load_study, shipped_studies
     from tests.runner.test_locomotion_study import ENV, _pickle
 
     monkeypatch.setenv(ENV, str(_pickle(tmp_path / "hopper.pkl")))  # the locomotion study's data file

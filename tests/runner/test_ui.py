@@ -18,10 +18,11 @@ from pathlib import Path
 
 import pytest
 
-from benchmark import names, saved_view
+from benchmark import names
 from benchmark.cli import main, ui
-from benchmark.study import load_study
-from benchmark.tracking import StudyRecord, default_tracking_uri
+from benchmark.record import saved_view
+from benchmark.record.tracking import StudyRecord, default_tracking_uri
+from benchmark.study.design import load_study
 from tasks.errors import InputError
 from tests.runner import chromium
 

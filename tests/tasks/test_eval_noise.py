@@ -7,7 +7,7 @@ import gymnasium
 import numpy as np
 import pytest
 
-from benchmark.protocol import evaluate
+from benchmark.study.protocol import evaluate
 from tasks.errors import InputError
 from tasks.eval_noise import MixingNoise, check_eval_noise, sample_box, with_eval_noise
 from tasks.registry import get_task
@@ -80,8 +80,8 @@ def test_no_noise_is_no_wrapper() -> None:
 
 
 def test_a_studys_noise_is_in_its_cells_ids_and_params(tmp_path) -> None:
-    from benchmark.study import load_study
-    from benchmark.tracking import cell_params
+    from benchmark.record.tracking import cell_params
+    from benchmark.study.design import load_study
 
     body = ('name = "n"\n{protocol}\n[hyperparameters.bc]\ntrain_steps = 5\n'
             '[[experiment]]\nname = "e"\ntasks = ["GraspCube"]\nmethods = ["bc"]\nnum_demos = [2]\nseeds = [0]\n')

@@ -53,13 +53,14 @@ def _imports(path: Path) -> set[str]:
 
 # Generic code: it sees tasks only through TaskSpec and methods only through their declaration.
 GENERIC = [ROOT / "tasks" / f for f in ("rollout.py", "registry.py", "family.py", "datasets.py", "plugins.py")]
-GENERIC += [ROOT / "benchmark" / f for f in ("protocol.py", "study.py", "cell.py", "runner.py", "estimate.py",
-                                             "tracking.py", "names.py", "executor.py", "scheduler.py",
-                                             "transfer.py", "policy_factory.py")]
+GENERIC += [ROOT / "benchmark" / f for f in ("study/protocol.py", "study/design.py", "study/cell.py", "runner.py",
+                                             "study/estimate.py", "record/tracking.py", "names.py",
+                                             "execution/executor.py", "execution/scheduler.py",
+                                             "record/transfer.py", "study/policy_factory.py")]
 
 
 # The study's default reference method (the method every other is paired with and compared to).
-ALLOWED = {("benchmark/study.py", "bc")}
+ALLOWED = {("benchmark/study/design.py", "bc")}
 
 
 def method_words() -> dict[str, str]:

@@ -3,7 +3,7 @@
 import mujoco
 import numpy as np
 
-from benchmark.protocol import evaluate
+from benchmark.study.protocol import evaluate
 from tasks import quat
 from tasks.chopsticks import gear_insertion as gi
 from tasks.chopsticks import scene

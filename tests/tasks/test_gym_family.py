@@ -6,7 +6,7 @@ import gymnasium
 import numpy as np
 import pytest
 
-from benchmark.protocol import evaluate
+from benchmark.study.protocol import evaluate
 from tasks.errors import InputError
 from tasks.registry import get_task, task_names
 

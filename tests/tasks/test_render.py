@@ -3,7 +3,7 @@
 import imageio.v2 as imageio
 import numpy as np
 
-from benchmark.protocol import record_rollout
+from benchmark.study.protocol import record_rollout
 from tasks.registry import make_env, make_expert
 
 

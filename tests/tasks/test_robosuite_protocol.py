@@ -7,7 +7,7 @@ import imageio.v2 as imageio
 import numpy as np
 import pytest
 
-from benchmark.protocol import batches, eval_processes, evaluate, record_rollout
+from benchmark.study.protocol import batches, eval_processes, evaluate, record_rollout
 from tasks.errors import InputError
 from tasks.registry import get_task
 
