@@ -37,6 +37,7 @@ P_CELL_KIND = "cell_kind"  # one of the CELL_KIND_* values
 P_EVAL_NOISE = "eval_noise"  # the protocol's evaluation noise (tasks.eval_noise): none | mix
 P_EVAL_NOISE_SIZE = "eval_noise_size"  # its size n (0 for none)
 CELL_KIND_AGENT = "agent"  # a trained and evaluated policy; any other kind is a method stage's name
+CELL_KIND_POLICY = "policy"  # a policy from elsewhere (a study's `policies`, module:factory), evaluated only
 # Hyperparameters are logged under their own names (the fields of the method's config dataclass), e.g.
 # "train_steps", "hidden_sizes"; a method's own ones are named in its module (baselines.ccil.P_LIPSCHITZ).
 CELL_PARAMS = (P_TASK, P_TASK_VERSION, P_METHOD, P_METHOD_VERSION, P_NUM_DEMOS, P_SEED, P_DATA_SEED,
@@ -129,6 +130,7 @@ T_NUMERICS = "numerics"  # JSON: what could change the numbers in the worker (ba
 T_PLATFORM = "numerics.platform"  # the identity contract's key (baselines.numerics.platform_fingerprint)
 T_EXPERIMENTS = "ccil_bench.experiments"  # comma-separated names of the study's experiments the cell belongs to
 T_ANALYSIS = "ccil_bench.analysis"  # the identity of the study file's [analysis] the cell was run under
+T_POLICY = "ccil_bench.policy"  # on a policy cell: JSON of what identifies it (benchmark.study.policy_factory)
 T_VIDEO_ERROR = "ccil_bench.video_error"  # why no rollout video was recorded (rendering unavailable)
 T_STUDY_FILE = "ccil_bench.study_file"  # on the parent run: the study file's path
 T_HEARTBEAT = "ccil_bench.heartbeat"  # on a live parent run: its driver's clock (unix seconds), renewed often

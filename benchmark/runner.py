@@ -402,7 +402,10 @@ def _execute(plan: Plan, study: Study, results_dir: Path, executor: Executor, re
         return None if path is None else executor.share(path, [integrity.digest_path(path)])
 
     def dataset_of(cell: Cell) -> Any:
-        """The cell's data shared with its worker: a fixed file (and the files beside it), or the expert's."""
+        """The cell's data shared with its worker: a fixed file (and the files beside it), or the expert's
+        (a policy from elsewhere needs none)."""
+        if cell.kind == names.CELL_KIND_POLICY:
+            return None
         if cell.data:
             from tasks.sources import DataRef, source_files
 
@@ -479,7 +482,7 @@ def _cell_line(run_name: str, cell: Cell, result: CellResult) -> str:
     m = result.metrics
     if result.status != names.STATUS_FINISHED:
         return f"FAILED {run_name}: {result.error}"
-    if cell.kind != names.CELL_KIND_AGENT:
+    if cell.kind not in (names.CELL_KIND_AGENT, names.CELL_KIND_POLICY):
         values = ", ".join(f"{k} {v:.3g}" for k, v in m.items())
         return f"done   {run_name}: {values} ({result.seconds:.0f}s)"
     scores = []
@@ -489,8 +492,8 @@ def _cell_line(run_name: str, cell: Cell, result: CellResult) -> str:
     if names.M_MEAN_RETURN in m:  # scored by return
         scores.append(f"return {m[names.M_MEAN_RETURN]:.0f} [{m[names.M_RETURN_CI_LOW]:.0f}, "
                       f"{m[names.M_RETURN_CI_HIGH]:.0f}] over {int(m[names.M_N_TRIALS])} episodes")
-    return (f"done   {run_name}: {'; '.join(scores)} (train {m[names.M_TRAIN_SECONDS]:.0f}s, "
-            f"eval {m[names.M_EVAL_SECONDS]:.0f}s)")
+    train = f"train {m[names.M_TRAIN_SECONDS]:.0f}s, " if names.M_TRAIN_SECONDS in m else ""  # not a policy's
+    return f"done   {run_name}: {'; '.join(scores)} ({train}eval {m[names.M_EVAL_SECONDS]:.0f}s)"
 
 
 def _stage_summary(cell: Cell, stage: str) -> str:

@@ -150,10 +150,11 @@ def cell_params(cell: Cell) -> dict[str, str]:
         names.P_METHOD_VERSION: cell.method_version, names.P_NUM_DEMOS: cell.num_demos, names.P_SEED: cell.seed,
         names.P_DATA_SEED: cell.data_seed, names.P_EVAL_SEED: cell.eval_seed, names.P_CELL_KIND: cell.kind,
     }
-    if cell.kind == names.CELL_KIND_AGENT:  # what the agent was evaluated under, noise-free ones included
+    evaluated = cell.kind in (names.CELL_KIND_AGENT, names.CELL_KIND_POLICY)
+    if evaluated:  # what the agent was evaluated under, noise-free ones included
         params |= {names.P_EVAL_NOISE: cell.eval_noise, names.P_EVAL_NOISE_SIZE: cell.eval_noise_size}
     hyper = cell.config
-    if cell.kind != names.CELL_KIND_AGENT:  # a stage alone: the hyperparameters its product depends on
+    if not evaluated:  # a stage alone: the hyperparameters its product depends on
         from baselines.registry import get_method
 
         method = get_method(cell.method)

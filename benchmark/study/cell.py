@@ -156,7 +156,8 @@ def run_cell(job: CellJob) -> CellResult:
             shutil.rmtree(job.artifact_dir)
         job.artifact_dir.mkdir(parents=True)
         with observe(curves):
-            result = _agent_cell(job) if cell.kind == names.CELL_KIND_AGENT else _stage_cell(job)
+            run = {names.CELL_KIND_AGENT: _agent_cell, names.CELL_KIND_POLICY: _policy_cell}.get(cell.kind, _stage_cell)
+            result = run(job)
     except Exception as exc:
         result = failed(cell, describe(exc))
         result.artifact_dir = job.artifact_dir if job.artifact_dir.exists() else None
@@ -178,10 +179,6 @@ def numerics_tags() -> dict[str, str]:
 
 def _agent_cell(job: CellJob) -> CellResult:
     from baselines.registry import get_method
-    from benchmark.stats.returns import cell_metrics
-    from benchmark.stats.statistics import wilson_interval
-    from benchmark.study.protocol import evaluate
-    from tasks.registry import get_task
 
     cell, out = job.cell, job.artifact_dir
     _write_config(cell, out)
@@ -194,22 +191,47 @@ def _agent_cell(job: CellJob) -> CellResult:
     if fit.diagnostics:
         np.savez_compressed(out / names.A_DIAGNOSTICS, **fit.diagnostics)
 
+    return _evaluated(job, fit.policy, fit.train_seconds, {k: float(v) for k, v in fit.metrics.items()},
+                      data_tags(cell, demos))
+
+
+def _policy_cell(job: CellJob) -> CellResult:
+    """A policy from elsewhere (`module:factory`, benchmark.study.policy_factory): made for the task in this
+    worker and evaluated on the protocol like a trained agent, with what identifies it as a tag."""
+    from benchmark.study.policy_factory import load
+    from tasks.registry import get_task
+
+    cell = job.cell
+    _write_config(cell, job.artifact_dir)
+    policy, identity = load(cell.method, get_task(cell.task), what="policy")
+    return _evaluated(job, policy, None, {}, {names.T_POLICY: json.dumps(identity, sort_keys=True)})
+
+
+def _evaluated(job: CellJob, policy: Any, train_seconds: float | None, fit_metrics: dict[str, float],
+               tags: dict[str, str]) -> CellResult:
+    """Evaluate `policy` on the cell's protocol: its trial rows, scores and video, beside what training
+    recorded (None and {}: a policy trained elsewhere)."""
+    from benchmark.stats.returns import cell_metrics
+    from benchmark.stats.statistics import wilson_interval
+    from benchmark.study.protocol import evaluate
+    from tasks.registry import get_task
+
+    cell, out = job.cell, job.artifact_dir
     eval_start = time.perf_counter()
-    evaluation = evaluate(fit.policy, cell.task, cell.eval_seed, noise=(cell.eval_noise, cell.eval_noise_size))
+    evaluation = evaluate(policy, cell.task, cell.eval_seed, noise=(cell.eval_noise, cell.eval_noise_size))
     eval_seconds = time.perf_counter() - eval_start
     _write_trials(evaluation.trials, out / names.A_TRIALS_CSV)
-    metrics = {names.M_N_TRIALS: evaluation.n_trials, names.M_TRAIN_SECONDS: fit.train_seconds,
-               names.M_EVAL_SECONDS: eval_seconds, **{k: float(v) for k, v in fit.metrics.items()}}
+    trained = {} if train_seconds is None else {names.M_TRAIN_SECONDS: train_seconds}
+    metrics = {names.M_N_TRIALS: evaluation.n_trials, **trained, names.M_EVAL_SECONDS: eval_seconds, **fit_metrics}
     if any(t.success is not None for t in evaluation.trials):  # the env reports success
         low, high = wilson_interval(evaluation.n_success, evaluation.n_trials)
         metrics |= {names.M_SUCCESS_RATE: evaluation.success_rate, names.M_N_SUCCESS: evaluation.n_success,
                     names.M_CI_LOW: low, names.M_CI_HIGH: high}
     if evaluation.score_kind == "return":
         metrics |= cell_metrics(evaluation.returns, getattr(get_task(cell.task), "reference_returns", None))
-    tags = data_tags(cell, demos)
-    video_error = _record_video(fit.policy, cell, job.video_trials, out / names.A_VIDEO)
+    video_error = _record_video(policy, cell, job.video_trials, out / names.A_VIDEO)
     if video_error:
-        tags[names.T_VIDEO_ERROR] = video_error
+        tags = {**tags, names.T_VIDEO_ERROR: video_error}
     return CellResult(cell.cell_id, names.STATUS_FINISHED, metrics=metrics, tags=tags, artifact_dir=out)
 
 

@@ -89,6 +89,8 @@ _EXPERIMENT_KEYS = {
     "methods": "non-empty list of method names (a stage experiment: default every method with that stage)",
     "num_demos": "non-empty list of ints >= 1",
     "seeds": "non-empty list of training seeds (ints >= 0)",
+    "policies": "non-empty list of policies from elsewhere, module:factory (factory(task) returns a "
+                "tasks.policy.Policy), each evaluated on every task beside the trained agents",
     "hyperparameters": "table of method -> table of fixed hyperparameters",
     "grid": "table of method -> table of hyperparameter -> non-empty list",
 }
@@ -151,6 +153,8 @@ class Cell:
         return out
 
     def label(self) -> str:
+        if self.kind == names.CELL_KIND_POLICY:
+            return f"{self.task} {self.method} (policy)"
         base = f"{self.task} {self.method} demos={self.num_demos} seed={self.seed}"
         return base if self.kind == names.CELL_KIND_AGENT else f"{base} ({self.kind})"
 
@@ -186,13 +190,15 @@ class Study:
 
     def datasets(self, cells: Sequence[Cell] | None = None) -> list[tuple[str, int]]:
         """The (task, data_seed) expert datasets the cells need, each once (file-sourced cells need none)."""
-        return sorted({(c.task, c.data_seed) for c in (self.cells if cells is None else cells) if not c.data})
+        return sorted({(c.task, c.data_seed) for c in (self.cells if cells is None else cells)
+                       if not c.data and c.kind != names.CELL_KIND_POLICY})
 
     def dataset_sizes(self, cells: Sequence[Cell] | None = None) -> dict[tuple[str, int], int]:
         """How many demos each (task, data_seed) dataset must hold for the cells: only what they use."""
         sizes: dict[tuple[str, int], int] = {}
         for c in self.cells if cells is None else cells:
-            sizes[(c.task, c.data_seed)] = max(sizes.get((c.task, c.data_seed), 0), c.num_demos)
+            if c.kind != names.CELL_KIND_POLICY:
+                sizes[(c.task, c.data_seed)] = max(sizes.get((c.task, c.data_seed), 0), c.num_demos)
         return sizes
 
 
@@ -437,11 +443,21 @@ class _Parser:
         kinds = [names.CELL_KIND_AGENT, *sorted({s.name for spec in methods.values() for s in spec.stages})]
         if kind not in kinds:
             raise self.error(f"{where}.kind", f"got {kind!r}; allowed: {', '.join(map(str, kinds))}")
-        for key in ("tasks", "num_demos", "seeds"):
-            if key not in exp:
-                raise self.error(f"{where}.{key}", f"missing; {_EXPERIMENT_KEYS[key]}")
+        if "tasks" not in exp:
+            raise self.error(f"{where}.tasks", f"missing; {_EXPERIMENT_KEYS['tasks']}")
         task_list = self.nonempty_list(exp["tasks"], f"{where}.tasks")
         tasks = {name: self.task(name, f"{where}.tasks") for name in task_list}
+        policies = self.policies(exp, where, kind)
+        policy_cells = [policy_cell(tasks[task], spec, eval_seed, eval_noise) for task in task_list for spec in policies]
+        if policies and "methods" not in exp:  # policies alone: nothing to train
+            for key in ("num_demos", "seeds", "hyperparameters", "grid"):
+                if key in exp:
+                    raise self.error(f"{where}.{key}", "an experiment of policies alone trains nothing; give "
+                                     "methods too, or leave this out")
+            return policy_cells
+        for key in ("num_demos", "seeds"):
+            if key not in exp:
+                raise self.error(f"{where}.{key}", f"missing; {_EXPERIMENT_KEYS[key]}")
         if kind != names.CELL_KIND_AGENT:  # a stage alone: the methods that have it
             method_list = self.choice_list(exp.get("methods", list(with_stage)), f"{where}.methods",
                                            list(with_stage))
@@ -473,7 +489,26 @@ class _Parser:
                 for task, n, seed in itertools.product(task_list, demos_list, seed_list):
                     cells.append(make_cell(kind, tasks[task], spec, n, seed, seed if data_seed == PER_SEED
                                            else data_seed, eval_seed, config, self.refs[task], eval_noise))
-        return cells
+        return cells + policy_cells
+
+    def policies(self, exp: dict[str, Any], where: str, kind: str) -> list[str]:
+        """`policies`: factories checked before any work (the module imports, the function exists)."""
+        from benchmark.study.policy_factory import factory
+
+        if "policies" not in exp:
+            return []
+        if kind != names.CELL_KIND_AGENT:
+            raise self.error(f"{where}.policies", f"a {kind} experiment evaluates no policies; allowed in agent "
+                             "experiments")
+        specs = self.nonempty_list(exp["policies"], f"{where}.policies")
+        for spec in specs:
+            if not isinstance(spec, str):
+                raise self.error(f"{where}.policies", f"got {spec!r}; allowed: {_EXPERIMENT_KEYS['policies']}")
+            try:
+                factory(spec, what="policy")
+            except InputError as exc:
+                raise self.error(f"{where}.policies", str(exc)) from None
+        return specs
 
     def configs(self, method: str, spec: Any, study_level: tuple[dict, dict], exp_level: tuple[dict, dict],
                 where: str) -> list[Any]:
@@ -529,6 +564,20 @@ def make_cell(kind: str, task: Any, method: Any, num_demos: int, seed: int, data
                 data=dataclasses.asdict(data) if file_data else {},
                 **({"eval_noise": eval_noise[0], "eval_noise_size": float(eval_noise[1])} if kind == names.CELL_KIND_AGENT
                    else {}))
+
+
+def policy_cell(task: Any, spec: str, eval_seed: int, eval_noise: tuple[str, float] = ("none", 0.0)) -> Cell:
+    """A policy from elsewhere (`module:factory`) evaluated on `task`'s protocol. Its id hashes the factory's
+    name, the task and the evaluation: editing the module keeps the id (as editing a method without bumping
+    its version does), while the record keeps the module's SHA-256 (names.T_POLICY)."""
+    identity = {"schema": CELL_ID_SCHEMA, "kind": names.CELL_KIND_POLICY, "task": task.name,
+                "task_version": task.version, "policy": spec, "eval_seed": eval_seed}
+    if eval_noise[0] != "none":
+        identity["eval_noise"] = [eval_noise[0], float(eval_noise[1])]
+    return Cell(kind=names.CELL_KIND_POLICY, task=task.name, task_version=task.version, method=spec,
+                method_version=0, num_demos=0, seed=0, data_seed=0, eval_seed=eval_seed, config={},
+                cell_id=stable_hash(identity), stage_ids={}, eval_noise=eval_noise[0],
+                eval_noise_size=float(eval_noise[1]))
 
 
 def pair_with_reference(cells: list[Cell], reference: str = an.DEFAULT_REFERENCE) -> list[Cell]:

@@ -4,7 +4,8 @@ env_ids)`), e.g. a robomimic or LeRobot checkpoint behind a small adapter, or on
 
 It is evaluated on the protocol like any policy, and recorded with what identifies it: the module, the
 factory, the module's file and its SHA-256, the installed package that holds it (and its version), and
-the file it was given with its SHA-256.
+the file it was given with its SHA-256, and the policy's own `version` attribute if it has one (a
+checkpoint's hash, a release name: whatever the factory reports).
 """
 
 from __future__ import annotations
@@ -28,8 +29,9 @@ def is_factory(text: str) -> bool:
     return bool(_SPEC.match(text)) and not Path(text).exists()
 
 
-def load(spec: str, task: TaskSpec, file: str | Path | None = None, *, what: str = "--policy") -> tuple[Policy, dict]:
-    """The policy `spec` makes for `task` (given `file`, if any), and its identity (JSON-able)."""
+def factory(spec: str, *, what: str = "--policy") -> tuple[Any, Any]:
+    """The module and the function `spec` names, imported and checked (a study checks its factories so before
+    any work starts); InputError naming `what` otherwise."""
     if not _SPEC.match(spec):
         raise InputError(f"{what} {spec}: not a factory; expected module:function (e.g. my_pkg.policies:make)")
     module_name, factory_name = spec.split(":")
@@ -38,14 +40,20 @@ def load(spec: str, task: TaskSpec, file: str | Path | None = None, *, what: str
     except Exception as exc:  # the user's module: whatever it raises is bad input here
         raise InputError(f"{what} {spec}: module {module_name} does not import ({type(exc).__name__}: "
                          f"{_first_line(exc)})") from None
-    factory = getattr(module, factory_name, None)
-    if not callable(factory):
+    function = getattr(module, factory_name, None)
+    if not callable(function):
         raise InputError(f"{what} {spec}: module {module_name} has no function {factory_name!r}")
+    return module, function
+
+
+def load(spec: str, task: TaskSpec, file: str | Path | None = None, *, what: str = "--policy") -> tuple[Policy, dict]:
+    """The policy `spec` makes for `task` (given `file`, if any), and its identity (JSON-able)."""
+    module, make = factory(spec, what=what)
     path = None if file is None else Path(file)
     if path is not None and not path.is_file():
         raise InputError(f"{what}-file {path}: no such file")
     try:
-        policy = factory(task) if path is None else factory(task, path)
+        policy = make(task) if path is None else make(task, path)
     except InputError:
         raise
     except Exception as exc:
@@ -54,7 +62,8 @@ def load(spec: str, task: TaskSpec, file: str | Path | None = None, *, what: str
     if not isinstance(policy, Policy):
         raise InputError(f"{what} {spec}: the factory returned a {type(policy).__name__}, which has no "
                          f"reset(num_envs, seed) and act(observations, env_ids) (tasks.policy.Policy)")
-    return policy, identity(spec, module, path)
+    reported = getattr(policy, "version", None)  # what the policy says it is (a checkpoint's hash, a release)
+    return policy, {**identity(spec, module, path), "policy_version": None if reported is None else str(reported)}
 
 
 def identity(spec: str, module: Any, path: Path | None) -> dict[str, Any]:
