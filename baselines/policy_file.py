@@ -7,10 +7,6 @@ from pathlib import Path
 from baselines.mlp_policy import MLPPolicy
 
 
-def save_policy(policy: MLPPolicy, path: str | Path) -> Path:
-    return policy.save(path)
-
-
 def load_policy(path: str | Path) -> MLPPolicy:
     """The policy in `path`; InputError if it is missing or not a ccil-bench policy file."""
     return MLPPolicy.load(path)

@@ -17,10 +17,10 @@ from benchmark.study.design import load_study
 from benchmark.study.protocol import evaluate
 from tasks.errors import InputError
 from tasks.registry import get_task
-from tests.runner import torch_policies
+from tests import torch_policies
 from tests.runner.conftest import TASK, results_with_dataset, store_uri, write_study
 
-FACTORY = "tests.runner.torch_policies:hold_still"
+FACTORY = "tests.torch_policies:hold_still"
 STUDY = """
 name = "external"
 eval_seed = 2
@@ -81,7 +81,7 @@ def test_a_study_evaluates_a_policy_from_elsewhere_beside_its_agents(tmp_path: P
 
 @pytest.mark.parametrize(("factory", "message"), [
     ("no_such_module_xyz:make", "module no_such_module_xyz does not import (ModuleNotFoundError"),
-    ("tests.runner.torch_policies:missing", "module tests.runner.torch_policies has no function 'missing'"),
+    ("tests.torch_policies:missing", "module tests.torch_policies has no function 'missing'"),
     ("not a factory", "not a factory; expected module:function"),
 ])
 def test_a_bad_factory_in_a_study_file_is_refused_naming_the_file_and_field(tmp_path: Path, factory: str,

@@ -1,9 +1,10 @@
-"""Policies from elsewhere for the study-file test: plain torch code, not this project's method or file format,
-named in a study file as `tests.runner.torch_policies:<factory>` (spawned workers import it by that name)."""
+"""Policies from elsewhere for the tests: plain torch code, not this project's method or file format, named
+`tests.torch_policies:<factory>` on the command line and in study files (spawned workers import it so)."""
 
 from __future__ import annotations
 
 import hashlib
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -27,8 +28,8 @@ class TorchPolicy:
         return self.net(torch.as_tensor(observations, dtype=torch.float32)).numpy().astype(np.float32)
 
 
-def hold_still(task) -> TorchPolicy:
-    """Targets the pose the hand is in: weights that copy the hand's pose and opening."""
+def hold_still_net(task) -> torch.nn.Linear:
+    """A module that targets the pose the hand is in: weights that copy the hand's pose and opening."""
     net = torch.nn.Linear(task.obs_layout.dim, task.act_layout.dim)
     with torch.no_grad():
         net.weight.zero_()
@@ -36,6 +37,17 @@ def hold_still(task) -> TorchPolicy:
         for o, a in zip(OBS, ACT, strict=True):
             src, dst = task.obs_layout[o].slice, task.act_layout[a].slice
             net.weight[dst, src] = torch.eye(dst.stop - dst.start)
+    return net
+
+
+def hold_still(task) -> TorchPolicy:
+    return TorchPolicy(hold_still_net(task))
+
+
+def from_checkpoint(task, path: Path) -> TorchPolicy:
+    """A state_dict checkpoint (torch's own format, read without unpickling objects)."""
+    net = torch.nn.Linear(task.obs_layout.dim, task.act_layout.dim)
+    net.load_state_dict(torch.load(path, weights_only=True))
     return TorchPolicy(net)
 
 
