@@ -450,12 +450,15 @@ class _RecordedConfig:
 def _config_cell_id(path: Path, config: dict[str, Any]) -> str:
     from types import SimpleNamespace
 
-    from benchmark.study.design import make_cell
+    from benchmark.study.design import make_cell, policy_cell
     from tasks.sources import DataRef
 
     try:
         kind, data = config["kind"], config["data"]
         task = SimpleNamespace(name=config["task"], version=config["task_version"])
+        noise = (config.get("eval_noise", "none"), config.get("eval_noise_size", 0.0))
+        if kind == names.CELL_KIND_POLICY:  # a policy from elsewhere: its factory's name, no method
+            return policy_cell(task, config["method"], config["eval_seed"], noise).cell_id
         if kind == names.CELL_KIND_AGENT:
             stages, hyper = (), _RecordedConfig(config["method"], dict(config["config"]))
         else:  # a stage's id hashes its key, which the method's code computes from the configuration
@@ -464,7 +467,6 @@ def _config_cell_id(path: Path, config: dict[str, Any]) -> str:
             method = get_method(config["method"])
             stages, hyper = method.stages, method.config_cls.from_dict(config["config"])
         method = SimpleNamespace(name=config["method"], version=config["method_version"], stages=stages)
-        noise = (config.get("eval_noise", "none"), config.get("eval_noise_size", 0.0))
         return make_cell(kind, task, method, config["num_demos"], config["seed"], config["data_seed"],
                          config["eval_seed"], hyper, DataRef(**data) if data else None, noise).cell_id
     except Exception as exc:  # a field missing or of the wrong kind: this is no cell configuration

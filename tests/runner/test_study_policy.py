@@ -74,6 +74,16 @@ def test_a_study_evaluates_a_policy_from_elsewhere_beside_its_agents(tmp_path: P
 
     assert benchmark.build_report("external", results_dir=results).stat().st_size > 0
 
+    # exported as plain files and imported into another store, the policy cell's id checks out
+    from benchmark.cli import main
+
+    exported, target = tmp_path / "export", tmp_path / "other"
+    assert main(["export", "external", "--out", str(exported), "--results-dir", str(results)]) == 0
+    assert main(["import", str(exported), "--results-dir", str(target)]) == 0
+    imported = StudyRecord(store_uri(target), "external", create=False).finished_cells()
+    assert sorted(imported) == sorted(runs)
+    assert imported[run.data.tags[names.T_CELL_ID]].data.tags[names.T_POLICY] == tags[names.T_POLICY]
+
     # run again: both cells are finished, nothing is redone
     assert run_study(load_study(write_study(tmp_path, STUDY.format(factory=FACTORY))), results_dir=results,
                      workers=1).finished_now == []
