@@ -31,6 +31,7 @@ import torch
 from baselines.files import mlp_from_tensors, mlp_shapes, normalizer_shapes, read_mlp_model, write_mlp_model
 from baselines.networks import MLP, forward_and_jacobian_norm, jacobian_spectral_norm
 from baselines.normalization import Normalizer
+from baselines.stacked import Problem, train_network
 from baselines.training import (
     STREAM_DYNAMICS_BATCHES,
     STREAM_DYNAMICS_INIT,
@@ -173,10 +174,19 @@ def fit_dynamics(obs: np.ndarray, actions: np.ndarray, next_obs: np.ndarray, obs
             loss = loss + soft.penalty(model._f, z[indices], penalty_rng)
         return loss
 
+    def loss(output: torch.Tensor, indices: torch.Tensor) -> torch.Tensor:
+        return ((output * delta_norm.mask - target[indices]) ** 2).sum(-1).mean() / denominator
+
     net.train()
-    train(net.parameters(), loss_of_batch, len(s), steps=steps, batch_size=batch_size, lr=lr,
-          weight_decay=weight_decay, batches=generator(seed, STREAM_DYNAMICS_BATCHES), what="dynamics model",
-          after_step=net.project, epochs=epochs)
+    batches = generator(seed, STREAM_DYNAMICS_BATCHES)
+    if soft is None:
+        train_network(Problem(net, z.__getitem__, loss, len(s), steps=steps, batch_size=batch_size, lr=lr,
+                              weight_decay=weight_decay, batches=batches, what="dynamics model", epochs=epochs,
+                              project=True))
+    else:  # the penalty runs the network on other inputs too: the single network's loop
+        train(net.parameters(), loss_of_batch, len(s), steps=steps, batch_size=batch_size, lr=lr,
+              weight_decay=weight_decay, batches=batches, what="dynamics model", after_step=net.project,
+              epochs=epochs)
     net.freeze()
     model.meta["train_mse"] = model.mse(s, a, s_next)
     return model

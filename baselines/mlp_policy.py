@@ -22,7 +22,8 @@ from baselines.files import mlp_from_tensors, mlp_shapes, normalizer_shapes, rea
 from baselines.losses import ActionLoss
 from baselines.networks import MLP
 from baselines.normalization import Normalizer
-from baselines.training import STREAM_HOLDOUT, STREAM_POLICY_BATCHES, STREAM_POLICY_INIT, generator, train
+from baselines.stacked import Problem, train_network
+from baselines.training import STREAM_HOLDOUT, STREAM_POLICY_BATCHES, STREAM_POLICY_INIT, generator
 from tasks.errors import InputError
 from tasks.layout import Layout
 
@@ -61,7 +62,10 @@ class MLPPolicy:
 
     def output(self, obs_normalized: torch.Tensor) -> torch.Tensor:
         """Predictions in output coordinates (what the loss compares)."""
-        y = self.net(obs_normalized)
+        return self.head(self.net(obs_normalized))
+
+    def head(self, y: torch.Tensor) -> torch.Tensor:
+        """The network's raw output `y` in output coordinates."""
         if self._squashed is not None:
             y = torch.where(self._squashed, torch.tanh(y), y)
         return unit_quaternions(y * self.act_norm.mask, self.act_layout)
@@ -149,12 +153,15 @@ def fit_policy(obs: np.ndarray, actions: np.ndarray, obs_layout: Layout, act_lay
         policy.meta = dict(policy.meta, noise_std_applied=[float(v) for v in applied])
         noise_std = torch.as_tensor(applied, dtype=torch.float32)
 
-    def loss_of_batch(indices: torch.Tensor) -> torch.Tensor:
+    def inputs(indices: torch.Tensor) -> torch.Tensor:
         x = obs_t[indices]
         if num_noisy:
             noise = torch.randn(num_noisy, x.shape[1], generator=batches) * noise_std
             x = torch.cat([x[:num_noisy] + noise, x[num_noisy:]])
-        return loss_fn(policy.output(x), target[indices])
+        return x
+
+    def loss(output: torch.Tensor, indices: torch.Tensor) -> torch.Tensor:
+        return loss_fn(policy.head(output), target[indices])
 
     held_out = None
     if held_obs is not None:
@@ -167,9 +174,9 @@ def fit_policy(obs: np.ndarray, actions: np.ndarray, obs_layout: Layout, act_lay
             return float(loss_fn(policy.output(held_x), held_target))
 
     net.train()
-    train(net.parameters(), loss_of_batch, len(obs), steps=config.train_steps, batch_size=config.batch_size,
-          lr=config.lr, weight_decay=config.weight_decay, batches=batches, what=f"{meta.get('method', '')} policy",
-          epochs=config.train_epochs, held_out=held_out)
+    train_network(Problem(net, inputs, loss, len(obs), steps=config.train_steps, batch_size=config.batch_size,
+                          lr=config.lr, weight_decay=config.weight_decay, batches=batches,
+                          what=f"{meta.get('method', '')} policy", epochs=config.train_epochs, held_out=held_out))
     net.eval()
     return policy
 
