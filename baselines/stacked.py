@@ -37,12 +37,12 @@ from baselines.networks import MLP
 from baselines.numerics import single_threaded
 from baselines.training import (
     _OBSERVERS,
-    FLUSH_BELOW,
     HELD_OUT_POINTS,
     Observer,
     TrainingError,
     _epoch_indices,
     epoch_batches,
+    flush,
 )
 
 
@@ -139,8 +139,6 @@ class _Stack:
         self.optimizer = torch.optim.Adam([self.flat], lr=problems[0].lr, weight_decay=problems[0].weight_decay,
                                           foreach=False)
         self.flat.grad = self.grad
-        self._scratch = torch.empty(total)
-        self._small = torch.empty(total, dtype=torch.bool)
 
     def run(self) -> list[float | BaseException]:
         problems, steps = self.problems, self.problems[0].steps
@@ -187,15 +185,15 @@ class _Stack:
                     break
                 self.grad.zero_()
                 total.backward()
-                self._flush(self.grad)
+                flush(self.grad)
                 self.optimizer.step()
                 for g, problem in enumerate(problems):
                     if live[g] and problem.project:
                         problem.net.project()
-                self._flush(self.flat)
+                flush(self.flat)
                 for moment in self.optimizer.state[self.flat].values():
                     if moment.dim():
-                        self._flush(moment)
+                        flush(moment)
                 for g, problem in enumerate(problems):
                     if not live[g]:
                         continue
@@ -217,15 +215,6 @@ class _Stack:
             if layer < last:
                 x = torch.relu(x)
         return x
-
-    @torch.no_grad()
-    def _flush(self, t: torch.Tensor) -> None:
-        """`training.flush_subnormals` on one tensor, into preallocated buffers (no allocation per step)."""
-        n = t.numel()
-        scratch, small = self._scratch[:n].view(t.shape), self._small[:n].view(t.shape)
-        torch.abs(t, out=scratch)
-        torch.lt(scratch, FLUSH_BELOW, out=small)
-        t.masked_fill_(small, 0.0)
 
     @torch.no_grad()
     def _release(self) -> None:

@@ -30,27 +30,50 @@ class ByValue:
     outputs: tuple[str, ...] = ()  # fields holding paths relative to the job's output directory
 
 
+@dataclass(frozen=True)
+class Together:
+    """Several ByValue jobs one function runs in one worker: `fn([job, ...])` returns one result each
+    (the runner's group of cells trained together). What each job wrote comes back as its own Returned."""
+
+    members: tuple[ByValue, ...]
+    fn: Callable[[list[Any]], list[Any]]
+
+
 @dataclass
 class Returned:
     result: Any
     files: dict[str, bytes]
 
 
-def run_by_value(wrapped: ByValue) -> Returned:
-    """In the worker: materialise the inputs, run the job in a fresh scratch directory, return its files."""
-    root = scratch_dir() / "jobs" / uuid.uuid4().hex
-    root.mkdir(parents=True)
+def run_by_value(wrapped: ByValue | Together) -> Returned | list[Returned]:
+    """In the worker: materialise the inputs, run the job in a fresh scratch directory, return its files
+    (for `Together`, each member in its own directory, one Returned each)."""
+    members = wrapped.members if isinstance(wrapped, Together) else (wrapped,)
+    roots = [scratch_dir() / "jobs" / uuid.uuid4().hex for _ in members]
     try:
-        changes: dict[str, Any] = {}
-        for name, shared in wrapped.inputs.items():
-            changes[name] = ({k: v.local_path() for k, v in shared.items()} if isinstance(shared, Mapping)
-                             else None if shared is None else shared.local_path())
-        for name in wrapped.outputs:
-            changes[name] = root / getattr(wrapped.job, name)
-        result = wrapped.fn(dataclasses.replace(wrapped.job, **changes))
-        return Returned(_relative(result, root), files_under(root))
+        jobs = [_materialised(member, root) for member, root in zip(members, roots, strict=True)]
+        if isinstance(wrapped, Together):
+            results = wrapped.fn(jobs)
+        else:
+            results = [wrapped.fn(jobs[0])]
+        returned = [Returned(_relative(result, root), files_under(root))
+                    for result, root in zip(results, roots, strict=True)]
+        return returned if isinstance(wrapped, Together) else returned[0]
     finally:
-        shutil.rmtree(root, ignore_errors=True)
+        for root in roots:
+            shutil.rmtree(root, ignore_errors=True)
+
+
+def _materialised(wrapped: ByValue, root: Path) -> Any:
+    """The job with its inputs' local paths and its outputs under `root`."""
+    root.mkdir(parents=True)
+    changes: dict[str, Any] = {}
+    for name, shared in wrapped.inputs.items():
+        changes[name] = ({k: v.local_path() for k, v in shared.items()} if isinstance(shared, Mapping)
+                         else None if shared is None else shared.local_path())
+    for name in wrapped.outputs:
+        changes[name] = root / getattr(wrapped.job, name)
+    return dataclasses.replace(wrapped.job, **changes)
 
 
 def receive(returned: Any, results_dir: Path) -> Any:

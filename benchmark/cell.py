@@ -142,28 +142,80 @@ def load_stage_product(stage: Any, path: Path) -> Any:
     return stage.load(path)
 
 
-# --- one cell ----------------------------------------------------------------------------------------
+# --- one cell, or several trained together ---------------------------------------------------------------
 def run_cell(job: CellJob) -> CellResult:
     """Train and evaluate one agent (or analyse one stage product); never raises."""
+    return run_cells([job])[0]
+
+
+def run_cells(jobs: list[CellJob]) -> list[CellResult]:
+    """Train and evaluate several agents; never raises. Their networks are trained together, as stacks
+    (`baselines.stacked.grouped`: each cell's fit in its own thread, the same numbers as alone), then
+    each is evaluated in turn. A cell's failure is its own result; the others are unaffected."""
+    from baselines.stacked import grouped
+
+    if len(jobs) == 1:
+        trained = [_train(jobs[0])]
+    else:
+        trained = [None] * len(jobs)
+        with grouped(len(jobs)) as group:
+            for i, job in enumerate(jobs):
+                group.start(lambda i=i, job=job: trained.__setitem__(i, _train(job)))
+    results = [_finish(job, t if t is not None else _Trained(job, time.time(), 0.0, None, None,
+                                                             RuntimeError("its thread ended without a result")))
+               for job, t in zip(jobs, trained, strict=True)]
+    for result in results:
+        if result.status == names.STATUS_FINISHED and names.M_TRAIN_SECONDS in result.metrics:
+            result.metrics[names.M_TRAIN_GROUP_SIZE] = float(len(jobs))
+    return results
+
+
+@dataclass
+class _Trained:
+    """What a cell's first part (its training, in its own thread of a group) leaves for its second."""
+
+    job: CellJob
+    started_at: float  # wall clock
+    seconds: float  # the first part's compute
+    curves: Any  # benchmark.progress.LossCurves
+    done: Any  # (demos, fit) of an agent cell, or the CellResult of a stage-only cell
+    error: BaseException | None = None
+
+
+def _train(job: CellJob) -> _Trained:
     from baselines.training import observe
-    from benchmark.progress import LossCurves, curve_metrics
+    from benchmark.progress import LossCurves
 
     started_at, start = time.time(), time.perf_counter()
-    cell = job.cell
     curves = LossCurves()
     try:
         if job.artifact_dir.exists():  # left by an interrupted run
             shutil.rmtree(job.artifact_dir)
         job.artifact_dir.mkdir(parents=True)
         with observe(curves):
-            result = _agent_cell(job) if cell.kind == names.CELL_KIND_AGENT else _stage_cell(job)
+            done = _fit_agent(job) if job.cell.kind == names.CELL_KIND_AGENT else _stage_cell(job)
+        return _Trained(job, started_at, time.perf_counter() - start, curves, done)
+    except Exception as exc:
+        return _Trained(job, started_at, time.perf_counter() - start, curves, None, exc)
+
+
+def _finish(job: CellJob, trained: _Trained) -> CellResult:
+    from benchmark.progress import curve_metrics
+
+    start = time.perf_counter()
+    cell = job.cell
+    try:
+        if trained.error is not None:
+            raise trained.error
+        result = trained.done if isinstance(trained.done, CellResult) else _evaluate_agent(job, *trained.done)
     except Exception as exc:
         result = failed(cell, describe(exc))
         result.artifact_dir = job.artifact_dir if job.artifact_dir.exists() else None
-    result.seconds = time.perf_counter() - start
-    result.started_at, result.ended_at, result.curves = started_at, time.time(), curves.curves
+    result.seconds = trained.seconds + time.perf_counter() - start
+    curves = trained.curves.curves if trained.curves is not None else {}
+    result.started_at, result.ended_at, result.curves = trained.started_at, time.time(), curves
     if result.status == names.STATUS_FINISHED and cell.kind == names.CELL_KIND_AGENT:
-        result.metrics |= curve_metrics(curves.curves)
+        result.metrics |= curve_metrics(curves)
     result.tags |= numerics_tags()
     return result
 
@@ -176,20 +228,26 @@ def numerics_tags() -> dict[str, str]:
     return {names.T_NUMERICS: json.dumps(described, sort_keys=True), names.T_PLATFORM: described["platform"]}
 
 
-def _agent_cell(job: CellJob) -> CellResult:
+def _fit_agent(job: CellJob) -> tuple[Any, Any]:
+    """(demos, the method's FitResult) of an agent cell."""
     from baselines.registry import get_method
+
+    cell = job.cell
+    _write_config(cell, job.artifact_dir)
+    demos = load_cell_demos(cell, job.dataset_path)
+    method = get_method(cell.method)
+    config = method.config_cls.from_dict(cell.config)
+    stages = {name: load_stage_product(method.stage(name), path) for name, path in job.stage_paths.items()}
+    return demos, method.fit(demos, config, cell.seed, stages=stages)
+
+
+def _evaluate_agent(job: CellJob, demos: Any, fit: Any) -> CellResult:
     from benchmark.protocol import evaluate
     from benchmark.returns import cell_metrics
     from benchmark.statistics import wilson_interval
     from tasks.registry import get_task
 
     cell, out = job.cell, job.artifact_dir
-    _write_config(cell, out)
-    demos = load_cell_demos(cell, job.dataset_path)
-    method = get_method(cell.method)
-    config = method.config_cls.from_dict(cell.config)
-    stages = {name: load_stage_product(method.stage(name), path) for name, path in job.stage_paths.items()}
-    fit = method.fit(demos, config, cell.seed, stages=stages)
     fit.policy.save(out / names.A_POLICY)
     if fit.diagnostics:
         np.savez_compressed(out / names.A_DIAGNOSTICS, **fit.diagnostics)

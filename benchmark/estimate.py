@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from benchmark import names
+from benchmark.groups import GROUPED_TRAIN_FACTOR
 from benchmark.study import Cell, Protocol
 
 POLICY_STEPS_PER_SECOND = 200.0  # BC/NoiseBC/CCIL policy, 256x256 at batch 512
@@ -26,9 +27,10 @@ DEFAULT_TRAIN_STEPS = 3000
 
 def estimate_seconds(todo: Sequence[Cell], datasets: Sequence[tuple[str, int]],
                      stages: Sequence[tuple[Cell, str]], protocol: Protocol, history: Sequence[Any],
-                     workers: int) -> float:
+                     workers: int, grouped: bool = False) -> float:
     """Seconds of wall time for `todo` cells, `datasets` to collect and `stages` products (a cell using
-    it, the stage's name) to compute."""
+    it, the stage's name) to compute; `grouped`: the cells train together (one job, benchmark.groups), their
+    training at GROUPED_TRAIN_FACTOR of its time alone."""
     from baselines.registry import get_method
     from tasks.registry import get_task
 
@@ -48,7 +50,7 @@ def estimate_seconds(todo: Sequence[Cell], datasets: Sequence[tuple[str, int]],
             continue
         steps = config(cell).policy_steps(rows(cell))
         per_step = rates.get((cell.task, cell.method), 1.0 / POLICY_STEPS_PER_SECOND)
-        total += steps * per_step + evals.get(cell.task, EVAL_SECONDS)
+        total += steps * per_step * (GROUPED_TRAIN_FACTOR if grouped else 1.0) + evals.get(cell.task, EVAL_SECONDS)
         total += protocol.video_trials * VIDEO_SECONDS_PER_TRIAL
         if (cell.task, cell.method) not in rates:
             total += cell.num_demos * get_method(cell.method).seconds_per_demo
@@ -67,7 +69,10 @@ def _calibration(history: Sequence[Any]) -> tuple[dict[tuple[str, str], float], 
         steps = float(params.get("train_steps", DEFAULT_TRAIN_STEPS))
         epochs = float(params.get("train_epochs", 0))  # an epochs schedule: its steps are not in the params
         if names.M_TRAIN_SECONDS in metrics and steps > 0 and epochs == 0:
-            per_step.setdefault(key, []).append(metrics[names.M_TRAIN_SECONDS] / steps)
+            # a cell trained in a group waited for the group's training: its share of that time, alone
+            group = float(metrics.get(names.M_TRAIN_GROUP_SIZE, 1))
+            factor = GROUPED_TRAIN_FACTOR if group > 1 else 1.0
+            per_step.setdefault(key, []).append(metrics[names.M_TRAIN_SECONDS] / steps / group / factor)
         if names.M_EVAL_SECONDS in metrics:
             evals.setdefault(key[0], []).append(metrics[names.M_EVAL_SECONDS])
     return ({k: statistics.median(v) for k, v in per_step.items()},

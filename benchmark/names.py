@@ -49,6 +49,7 @@ M_N_TRIALS = "n_trials"
 M_CI_LOW = "success_ci_low"  # Wilson 95%
 M_CI_HIGH = "success_ci_high"
 M_TRAIN_SECONDS = "train_seconds"
+M_TRAIN_GROUP_SIZE = "train_group_size"  # agents trained together with this one (benchmark.groups), itself included
 M_EVAL_SECONDS = "eval_seconds"
 M_WALL_SECONDS = "wall_seconds"  # on an invocation run: its wall time
 SHARED_PREFIX = "shared_"  # on an invocation run: shared_<phase>_seconds, shared_<phase>_jobs (datasets, stages)

@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from benchmark import names
-from benchmark.byvalue import ByValue, receive, run_by_value
+from benchmark.byvalue import ByValue, Together, receive, run_by_value
 from benchmark.cell import (
     CellJob,
     CellResult,
@@ -38,11 +38,13 @@ from benchmark.cell import (
     collect_dataset,
     failed,
     run_cell,
+    run_cells,
     run_stage,
 )
 from benchmark.disk import DiskFull, Reserve, disk_full_line, free_space, is_disk_full
 from benchmark.estimate import estimate_seconds, format_seconds
 from benchmark.executor import Executor, LocalPool
+from benchmark.groups import train_groups
 from benchmark.scheduler import Node, schedule, simulate
 from benchmark.study import Cell, Study
 from benchmark.tracking import (
@@ -97,6 +99,7 @@ class Plan:
     damaged: dict[Path, str] = field(default_factory=dict)  # cached file -> why it cannot be used
     results_dir: Path = Path("results")
     critical_path_seconds: float = 0.0  # the longest chain of dependent jobs: no number of workers beats it
+    workers: int = 1  # what the groups of cells trained together were sized for (benchmark.groups)
 
     def describe(self, workers: int) -> str:
         from tasks.datasets import dataset_path
@@ -131,6 +134,10 @@ class Plan:
         for cell in study.cells:
             state = "finished" if cell.cell_id in self.finished else "todo"
             lines.append(f"  {cell.cell_id} {state:8s} {run_names[cell.cell_id]} [{','.join(cell.experiments)}]")
+        groups = [g for g in train_groups(self.todo, self.workers) if len(g) > 1]
+        if groups:
+            lines.append(f"trained together: {sum(map(len, groups))} cells in {len(groups)} group(s) of up to "
+                         f"{max(map(len, groups))} (benchmark.groups; each cell's numbers as alone)")
         lines.append(f"estimated time left on {workers} worker(s): {format_seconds(self.estimate_seconds)} "
                      f"(critical path {format_seconds(self.critical_path_seconds)}: the least any number of "
                      f"workers can take)")
@@ -174,7 +181,7 @@ def plan_study(study: Study, results_dir: Path, finished: dict[str, Any], worker
             stages.setdefault(stage_id, StageWork(stage, stage_id, cell))
     stages_missing = {k: w for k, w in stages.items() if not usable(stage_path(results_dir, w.cell, w.stage))}
     plan = Plan(study, finished, todo, datasets, datasets_missing, stages, stages_missing, 0.0, damaged,
-                Path(results_dir))
+                Path(results_dir), workers=workers)
     history = list(finished.values())
     seconds = {}
     for node in job_graph(plan):
@@ -185,15 +192,17 @@ def plan_study(study: Study, results_dir: Path, finished: dict[str, Any], worker
             work = node.payload
             seconds[node.key] = estimate_seconds([], [], [(work.cell, work.stage)], study.protocol, history, 1)
         else:
-            seconds[node.key] = estimate_seconds([node.payload], [], [], study.protocol, history, 1)
+            cells = node.payload if kind == "group" else [node.payload]
+            seconds[node.key] = estimate_seconds(cells, [], [], study.protocol, history, 1, grouped=len(cells) > 1)
     plan.estimate_seconds, plan.critical_path_seconds = simulate(job_graph(plan), seconds, workers)
     return plan
 
 
 def job_graph(plan: Plan, make: Callable[[str, Any], Callable[[Any], Any]] | None = None) -> list[Node]:
     """The invocation's jobs as a dependency graph: datasets to collect, stage products to compute, cells.
-    A cell depends on the shared work it needs that is not cached; `make(kind, payload)` builds a node's
-    job once its dependencies are done (None: a graph for planning only)."""
+    A cell depends on the shared work it needs that is not cached; cells that train together
+    (`benchmark.groups`) are one node ("group", its cells). `make(kind, payload)` builds a node's job once
+    its dependencies are done (None: a graph for planning only)."""
     def dataset_dep(cell: Cell) -> tuple:
         return ("dataset", cell.task, cell.data_seed) if (cell.task, cell.data_seed) in plan.datasets_missing else ()
 
@@ -207,10 +216,16 @@ def job_graph(plan: Plan, make: Callable[[str, Any], Callable[[Any], Any]] | Non
              for task, seed in plan.datasets_missing]
     nodes += [node(("stage", stage_id), work, (dataset_dep(work.cell),), work.label)
               for stage_id, work in plan.stages_missing.items()]
-    nodes += [node(("cell", cell.cell_id), cell,
-                   (dataset_dep(cell), *(("stage", i) for i in cell.stage_ids.values() if i in plan.stages_missing)),
-                   cell.label())
-              for cell in plan.todo]
+    def cell_deps(cell: Cell) -> tuple:
+        return (dataset_dep(cell), *(("stage", i) for i in cell.stage_ids.values() if i in plan.stages_missing))
+
+    for group in train_groups(plan.todo, plan.workers):
+        if len(group) == 1:
+            nodes.append(node(("cell", group[0].cell_id), group[0], cell_deps(group[0]), group[0].label()))
+            continue
+        deps = tuple(dict.fromkeys(d for cell in group for d in cell_deps(cell)))
+        nodes.append(node(("group", group[0].cell_id), group, deps,
+                          f"{len(group)} cells trained together: " + "; ".join(c.label() for c in group)))
     return nodes
 
 
@@ -428,14 +443,25 @@ def _execute(plan: Plan, study: Study, results_dir: Path, executor: Executor, re
                 product = stage_path(Path("."), work.cell, work.stage)
                 return ByValue(StageJob(work.stage, work.stage_id, work.cell, Path("."), product), run_stage,
                                inputs={"dataset_path": dataset_of(work.cell)}, outputs=("product_path",))
-            cell = payload
-            job = CellJob(cell, Path("."), {}, artifact_dir(Path("."), cell), study.protocol.video_trials)
-            return ByValue(job, run_cell, inputs={"dataset_path": dataset_of(cell),
-                                                  "stage_paths": stages_of(cell)}, outputs=("artifact_dir",))
+            if kind == "group":
+                return Together(tuple(cell_job(cell) for cell in payload), run_cells)
+            return cell_job(payload)
         return build
+
+    def cell_job(cell: Cell) -> ByValue:
+        job = CellJob(cell, Path("."), {}, artifact_dir(Path("."), cell), study.protocol.video_trials)
+        return ByValue(job, run_cell, inputs={"dataset_path": dataset_of(cell), "stage_paths": stages_of(cell)},
+                       outputs=("artifact_dir",))
 
     def on_done(node: Node, returned: Any) -> str:
         kind = node.key[0]
+        if kind == "group":  # one result per cell; a lost worker loses them all
+            for i, cell in enumerate(node.payload):
+                result = receive(returned[i] if isinstance(returned, list) else returned, results_dir)
+                if isinstance(result, BaseException):
+                    result = failed(cell, f"worker lost: {type(result).__name__}: {result}")
+                finish(cell, result)
+            return ""
         result = receive(returned, results_dir)
         if kind == "cell":
             if isinstance(result, BaseException):
@@ -456,19 +482,32 @@ def _execute(plan: Plan, study: Study, results_dir: Path, executor: Executor, re
         return ""
 
     def on_failed(node: Node, error: str) -> None:
-        if node.key[0] == "cell":
+        if node.key[0] == "group":
+            for cell in node.payload:
+                finish(cell, failed(cell, error))
+        elif node.key[0] == "cell":
             finish(node.payload, failed(node.payload, error))
         else:
             step(_shared_phase(node), None)
 
-    def admit(node: Node) -> str:
-        if node.key[0] != "cell":
-            return ""
-        holder = record.claim(node.payload.cell_id)
+    def claim(cell: Cell) -> str:
+        holder = record.claim(cell.cell_id)
         return {"": "", "finished": "finished by another invocation meanwhile"}.get(holder, f"claimed by {holder}")
 
+    def admit(node: Node) -> str:
+        if node.key[0] == "group":  # the cells another driver holds leave the group; the rest run
+            cells, node.payload[:] = list(node.payload), []
+            for cell in cells:
+                why = claim(cell)
+                if why:
+                    elsewhere(cell, why)
+                else:
+                    node.payload.append(cell)
+            return "" if node.payload else "every cell claimed elsewhere"
+        return claim(node.payload) if node.key[0] == "cell" else ""
+
     def on_refused(node: Node, why: str) -> None:
-        if node.key[0] == "cell":
+        if node.key[0] == "cell":  # (a group's cells were reported one by one in admit)
             elsewhere(node.payload, why)
 
     schedule(executor, run_by_value, job_graph(plan, make), on_done=on_done, on_failed=on_failed, admit=admit,

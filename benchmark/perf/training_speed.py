@@ -4,8 +4,9 @@
 
 For the policy fit (PolicyConfig's defaults on GraspCube's observation and action widths) and the
 dynamics fit (CCIL's dynamics defaults, the paper's GraspCube K = 27 cap), one torch thread each:
-- today: `baselines.training.train`, the single-network loop every fit used before the stacked engine
-  (F.linear layers, per-parameter Adam, a flush that allocates), on the same network, loss and data;
+- today: a copy of the single-network loop every fit used before the stacked engine (`today_train`
+  below: F.linear layers, per-parameter Adam, a flush that allocates), same network, loss and data;
+  it gives the same weights as the new loop (checked and printed);
 - new, alone: `baselines.stacked.train_network` on that one problem;
 - new, grouped: `baselines.stacked.train_stack` on `--group` problems of the same shapes (other seeds),
   the time per agent;
@@ -41,7 +42,7 @@ from baselines.mlp_policy import unit_quaternions
 from baselines.networks import MLP
 from baselines.numerics import cpu_model, mode, single_threaded
 from baselines.stacked import Problem, train_network, train_stack
-from baselines.training import generator, train
+from baselines.training import FLUSH_BELOW, generator
 
 ROWS = 6000  # about GraspCube-100's transitions
 PAPER_TASK = "GraspCube"
@@ -88,11 +89,11 @@ class Fit:
                        batch_size=self.batch_size, lr=self.lr, weight_decay=self.weight_decay,
                        batches=generator(self.seed, 2), what=self.kind, project=math.isfinite(self.lipschitz))
 
-    def today(self, steps: int) -> None:
+    def today(self, steps: int) -> MLP:
         net = self.net()
-        train(net.parameters(), lambda i: self.loss_of_output(net(self.x[i]), i), ROWS, steps=steps,
-              batch_size=self.batch_size, lr=self.lr, weight_decay=self.weight_decay,
-              batches=generator(self.seed, 2), what=self.kind, after_step=net.project)
+        today_train(list(net.parameters()), lambda i: self.loss_of_output(net(self.x[i]), i), ROWS, steps,
+                    self.batch_size, self.lr, self.weight_decay, generator(self.seed, 2), net.project)
+        return net
 
     def floor(self, steps: int) -> Callable[[], None]:
         """The step's matrix products alone: y = x W^T per layer; dW = dy^T x; dx = dy W (not for layer 1)."""
@@ -113,6 +114,37 @@ class Fit:
                     if k:
                         torch.mm(ys[k], ws[k], out=dxs[k])
         return run
+
+
+def today_train(parameters: list[torch.nn.Parameter], loss_of_batch: Callable[[torch.Tensor], torch.Tensor],
+                num_examples: int, steps: int, batch_size: int, lr: float, weight_decay: float,
+                batches: torch.Generator, after_step: Callable[[], None]) -> float:
+    """The loop `baselines.training.train` ran for every fit before the stacked engine (observers and
+    held-out losses left out: none here), kept as the baseline."""
+    optimizer = torch.optim.Adam(parameters, lr=lr, weight_decay=weight_decay)
+    loss_value = math.nan
+    for _ in range(steps):
+        indices = torch.randint(num_examples, (batch_size,), generator=batches)
+        loss = loss_of_batch(indices)
+        loss_value = loss.item()
+        if not math.isfinite(loss_value):
+            raise RuntimeError("the training loss is not finite")
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        _today_flush([p.grad for p in parameters if p.grad is not None])
+        optimizer.step()
+        after_step()
+        _today_flush(parameters, optimizer)
+    return loss_value
+
+
+@torch.no_grad()
+def _today_flush(tensors: list[torch.Tensor], optimizer: torch.optim.Optimizer | None = None) -> None:
+    tensors = list(tensors)
+    for state in optimizer.state.values() if optimizer is not None else ():
+        tensors += [v for v in state.values() if isinstance(v, torch.Tensor) and v.is_floating_point() and v.dim()]
+    for t in tensors:
+        t.masked_fill_(t.abs() < FLUSH_BELOW, 0.0)
 
 
 def seconds(fn: Callable[[], object]) -> float:
@@ -215,6 +247,12 @@ def main(argv: list[str] | None = None) -> int:
         fit = Fit(kind)
         print(f"\n{kind} fit: {' -> '.join(map(str, fit.sizes))}, batch {fit.batch_size}, {args.steps} steps, "
               f"K = {fit.lipschitz}, median of {args.repeats}")
+        with single_threaded():
+            problem = fit.problem(args.steps)
+            train_network(problem)
+            same = all(torch.equal(a, b) for a, b in zip(fit.today(args.steps).parameters(),
+                                                         problem.net.parameters(), strict=True))
+        print(f"  today's loop and the new one give the same weights: {same}")
         result = measure_fit(kind, args.steps, args.repeats, args.group)
         floor = result["GEMM floor"]
         for name, value in result.items():

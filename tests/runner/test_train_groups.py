@@ -1,0 +1,91 @@
+"""Cells trained together by the runner (benchmark.groups): the same record as each cell alone."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+from urllib.parse import urlparse
+
+import pytest
+
+from benchmark import names
+from benchmark.cli import main
+from benchmark.groups import GROUP_VARIABLE, train_groups
+from benchmark.runner import job_graph, plan_study
+from benchmark.study import load_study
+from benchmark.tracking import StudyRecord
+from tests.runner.conftest import results_with_dataset, store_uri, write_study
+
+GROUPS = """
+name = "groups"
+description = "cells trained together"
+data_seed = 0
+eval_seed = 3
+
+[protocol]
+video_trials = 0
+
+[hyperparameters.bc]
+train_steps = 30
+hidden_sizes = [16]
+[hyperparameters.noise_bc]
+train_steps = 30
+hidden_sizes = [16]
+[hyperparameters.ccil]
+train_steps = 20
+hidden_sizes = [16]
+dynamics_steps = 20
+dynamics_hidden_sizes = [16]
+
+[[experiment]]
+name = "agents"
+tasks = ["GraspCube"]
+methods = ["bc", "noise_bc"]
+num_demos = [2, 3]
+seeds = [0]
+
+[[experiment]]
+name = "other_schedule"
+tasks = ["GraspCube"]
+methods = ["ccil"]
+num_demos = [3]
+seeds = [0]
+"""
+
+
+def _policies(results: Path) -> dict[str, tuple[str, float]]:
+    """cell id -> (sha256 of its logged policy file, its train_group_size)."""
+    out = {}
+    for run in StudyRecord(store_uri(results), "groups", create=False).cell_runs():
+        if run.data.tags.get(names.T_STATUS) != names.STATUS_FINISHED:
+            continue
+        policy = next(Path(urlparse(run.info.artifact_uri).path).rglob(names.A_POLICY))
+        out[run.data.tags[names.T_CELL_ID]] = (hashlib.sha256(policy.read_bytes()).hexdigest(),
+                                               run.data.metrics[names.M_TRAIN_GROUP_SIZE])
+    return out
+
+
+@pytest.mark.slow  # two runs of five cells with their evaluations: minutes
+def test_grouped_cells_record_the_policies_they_get_alone(tmp_path, small_dataset, monkeypatch):
+    study_file = write_study(tmp_path, GROUPS, "groups.toml")
+    study = load_study(study_file)
+    grouped_dir = results_with_dataset(tmp_path / "grouped", small_dataset)
+    plan = plan_study(study, grouped_dir, {}, workers=1)
+    groups = {node.key[0]: node for node in job_graph(plan)}
+    assert sorted(len(g) for g in train_groups(plan.todo, 1)) == [1, 4]  # ccil's schedule differs
+    assert "group" in groups and "trained together: 4 cells in 1 group(s)" in plan.describe(1)
+    assert main(["run", str(study_file), "--workers", "1", "--results-dir", str(grouped_dir)]) == 0
+
+    monkeypatch.setenv(GROUP_VARIABLE, "1")
+    alone_dir = results_with_dataset(tmp_path / "alone", small_dataset)
+    assert all(node.key[0] != "group" for node in job_graph(plan_study(study, alone_dir, {}, workers=1)))
+    assert main(["run", str(study_file), "--workers", "1", "--results-dir", str(alone_dir)]) == 0
+
+    grouped, alone = _policies(grouped_dir), _policies(alone_dir)
+    assert sorted(grouped) == sorted(alone) == sorted(c.cell_id for c in study.cells)
+    assert {cell: sha for cell, (sha, _) in grouped.items()} == {cell: sha for cell, (sha, _) in alone.items()}
+    assert sorted(size for _, size in grouped.values()) == [1, 4, 4, 4, 4]
+    assert {size for _, size in alone.values()} == {1}
+    # resuming finds every cell finished: nothing is trained again
+    assert main(["run", str(study_file), "--workers", "1", "--results-dir", str(grouped_dir)]) == 0
+    assert _policies(grouped_dir) == grouped
