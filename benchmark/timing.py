@@ -1,7 +1,8 @@
 """Where a study's time went, from its record: per task and method, the cells' training and evaluation
 seconds (measured in the worker); the shared work (dataset collection, stage products such as CCIL's
 dynamics models) of each invocation; and the wall time of the invocations. A cell's training seconds
-exclude the shared products it used.
+exclude the shared products it used; a cell trained in a group (benchmark.groups) counts its share of
+the group's training (its `train_seconds` / `train_group_size`), so totals add up to compute spent.
 """
 
 from __future__ import annotations
@@ -24,7 +25,8 @@ def phase_seconds(finished: Mapping[str, Any]) -> dict[tuple[str, str, str], lis
         for phase in PHASES:
             if phase in metrics:
                 key = (params.get(names.P_TASK, "?"), params.get(names.P_METHOD, "?"), phase)
-                out.setdefault(key, []).append(float(metrics[phase]))
+                share = float(metrics.get(names.M_TRAIN_GROUP_SIZE, 1)) if phase == names.M_TRAIN_SECONDS else 1.0
+                out.setdefault(key, []).append(float(metrics[phase]) / share)
     return dict(sorted(out.items()))
 
 

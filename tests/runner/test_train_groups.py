@@ -4,15 +4,18 @@ from __future__ import annotations
 
 import hashlib
 from pathlib import Path
+from types import SimpleNamespace
 from urllib.parse import urlparse
 
 import pytest
 
 from benchmark import names
 from benchmark.cli import main
-from benchmark.groups import GROUP_VARIABLE, train_groups
+from benchmark.estimate import _calibration
+from benchmark.groups import GROUP_VARIABLE, GROUPED_TRAIN_FACTOR, train_groups
 from benchmark.runner import job_graph, plan_study
 from benchmark.study import load_study
+from benchmark.timing import phase_seconds
 from benchmark.tracking import StudyRecord
 from tests.runner.conftest import results_with_dataset, store_uri, write_study
 
@@ -89,3 +92,31 @@ def test_grouped_cells_record_the_policies_they_get_alone(tmp_path, small_datase
     # resuming finds every cell finished: nothing is trained again
     assert main(["run", str(study_file), "--workers", "1", "--results-dir", str(grouped_dir)]) == 0
     assert _policies(grouped_dir) == grouped
+
+
+def _run(train_seconds: float, group: int | None, seed: int) -> SimpleNamespace:
+    metrics = {names.M_TRAIN_SECONDS: train_seconds, names.M_EVAL_SECONDS: 10.0}
+    if group is not None:
+        metrics[names.M_TRAIN_GROUP_SIZE] = float(group)
+    params = {names.P_TASK: "GraspCube", names.P_METHOD: "bc", names.P_CELL_KIND: names.CELL_KIND_AGENT,
+              "train_steps": "1000", names.P_SEED: str(seed)}
+    return SimpleNamespace(data=SimpleNamespace(params=params, metrics=metrics))
+
+
+def test_the_phase_table_and_the_cost_model_count_a_grouped_cell_by_its_share():
+    # a cell of a group of 4 waited 40 s for the group's training: 10 s of it are its own
+    runs = {"a": _run(40.0, 4, 0), "b": _run(12.0, None, 1)}
+    assert phase_seconds(runs)[("GraspCube", "bc", names.M_TRAIN_SECONDS)] == [10.0, 12.0]
+    rates, _ = _calibration(list(runs.values()))
+    assert rates[("GraspCube", "bc")] == pytest.approx((10.0 / GROUPED_TRAIN_FACTOR / 1000 + 12.0 / 1000) / 2)
+
+
+def test_groups_keep_every_worker_busy_and_respect_the_cap(tmp_path):
+    study = load_study(write_study(tmp_path, GROUPS.replace("seeds = [0]", "seeds = [0, 1]", 1), "groups.toml"))
+    cells = sorted(study.cells, key=lambda c: c.seed)
+    agents = [c for c in cells if c.method != "ccil"]
+    assert sorted(map(len, train_groups(cells, 1, max_size=8))) == [1, 4, 4]  # by seed, then schedule
+    assert sorted(map(len, train_groups(cells, 1, max_size=3))) == [1, 1, 1, 3, 3]
+    assert sorted(map(len, train_groups(cells, 5, max_size=8))) == [1, 2, 2, 2, 2]  # ceil(9 cells / 5 workers)
+    for group in train_groups(agents, 1):
+        assert len({(c.seed, c.task) for c in group}) == 1
