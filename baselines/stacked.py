@@ -162,7 +162,7 @@ class _Stack:
                             live[g], results[g] = False, exc
                             x = idle
                     inputs.append(x)
-                output = self._forward(torch.stack(inputs))
+                output = self._forward(inputs[0][None] if len(inputs) == 1 else torch.stack(inputs))
                 total = None
                 for g, problem in enumerate(problems):
                     if not live[g]:
@@ -213,7 +213,7 @@ class _Stack:
         for layer, (weight, bias) in enumerate(zip(self.weights, self.biases, strict=True)):
             x = torch.baddbmm(bias[:, None, :], x, weight.transpose(1, 2))
             if layer < last:
-                x = torch.relu(x)
+                x = torch.relu_(x)  # in place: baddbmm's backward needs its inputs, not its output
         return x
 
     @torch.no_grad()
