@@ -135,6 +135,22 @@ def run_stage(job: StageJob) -> JobResult:
         return JobResult(None, describe(exc), time.perf_counter() - start)
 
 
+def run_stages(jobs: list[StageJob]) -> list[JobResult]:
+    """Several stage products computed side by side, their networks trained as stacks where they match
+    (`baselines.stacked.grouped`; the same products as one by one). Each result's seconds are its share
+    of the group's time; a job's failure is its own."""
+    from baselines.stacked import grouped
+
+    results: list[JobResult | None] = [None] * len(jobs)
+    start = time.perf_counter()
+    with grouped(len(jobs)) as group:
+        for i, job in enumerate(jobs):
+            group.start(lambda i=i, job=job: results.__setitem__(i, run_stage(job)))
+    share = (time.perf_counter() - start) / len(jobs)
+    return [JobResult(r.path, r.error, share) if r is not None else JobResult(None, "its thread ended without a result")
+            for r in results]
+
+
 def load_stage_product(stage: Any, path: Path) -> Any:
     """A cached stage product, only if it still matches the digest written when it was computed."""
     if problem := integrity.problem(path):

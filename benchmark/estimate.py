@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from benchmark import names
-from benchmark.groups import GROUPED_TRAIN_FACTOR
+from benchmark.groups import GROUPED_STAGE_FACTOR, GROUPED_TRAIN_FACTOR
 from benchmark.study import Cell, Protocol
 
 POLICY_STEPS_PER_SECOND = 200.0  # BC/NoiseBC/CCIL policy, 256x256 at batch 512
@@ -29,8 +29,8 @@ def estimate_seconds(todo: Sequence[Cell], datasets: Sequence[tuple[str, int]],
                      stages: Sequence[tuple[Cell, str]], protocol: Protocol, history: Sequence[Any],
                      workers: int, grouped: bool = False) -> float:
     """Seconds of wall time for `todo` cells, `datasets` to collect and `stages` products (a cell using
-    it, the stage's name) to compute; `grouped`: the cells train together (one job, benchmark.groups), their
-    training at GROUPED_TRAIN_FACTOR of its time alone."""
+    it, the stage's name) to compute; `grouped`: the cells (or the stage products) train together (one job,
+    benchmark.groups), at GROUPED_TRAIN_FACTOR (GROUPED_STAGE_FACTOR) of their time alone."""
     from baselines.registry import get_method
     from tasks.registry import get_task
 
@@ -43,7 +43,7 @@ def estimate_seconds(todo: Sequence[Cell], datasets: Sequence[tuple[str, int]],
     rates, evals = _calibration(history)
     total = sum(get_task(task).default_num_demos * DATASET_SECONDS_PER_DEMO for task, _ in datasets)
     total += sum(get_method(c.method).stage(stage).cost_steps(config(c), rows(c)) / STAGE_STEPS_PER_SECOND
-                 for c, stage in stages)
+                 for c, stage in stages) * (GROUPED_STAGE_FACTOR if grouped else 1.0)
     for cell in todo:
         if cell.kind != names.CELL_KIND_AGENT:
             total += 5.0  # load the model, one batched Jacobian pass

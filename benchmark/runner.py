@@ -34,17 +34,19 @@ from benchmark.cell import (
     CellJob,
     CellResult,
     DatasetJob,
+    JobResult,
     StageJob,
     collect_dataset,
     failed,
     run_cell,
     run_cells,
     run_stage,
+    run_stages,
 )
 from benchmark.disk import DiskFull, Reserve, disk_full_line, free_space, is_disk_full
 from benchmark.estimate import estimate_seconds, format_seconds
 from benchmark.executor import Executor, LocalPool
-from benchmark.groups import train_groups
+from benchmark.groups import chunks, stage_key, train_groups
 from benchmark.scheduler import Node, schedule, simulate
 from benchmark.study import Cell, Study
 from benchmark.tracking import (
@@ -138,6 +140,10 @@ class Plan:
         if groups:
             lines.append(f"trained together: {sum(map(len, groups))} cells in {len(groups)} group(s) of up to "
                          f"{max(map(len, groups))} (benchmark.groups; each cell's numbers as alone)")
+        stage_groups_ = [g for g in stage_groups(self) if len(g) > 1]
+        if stage_groups_:
+            lines.append(f"computed together: {sum(map(len, stage_groups_))} stage products in {len(stage_groups_)} "
+                         f"group(s) of up to {max(map(len, stage_groups_))}")
         lines.append(f"estimated time left on {workers} worker(s): {format_seconds(self.estimate_seconds)} "
                      f"(critical path {format_seconds(self.critical_path_seconds)}: the least any number of "
                      f"workers can take)")
@@ -188,9 +194,10 @@ def plan_study(study: Study, results_dir: Path, finished: dict[str, Any], worker
         kind, *key = node.key
         if kind == "dataset":
             seconds[node.key] = estimate_seconds([], [tuple(key)], [], study.protocol, history, 1)
-        elif kind == "stage":
-            work = node.payload
-            seconds[node.key] = estimate_seconds([], [], [(work.cell, work.stage)], study.protocol, history, 1)
+        elif kind in ("stage", "stages"):
+            works = node.payload if kind == "stages" else [node.payload]
+            seconds[node.key] = estimate_seconds([], [], [(w.cell, w.stage) for w in works], study.protocol, history,
+                                                 1, grouped=len(works) > 1)
         else:
             cells = node.payload if kind == "group" else [node.payload]
             seconds[node.key] = estimate_seconds(cells, [], [], study.protocol, history, 1, grouped=len(cells) > 1)
@@ -214,10 +221,21 @@ def job_graph(plan: Plan, make: Callable[[str, Any], Callable[[Any], Any]] | Non
     nodes = [node(("dataset", task, seed), (task, seed, sizes[(task, seed)]), (),
                   f"dataset {task} data_seed={seed} demos={sizes[(task, seed)]}")
              for task, seed in plan.datasets_missing]
-    nodes += [node(("stage", stage_id), work, (dataset_dep(work.cell),), work.label)
-              for stage_id, work in plan.stages_missing.items()]
+    stage_node: dict[str, tuple] = {}  # stage id -> the node that computes it
+    for group in stage_groups(plan):
+        if len(group) == 1:
+            key: tuple = ("stage", group[0].stage_id)
+            nodes.append(node(key, group[0], (dataset_dep(group[0].cell),), group[0].label))
+        else:
+            key = ("stages", group[0].stage_id)
+            deps = tuple(dict.fromkeys(dataset_dep(work.cell) for work in group))
+            nodes.append(node(key, group, deps, f"{len(group)} computed together: "
+                              + "; ".join(work.label for work in group)))
+        stage_node.update((work.stage_id, key) for work in group)
+
     def cell_deps(cell: Cell) -> tuple:
-        return (dataset_dep(cell), *(("stage", i) for i in cell.stage_ids.values() if i in plan.stages_missing))
+        stage_deps = (stage_node[i] for i in cell.stage_ids.values() if i in stage_node)
+        return tuple(dict.fromkeys((dataset_dep(cell), *stage_deps)))
 
     for group in train_groups(plan.todo, plan.workers):
         if len(group) == 1:
@@ -227,6 +245,12 @@ def job_graph(plan: Plan, make: Callable[[str, Any], Callable[[Any], Any]] | Non
         nodes.append(node(("group", group[0].cell_id), group, deps,
                           f"{len(group)} cells trained together: " + "; ".join(c.label() for c in group)))
     return nodes
+
+
+def stage_groups(plan: Plan) -> list[list[StageWork]]:
+    """The stage products to compute, in groups computed together (`benchmark.groups.stage_key`)."""
+    works = list(plan.stages_missing.values())
+    return chunks(works, [stage_key(w.stage, w.cell) for w in works], plan.workers)
 
 
 @dataclass
@@ -401,7 +425,9 @@ def _close_after_failure(exc: BaseException, record: StudyRecord, parent_run_id:
 
 def _shared_phase(node: Node) -> str:
     """A shared job's phase: "dataset", or the name of the method stage it computes."""
-    return "dataset" if node.key[0] == "dataset" else node.payload.stage
+    if node.key[0] == "dataset":
+        return "dataset"
+    return node.payload[0].stage if node.key[0] == "stages" else node.payload.stage
 
 
 def _execute(plan: Plan, study: Study, results_dir: Path, executor: Executor, record: StudyRecord,
@@ -412,6 +438,7 @@ def _execute(plan: Plan, study: Study, results_dir: Path, executor: Executor, re
     from tasks.datasets import dataset_path
 
     received: dict[tuple, Path] = {}  # shared work done in this invocation: node key -> its file here
+    lost: dict[str, str] = {}  # stage id -> why its product is missing (a member of a group that failed alone)
 
     def shared(path: Path | None) -> Any:
         return None if path is None else executor.share(path, [integrity.digest_path(path)])
@@ -438,15 +465,30 @@ def _execute(plan: Plan, study: Study, results_dir: Path, executor: Executor, re
                 return ByValue(DatasetJob(payload[0], payload[1], Path("."), payload[2]), collect_dataset,
                                outputs=("results_dir",))
             if kind == "stage":
-                work = payload
-                print(f"{work.label}: computing", file=out, flush=True)
-                product = stage_path(Path("."), work.cell, work.stage)
-                return ByValue(StageJob(work.stage, work.stage_id, work.cell, Path("."), product), run_stage,
-                               inputs={"dataset_path": dataset_of(work.cell)}, outputs=("product_path",))
-            if kind == "group":
+                return stage_job(payload)
+            if kind == "stages":
+                return Together(tuple(stage_job(work) for work in payload), run_stages)
+            if kind == "group":  # a cell whose product failed fails alone, the others run
+                for cell in list(payload):
+                    if why := missing_product(cell):
+                        payload.remove(cell)
+                        finish(cell, failed(cell, why))
+                if not payload:
+                    raise RuntimeError("every cell of the group lost its stage product")
                 return Together(tuple(cell_job(cell) for cell in payload), run_cells)
+            if why := missing_product(payload):
+                raise RuntimeError(why)
             return cell_job(payload)
         return build
+
+    def missing_product(cell: Cell) -> str:
+        return next((lost[i] for i in cell.stage_ids.values() if i in lost), "")
+
+    def stage_job(work: StageWork) -> ByValue:
+        print(f"{work.label}: computing", file=out, flush=True)
+        product = stage_path(Path("."), work.cell, work.stage)
+        return ByValue(StageJob(work.stage, work.stage_id, work.cell, Path("."), product), run_stage,
+                       inputs={"dataset_path": dataset_of(work.cell)}, outputs=("product_path",))
 
     def cell_job(cell: Cell) -> ByValue:
         job = CellJob(cell, Path("."), {}, artifact_dir(Path("."), cell), study.protocol.video_trials)
@@ -462,6 +504,22 @@ def _execute(plan: Plan, study: Study, results_dir: Path, executor: Executor, re
                     result = failed(cell, f"worker lost: {type(result).__name__}: {result}")
                 finish(cell, result)
             return ""
+        if kind == "stages":  # one result per product: a failed one fails only the cells that need it
+            errors = []
+            for i, work in enumerate(node.payload):
+                result = receive(returned[i] if isinstance(returned, list) else returned, results_dir)
+                if isinstance(result, BaseException):
+                    result = JobResult(None, f"worker lost: {type(result).__name__}: {result}")
+                if result.path is None:
+                    step(work.stage, None)
+                    lost[work.stage_id] = f"{work.label} failed: {result.error}"
+                    errors.append(lost[work.stage_id])
+                    continue
+                step(work.stage, result.seconds)
+                received[("stage", work.stage_id)] = result.path
+                print(f"{work.label}: computed in {format_seconds(result.seconds)} (its share of the group's time)",
+                      file=out, flush=True)
+            return errors[0] if len(errors) == len(node.payload) else ""
         result = receive(returned, results_dir)
         if kind == "cell":
             if isinstance(result, BaseException):
@@ -488,7 +546,8 @@ def _execute(plan: Plan, study: Study, results_dir: Path, executor: Executor, re
         elif node.key[0] == "cell":
             finish(node.payload, failed(node.payload, error))
         else:
-            step(_shared_phase(node), None)
+            for _ in node.payload if node.key[0] == "stages" else [node]:
+                step(_shared_phase(node), None)
 
     def claim(cell: Cell) -> str:
         holder = record.claim(cell.cell_id)

@@ -51,7 +51,7 @@ seeds = [0]
 name = "other_schedule"
 tasks = ["GraspCube"]
 methods = ["ccil"]
-num_demos = [3]
+num_demos = [2, 3]
 seeds = [0]
 """
 
@@ -74,21 +74,28 @@ def test_grouped_cells_record_the_policies_they_get_alone(tmp_path, small_datase
     study = load_study(study_file)
     grouped_dir = results_with_dataset(tmp_path / "grouped", small_dataset)
     plan = plan_study(study, grouped_dir, {}, workers=1)
-    groups = {node.key[0]: node for node in job_graph(plan)}
-    assert sorted(len(g) for g in train_groups(plan.todo, 1)) == [1, 4]  # ccil's schedule differs
-    assert "group" in groups and "trained together: 4 cells in 1 group(s)" in plan.describe(1)
+    nodes = {node.key: node for node in job_graph(plan)}
+    assert sorted(len(g) for g in train_groups(plan.todo, 1)) == [2, 4]  # ccil's schedule differs
+    assert "trained together: 6 cells in 2 group(s)" in plan.describe(1)
+    # the two dynamics models (one per data size) are one job, and the CCIL cells wait for it
+    stages = [key for key in nodes if key[0] == "stages"]
+    assert len(stages) == 1 and len(nodes[stages[0]].payload) == 2
+    assert [n.deps for n in nodes.values() if n.key[0] == "group" and n.payload[0].method == "ccil"] == [
+        (("stages", nodes[stages[0]].payload[0].stage_id),)]
     assert main(["run", str(study_file), "--workers", "1", "--results-dir", str(grouped_dir)]) == 0
 
     monkeypatch.setenv(GROUP_VARIABLE, "1")
     alone_dir = results_with_dataset(tmp_path / "alone", small_dataset)
-    assert all(node.key[0] != "group" for node in job_graph(plan_study(study, alone_dir, {}, workers=1)))
+    assert all(node.key[0] in ("stage", "cell") for node in job_graph(plan_study(study, alone_dir, {}, workers=1)))
     assert main(["run", str(study_file), "--workers", "1", "--results-dir", str(alone_dir)]) == 0
 
     grouped, alone = _policies(grouped_dir), _policies(alone_dir)
     assert sorted(grouped) == sorted(alone) == sorted(c.cell_id for c in study.cells)
     assert {cell: sha for cell, (sha, _) in grouped.items()} == {cell: sha for cell, (sha, _) in alone.items()}
-    assert sorted(size for _, size in grouped.values()) == [1, 4, 4, 4, 4]
+    assert sorted(size for _, size in grouped.values()) == [2, 2, 4, 4, 4, 4]
     assert {size for _, size in alone.values()} == {1}
+    products = {p.name: p.read_bytes() for p in (grouped_dir / "cache").rglob("*.pt")}
+    assert len(products) == 2 and products == {p.name: p.read_bytes() for p in (alone_dir / "cache").rglob("*.pt")}
     # resuming finds every cell finished: nothing is trained again
     assert main(["run", str(study_file), "--workers", "1", "--results-dir", str(grouped_dir)]) == 0
     assert _policies(grouped_dir) == grouped
@@ -115,8 +122,8 @@ def test_groups_keep_every_worker_busy_and_respect_the_cap(tmp_path):
     study = load_study(write_study(tmp_path, GROUPS.replace("seeds = [0]", "seeds = [0, 1]", 1), "groups.toml"))
     cells = sorted(study.cells, key=lambda c: c.seed)
     agents = [c for c in cells if c.method != "ccil"]
-    assert sorted(map(len, train_groups(cells, 1, max_size=8))) == [1, 4, 4]  # by seed, then schedule
-    assert sorted(map(len, train_groups(cells, 1, max_size=3))) == [1, 1, 1, 3, 3]
-    assert sorted(map(len, train_groups(cells, 5, max_size=8))) == [1, 2, 2, 2, 2]  # ceil(9 cells / 5 workers)
+    assert sorted(map(len, train_groups(cells, 1, max_size=8))) == [2, 4, 4]  # by seed, then schedule
+    assert sorted(map(len, train_groups(cells, 1, max_size=3))) == [1, 1, 2, 3, 3]
+    assert sorted(map(len, train_groups(cells, 5, max_size=8))) == [2, 2, 2, 2, 2]  # ceil(10 cells / 5 workers)
     for group in train_groups(agents, 1):
         assert len({(c.seed, c.task) for c in group}) == 1
