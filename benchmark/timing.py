@@ -1,8 +1,10 @@
 """Where a study's time went, from its record: per task and method, the cells' training and evaluation
 seconds (measured in the worker); the shared work (dataset collection, stage products such as CCIL's
 dynamics models) of each invocation; and the wall time of the invocations. A cell's training seconds
-exclude the shared products it used; a cell trained in a group (benchmark.groups) counts its share of
-the group's training (its `train_seconds` / `train_group_size`), so totals add up to compute spent.
+exclude the shared products it used. A cell trained in a group (benchmark.groups) waited for the group's
+training: where a (task, method) has such cells, the phase `train_per_agent` beside `train` counts each
+cell's share (`train_seconds` / `train_group_size`), whose totals are compute spent and compare with a
+record made without groups.
 """
 
 from __future__ import annotations
@@ -15,19 +17,26 @@ from benchmark import names
 from benchmark.estimate import format_seconds
 
 PHASES = (names.M_TRAIN_SECONDS, names.M_EVAL_SECONDS)
+PER_AGENT = "train_per_agent_seconds"  # the pseudo-phase of the grouped cells' shares
 
 
 def phase_seconds(finished: Mapping[str, Any]) -> dict[tuple[str, str, str], list[float]]:
     """(task, method, phase) -> the seconds of each finished cell run that recorded that phase."""
     out: dict[tuple[str, str, str], list[float]] = {}
+    grouped: set[tuple[str, str, str]] = set()
     for run in finished.values():
         params, metrics = run.data.params, run.data.metrics
         for phase in PHASES:
             if phase in metrics:
                 key = (params.get(names.P_TASK, "?"), params.get(names.P_METHOD, "?"), phase)
-                share = float(metrics.get(names.M_TRAIN_GROUP_SIZE, 1)) if phase == names.M_TRAIN_SECONDS else 1.0
-                out.setdefault(key, []).append(float(metrics[phase]) / share)
-    return dict(sorted(out.items()))
+                out.setdefault(key, []).append(float(metrics[phase]))
+        if names.M_TRAIN_SECONDS in metrics:
+            size = float(metrics.get(names.M_TRAIN_GROUP_SIZE, 1))
+            key = (params.get(names.P_TASK, "?"), params.get(names.P_METHOD, "?"), PER_AGENT)
+            out.setdefault(key, []).append(float(metrics[names.M_TRAIN_SECONDS]) / size)
+            if size > 1:
+                grouped.add(key)
+    return dict(sorted((k, v) for k, v in out.items() if k[2] != PER_AGENT or k in grouped))
 
 
 def describe_times(finished: Mapping[str, Any], invocations: Iterable[Any]) -> str:

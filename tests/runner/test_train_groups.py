@@ -15,7 +15,7 @@ from benchmark.estimate import _calibration
 from benchmark.groups import GROUP_VARIABLE, GROUPED_TRAIN_FACTOR, train_groups
 from benchmark.runner import job_graph, plan_study
 from benchmark.study import load_study
-from benchmark.timing import phase_seconds
+from benchmark.timing import PER_AGENT, phase_seconds
 from benchmark.tracking import StudyRecord
 from tests.runner.conftest import results_with_dataset, store_uri, write_study
 
@@ -113,7 +113,10 @@ def _run(train_seconds: float, group: int | None, seed: int) -> SimpleNamespace:
 def test_the_phase_table_and_the_cost_model_count_a_grouped_cell_by_its_share():
     # a cell of a group of 4 waited 40 s for the group's training: 10 s of it are its own
     runs = {"a": _run(40.0, 4, 0), "b": _run(12.0, None, 1)}
-    assert phase_seconds(runs)[("GraspCube", "bc", names.M_TRAIN_SECONDS)] == [10.0, 12.0]
+    phases = phase_seconds(runs)
+    assert phases[("GraspCube", "bc", names.M_TRAIN_SECONDS)] == [40.0, 12.0]  # what each cell waited
+    assert phases[("GraspCube", "bc", PER_AGENT)] == [10.0, 12.0]  # what each cost
+    assert ("GraspCube", "bc", PER_AGENT) not in phase_seconds({"b": runs["b"]})  # no group: no such line
     rates, _ = _calibration(list(runs.values()))
     assert rates[("GraspCube", "bc")] == pytest.approx((10.0 / GROUPED_TRAIN_FACTOR / 1000 + 12.0 / 1000) / 2)
 
