@@ -15,6 +15,7 @@ from typing import Any
 
 from benchmark import names
 from benchmark.study.design import Cell, Protocol
+from benchmark.study.groups import GROUPED_STAGE_FACTOR, GROUPED_TRAIN_FACTOR
 
 POLICY_STEPS_PER_SECOND = 200.0  # BC/NoiseBC/CCIL policy, 256x256 at batch 512
 STAGE_STEPS_PER_SECOND = 100.0  # a stage's network (CCIL's dynamics model, 2x512 at batch 512)
@@ -26,9 +27,10 @@ DEFAULT_TRAIN_STEPS = 3000
 
 def estimate_seconds(todo: Sequence[Cell], datasets: Sequence[tuple[str, int]],
                      stages: Sequence[tuple[Cell, str]], protocol: Protocol, history: Sequence[Any],
-                     workers: int) -> float:
+                     workers: int, grouped: bool = False) -> float:
     """Seconds of wall time for `todo` cells, `datasets` to collect and `stages` products (a cell using
-    it, the stage's name) to compute."""
+    it, the stage's name) to compute; `grouped`: the cells (or the stage products) train together (one job,
+    benchmark.study.groups), at GROUPED_TRAIN_FACTOR (GROUPED_STAGE_FACTOR) of their time alone."""
     from baselines.registry import get_method
     from tasks.registry import get_task
 
@@ -41,14 +43,14 @@ def estimate_seconds(todo: Sequence[Cell], datasets: Sequence[tuple[str, int]],
     rates, evals = _calibration(history)
     total = sum(get_task(task).default_num_demos * DATASET_SECONDS_PER_DEMO for task, _ in datasets)
     total += sum(get_method(c.method).stage(stage).cost_steps(config(c), rows(c)) / STAGE_STEPS_PER_SECOND
-                 for c, stage in stages)
+                 for c, stage in stages) * (GROUPED_STAGE_FACTOR if grouped else 1.0)
     for cell in todo:
         if cell.kind != names.CELL_KIND_AGENT:
             total += 5.0  # load the model, one batched Jacobian pass
             continue
         steps = config(cell).policy_steps(rows(cell))
         per_step = rates.get((cell.task, cell.method), 1.0 / POLICY_STEPS_PER_SECOND)
-        total += steps * per_step + evals.get(cell.task, EVAL_SECONDS)
+        total += steps * per_step * (GROUPED_TRAIN_FACTOR if grouped else 1.0) + evals.get(cell.task, EVAL_SECONDS)
         total += protocol.video_trials * VIDEO_SECONDS_PER_TRIAL
         if (cell.task, cell.method) not in rates:
             total += cell.num_demos * get_method(cell.method).seconds_per_demo
@@ -68,7 +70,10 @@ def _calibration(history: Sequence[Any]) -> tuple[dict[tuple[str, str], float], 
         # an epochs schedule (train_epochs, expert_epochs): its steps are not in the params
         epochs = float(params.get("train_epochs", 0)) + float(params.get("expert_epochs", 0))
         if names.M_TRAIN_SECONDS in metrics and steps > 0 and epochs == 0:
-            per_step.setdefault(key, []).append(metrics[names.M_TRAIN_SECONDS] / steps)
+            # a cell trained in a group waited for the group's training: its share of that time, alone
+            group = float(metrics.get(names.M_TRAIN_GROUP_SIZE, 1))
+            factor = GROUPED_TRAIN_FACTOR if group > 1 else 1.0
+            per_step.setdefault(key, []).append(metrics[names.M_TRAIN_SECONDS] / steps / group / factor)
         if names.M_EVAL_SECONDS in metrics:
             evals.setdefault(key[0], []).append(metrics[names.M_EVAL_SECONDS])
     return ({k: statistics.median(v) for k, v in per_step.items()},
