@@ -125,6 +125,7 @@ def test_a_bad_npz_is_one_line(tmp_path: Path):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("ray")  # one Ray user at a time (tests/conftest.py)
 def test_ray_workers_resolve_the_plugin_by_name(tmp_path: Path, small_dataset: Path):
     ray = pytest.importorskip("ray")
     from benchmark.executor import make_executor

@@ -14,6 +14,7 @@ from tasks.errors import InputError
 from tests.runner.executor_jobs import crash_on_two, read_shared, train_tiny
 
 JOBS = list(range(6))
+pytestmark = pytest.mark.xdist_group("ray")  # one Ray user at a time (tests/conftest.py)
 
 
 @pytest.fixture(scope="module")

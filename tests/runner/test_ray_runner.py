@@ -22,7 +22,7 @@ from benchmark.study import load_study
 from benchmark.tracking import StudyRecord
 from tests.runner.conftest import MICRO, results_with_dataset, store_uri, write_study
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("ray")]  # one Ray user at a time (tests/conftest.py)
 
 
 @pytest.fixture(scope="module")
