@@ -8,7 +8,17 @@ import baselines  # noqa: F401  (importing it pins baselines.numerics)
 # Tests that share one expensive session fixture run on one worker, so it is built once, not once per worker.
 SHARED_FIXTURE_GROUPS = {
     "smoke_run": "smoke_run",  # the shipped smoke study, run end to end (tests/runner/conftest.py)
+    "synthetic_store": "synthetic_store",  # a synthetic study in a store (tests/reports/conftest.py)
 }
+
+
+# xdist hands out the groups in collection order (tox.ini: --no-loadscope-reorder): these, which run studies
+# and start processes, first, so that the many short tests fill the end of the run on both workers.
+LONG_FIRST = ("tests/runner/", "tests/numerics/", "tests/golden/", "tests/reports/")
+
+
+def _long_first(item: pytest.Item) -> int:
+    return next((i for i, prefix in enumerate(LONG_FIRST) if item.nodeid.startswith(prefix)), len(LONG_FIRST))
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
@@ -21,3 +31,4 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
             continue
         shared = [group for fixture, group in SHARED_FIXTURE_GROUPS.items() if fixture in item.fixturenames]
         item.add_marker(pytest.mark.xdist_group(shared[0] if shared else item.nodeid.split("::")[0]))
+    items.sort(key=_long_first)  # stable: a module's tests keep their order
