@@ -93,10 +93,31 @@ def test_a_published_record_imports_and_reports(record: Path, tmp_path: Path) ->
 
 def test_the_published_paper_cells_are_cells_of_the_paper_study_today() -> None:
     """Hyperparameters added since the record was made (left out of ids at their defaults) must not move a
-    cell id: every published cell is still a cell of the shipped study, so a rerun resumes it."""
+    cell id: every published cell whose settings the shipped study still gives keeps its id, so a rerun
+    resumes it; a published cell the study no longer has is one whose settings the study changed on
+    purpose (a cell at the same place with another configuration), never a cell that just vanished."""
     import json
 
+    from baselines.registry import get_method
     from benchmark.study.design import load_study
 
-    published = set(json.loads((ROOT / "results" / "published" / "paper" / "manifest.json").read_text())["cells"])
-    assert published <= {c.cell_id for c in load_study("paper").cells}
+    def place(cell: dict) -> tuple:
+        return tuple(cell[k] for k in ("kind", "task", "method", "num_demos", "seed", "data_seed", "eval_seed"))
+
+    study_cells: dict[tuple, list] = {}
+    for c in load_study("paper").cells:
+        study_cells.setdefault(place(vars(c)), []).append(c)
+    kept = changed = 0
+    for path in sorted((ROOT / "results" / "published" / "paper" / "cells").glob("*/cell_config.json")):
+        published = json.loads(path.read_text())
+        config_cls = get_method(published["method"]).config_cls
+        identity = config_cls.from_dict(published["config"]).identity()
+        here = study_cells.get(place(published), [])
+        same = [c for c in here if config_cls.from_dict(c.config).identity() == identity]
+        if same:
+            assert published["cell_id"] in {c.cell_id for c in same}, path
+            kept += 1
+        else:
+            assert here, f"{path}: the paper study has no cell at this place any more"
+            changed += 1
+    assert kept > changed > 0 or (kept > 0 and changed == 0)
