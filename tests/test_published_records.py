@@ -83,12 +83,19 @@ def test_a_published_record_imports_and_reports(record: Path, tmp_path: Path) ->
     text = " ".join(page.extract_text() for page in PdfReader(tmp_path / "r.pdf").pages)
     assert f"ccil-bench report: {record.name}" in text and "what these statistics can and cannot claim" in text
     # a record whose study file declared claims before its cells ran opens on them; one that declared none
-    # (the paper and locomotion records predate [analysis]) opens on the exploratory tests, titled post hoc
+    # (the paper and locomotion records predate [analysis]) opens on the exploratory tests, titled post hoc,
+    # where it compares methods at all
     second = PdfReader(tmp_path / "r.pdf").pages[1].extract_text()
     if "[[analysis.claim]]" in (record / "study.toml").read_text():
         assert "Primary claims (declared in the study file before the run)" in second
     else:
-        assert "Exploratory (post hoc)" in second and "Primary claims" not in second
+        assert "Primary claims" not in second
+        import csv
+
+        with (record / "cells.csv").open() as f:
+            methods = {row["method"] for row in csv.DictReader(f)}
+        if methods - {"bc"}:  # a comparison to test (a BC-only record, the calibration's, has none)
+            assert "Exploratory (post hoc)" in second
 
 
 def test_the_published_paper_cells_are_cells_of_the_paper_study_today() -> None:
