@@ -39,10 +39,11 @@ from baselines.training import (
     _OBSERVERS,
     HELD_OUT_POINTS,
     Observer,
-    TrainingError,
-    _epoch_indices,
+    batch_indices,
     epoch_batches,
     flush,
+    non_finite,
+    notify,
 )
 
 
@@ -82,12 +83,7 @@ class Problem:
         return (tuple(self.net.sizes), self.rows, self.steps, self.lr, self.weight_decay)
 
     def batch_indices(self) -> Iterator[torch.Tensor]:
-        # drawn lazily, each just before its step: a loss that draws from the same generator (NoiseBC's
-        # noise) interleaves with them exactly as in the loop this replaced
-        if self.epochs > 0:
-            return _epoch_indices(self.num_examples, self.batch_size, self.epochs, self.batches)
-        return (torch.randint(self.num_examples, (self.batch_size,), generator=self.batches)
-                for _ in range(self.steps))
+        return batch_indices(self.num_examples, self.batch_size, self.steps, self.epochs, self.batches)
 
 
 def train_network(problem: Problem) -> float:
@@ -174,10 +170,7 @@ class _Stack:
                         live[g], results[g] = False, exc
                         continue
                     if not math.isfinite(value):
-                        live[g] = False
-                        results[g] = TrainingError(
-                            f"{problem.what}: the training loss became {value} at step {step + 1} of {steps}"
-                            f" (lr {problem.lr}); no model was produced")
+                        live[g], results[g] = False, non_finite(problem.what, value, step + 1, steps, problem.lr)
                         continue
                     results[g] = value
                     total = loss if total is None else total + loss
@@ -195,15 +188,9 @@ class _Stack:
                     if moment.dim():
                         flush(moment)
                 for g, problem in enumerate(problems):
-                    if not live[g]:
-                        continue
-                    for observer in problem.observers:
-                        observer(problem.what, step + 1, steps, results[g])
-                    if problem.held_out is not None and ((step + 1) % every == 0 or step + 1 == steps):
-                        value = problem.held_out()
-                        for observer in problem.observers:
-                            if hasattr(observer, "held_out"):
-                                observer.held_out(problem.what, step + 1, value)
+                    if live[g]:
+                        notify(problem.observers, problem.what, step + 1, steps, results[g], problem.held_out,
+                               every)
         finally:
             self._release()
         return results

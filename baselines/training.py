@@ -92,13 +92,38 @@ def train(parameters: Iterable[torch.nn.Parameter], loss_of_batch: Callable[[tor
     optimizer = torch.optim.Adam(parameters, lr=lr, weight_decay=weight_decay)
     observers = _OBSERVERS.get()
     with single_threaded():  # the numbers may not depend on the thread count (baselines.numerics)
-        if epochs > 0:
-            indices = _epoch_indices(num_examples, batch_size, epochs, batches)
-            steps = epochs * epoch_batches(num_examples, batch_size)
-        else:
-            indices = (torch.randint(num_examples, (batch_size,), generator=batches) for _ in range(steps))
+        steps = schedule_steps(num_examples, batch_size, steps, epochs)
+        indices = batch_indices(num_examples, batch_size, steps, epochs, batches)
         return _train_loop(parameters, optimizer, observers, loss_of_batch, indices, steps, lr, what, after_step,
                            held_out)
+
+
+def batch_indices(num_examples: int, batch_size: int, steps: int, epochs: int,
+                  batches: torch.Generator) -> Iterator[torch.Tensor]:
+    """Each step's minibatch indices, drawn lazily just before its step (a loss that draws from the same
+    generator, NoiseBC's noise, interleaves with them): `steps` batches sampled with replacement, or with
+    `epochs` > 0 that many shuffled passes (`_epoch_indices`)."""
+    if epochs > 0:
+        return _epoch_indices(num_examples, batch_size, epochs, batches)
+    return (torch.randint(num_examples, (batch_size,), generator=batches) for _ in range(steps))
+
+
+def non_finite(what: str, value: float, step: int, steps: int, lr: float) -> TrainingError:
+    """The error of a loop whose loss became `value` (NaN or infinite) at `step` (from 1)."""
+    return TrainingError(f"{what}: the training loss became {value} at step {step} of {steps} (lr {lr}); "
+                         "no model was produced")
+
+
+def notify(observers: tuple, what: str, step: int, steps: int, loss: float,
+           held_out: Callable[[], float] | None, every: int) -> None:
+    """Tell the observers about step `step` (from 1), and at the held-out points its held-out loss."""
+    for observer in observers:
+        observer(what, step, steps, loss)
+    if held_out is not None and (step % every == 0 or step == steps):
+        value = held_out()
+        for observer in observers:
+            if hasattr(observer, "held_out"):
+                observer.held_out(what, step, value)
 
 
 def _epoch_indices(num_examples: int, batch_size: int, epochs: int, batches: torch.Generator) -> Iterator[torch.Tensor]:
@@ -121,8 +146,7 @@ def _train_loop(parameters: list[torch.nn.Parameter], optimizer: torch.optim.Opt
         loss = loss_of_batch(indices)
         loss_value = loss.item()
         if not math.isfinite(loss_value):
-            raise TrainingError(f"{what}: the training loss became {loss_value} at step {step + 1} of {steps}"
-                                f" (lr {lr}); no model was produced")
+            raise non_finite(what, loss_value, step + 1, steps, lr)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         flush_subnormals([p.grad for p in parameters if p.grad is not None])
@@ -130,13 +154,7 @@ def _train_loop(parameters: list[torch.nn.Parameter], optimizer: torch.optim.Opt
         if after_step is not None:
             after_step()
         flush_subnormals(parameters, optimizer)
-        for observer in observers:
-            observer(what, step + 1, steps, loss_value)
-        if held_out is not None and ((step + 1) % every == 0 or step + 1 == steps):
-            value = held_out()
-            for observer in observers:
-                if hasattr(observer, "held_out"):
-                    observer.held_out(what, step + 1, value)
+        notify(observers, what, step + 1, steps, loss_value, held_out, every)
     return loss_value
 
 
