@@ -230,15 +230,36 @@ def load_record(study: str, tracking_uri: str) -> Record:
         "numerics": sorted({_format_numerics(v) for v in cells[names.T_NUMERICS]} - {""}),
         "package versions": sorted({_format_versions(v) for v in cells[names.T_PACKAGE_VERSIONS]} - {""}),
     }
+    study_file = record.study_file()
     return Record(study=study, tracking_uri=tracking_uri, experiment_id=record.experiment_id,
                   cells=cells, trials=trials_frame, hyperparameters=tuple(hyper), provenance=provenance,
                   newest_time_ms=int(cells["end_time"].max()),
-                  study_file=record.study_file(), incomplete=_incomplete(record, set(by_cell)), _client=client)
+                  study_file=study_file, incomplete=_incomplete(record, by_cell, study_file), _client=client)
 
 
-def _incomplete(record: StudyRecord, finished: set[str]) -> tuple[str, ...]:
+def _study_cells(study_file: str, finished: dict[str, object]) -> list | None:
+    """The cells of the study file as last run, expanded by this checkout with the data the finished cells
+    recorded (an imported record has no data file, nor the runner's count); None if it does not expand here."""
+    from benchmark.study.design import recorded_study
+    from tasks.sources import DataRef
+
+    refs = {}
+    for run in finished.values():
+        tags = run.data.tags
+        if tags.get(names.T_DATA_SOURCE, "expert") != "expert":
+            refs[run.data.params.get(names.P_TASK, "")] = DataRef(tags[names.T_DATA_SOURCE], tags.get(names.T_DATA_PATH, ""),
+                                                                  tags.get(names.T_DATASET_SHA256, ""))
+    try:
+        return list(recorded_study(study_file, "the study file as last run", refs).cells) if study_file else None
+    except InputError:
+        return None
+
+
+def _incomplete(record: StudyRecord, by_cell: dict[str, object], study_file: str) -> tuple[str, ...]:
     """What the first page must say when the record is not the whole study: invocations not closed (still
-    running, or killed before closing), and cells of the study file as last run that are not finished."""
+    running, or killed before closing), and cells of the study file as last run that are not finished (by
+    experiment), counted by expanding that file, else by the runner's count on the newest invocation."""
+    finished = set(by_cell)
     parents = record.invocations()  # oldest first
     running = [r for r in parents if r.info.status == "RUNNING"]
     lines = []
@@ -249,18 +270,47 @@ def _incomplete(record: StudyRecord, finished: set[str]) -> tuple[str, ...]:
                 else f"{len(running)} invocations have not ended (the newest {newest})")
         lines.append(f"{what}: still running, or killed before it could close its run. Cells not finished yet "
                      "are missing here.")
+    failed = {r.data.tags.get(names.T_CELL_ID) for r in record.cell_runs()
+              if r.data.tags.get(names.T_STATUS) == names.STATUS_FAILED} - finished - {None}
+    expected = _study_cells(study_file, by_cell)
+    if expected is not None:
+        missing = [c for c in expected if c.cell_id not in finished]
+        if missing:
+            n_failed = sum(1 for c in missing if c.cell_id in failed)
+            lines.append(_only(len(expected) - len(missing), len(expected), n_failed))
+            lines.append(_experiments_line(expected, finished, by_cell))
+        return tuple(lines)
     newest = parents[-1] if parents else None
     try:
         study_cells = int(newest.data.params.get("n_cells", 0)) if newest is not None else 0
     except ValueError:
         study_cells = 0
     if study_cells > len(finished):
-        failed = {r.data.tags.get(names.T_CELL_ID) for r in record.cell_runs()
-                  if r.data.tags.get(names.T_STATUS) == names.STATUS_FAILED} - finished - {None}
-        lines.append(f"Only {len(finished)} of the {study_cells} cells of the study file as last run are finished "
-                     f"({len(failed)} failed, {study_cells - len(finished) - len(failed)} not run yet or "
-                     "interrupted): every table and figure covers the finished cells only.")
+        lines.append(_only(len(finished), study_cells, len(failed)))
     return tuple(lines)
+
+
+def _only(done: int, total: int, failed: int) -> str:
+    return (f"Only {done} of the {total} cells of the study file as last run are finished ({failed} failed, "
+            f"{total - done - failed} not run yet or interrupted): every table and figure covers the finished "
+            "cells only.")
+
+
+def _experiments_line(expected: list, finished: set[str], by_cell: dict[str, object]) -> str:
+    """Which experiments are incomplete, 'name done/all' each, and the finished cells of those experiments
+    that the expansion does not know (recorded under other task or method versions than this checkout's)."""
+    ids = {c.cell_id for c in expected}
+    parts, stray = [], set()
+    for experiment in dict.fromkeys(e for c in expected for e in c.experiments):
+        cells = [c for c in expected if experiment in c.experiments]
+        done = sum(1 for c in cells if c.cell_id in finished)
+        if done < len(cells):
+            parts.append(f"{experiment} {done}/{len(cells)}")
+            stray |= {cell_id for cell_id, run in by_cell.items() if cell_id not in ids and experiment in
+                      run.data.tags.get(names.T_EXPERIMENTS, "").split(",")}
+    note = (f" ({len(stray)} finished cells of these experiments do not match the study file as this checkout expands it, "
+            "e.g. recorded under another task or method version: not counted)") if stray else ""
+    return f"Incomplete experiments (finished/all cells): {', '.join(parts)}{note}."
 
 
 def _as_success(column: pd.Series) -> pd.Series:

@@ -232,6 +232,19 @@ def load_study(name_or_path: str | Path, data_path: str | None = None) -> Study:
     return _Parser(path, data_path).study(raw, text)
 
 
+def recorded_study(text: str, where: str, data: Mapping[str, Any]) -> Study:
+    """A study file as a record ran it (its text), expanded without its data file: `data` maps a task to the
+    `tasks.sources.DataRef` its finished cells recorded (source and digest: what a cell id hashes). A task
+    of a file source without one gets a ref without a digest, so its cells' ids are not the run's; none of
+    them was finished anyway. The file's contents are not checked (its size against `num_demos`): the record
+    is read, not planned. `where` names the file in errors."""
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{where}: not valid TOML: {exc}") from None
+    return _Parser(Path(where), recorded=data).study(raw, text)
+
+
 def stable_hash(value: Any, length: int = 16) -> str:
     """A short hex digest of a JSON-able value (key order does not matter)."""
     blob = json.dumps(value, sort_keys=True, default=str, separators=(",", ":"))
@@ -250,9 +263,10 @@ def to_jsonable(value: Any) -> Any:
 class _Parser:
     """Validation with messages that name the file and the field."""
 
-    def __init__(self, path: Path, data_path: str | None = None):
+    def __init__(self, path: Path, data_path: str | None = None, recorded: Mapping[str, Any] | None = None):
         self.path = path
         self.data_path = data_path
+        self.recorded = recorded  # task -> the DataRef a record holds (recorded_study); None: plan from files
         self.source = "expert"
         self.refs: dict[str, Any] = {}  # task -> its checked DataRef
 
@@ -385,6 +399,8 @@ class _Parser:
         self.source = table.get("source", "expert")
         if self.source not in source_names():
             raise self.error("data.source", f"got {self.source!r}; allowed: {', '.join(source_names())}")
+        if self.recorded is not None:
+            return  # the record's refs stand in for the file (recorded_study)
         env = table.get("path_env", "")
         path = self.data_path or (os.environ.get(env, "") if env else "") or table.get("path", "")
         if self.source != "expert" and not path:
@@ -412,8 +428,10 @@ class _Parser:
 
     def data_ref(self, task: Any) -> Any:
         """The study's data for one task, checked once (the file's dimensions against the task's env)."""
-        from tasks.sources import resolve
+        from tasks.sources import DataRef, resolve
 
+        if task.name not in self.refs and self.recorded is not None and self.source != "expert":
+            self.refs[task.name] = self.recorded.get(task.name, DataRef(self.source))
         if task.name not in self.refs:
             try:
                 self.refs[task.name] = resolve(self.source, self.data_path or "", task)
@@ -471,7 +489,7 @@ class _Parser:
             ref = self.data_ref(tasks[task])
             available = ref.num_demos if not ref.is_expert else tasks[task].default_num_demos
             for n in demos_list:
-                if n > available:
+                if n > available and self.recorded is None:
                     raise self.error(f"{where}.num_demos", f"{n} demos of {task}: its dataset holds "
                                      f"{available}; allowed: 1..{available}")
         fixed = self.method_tables(exp.get("hyperparameters", {}), f"{where}.hyperparameters", methods, grid=False)

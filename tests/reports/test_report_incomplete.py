@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from mlflow.tracking import MlflowClient
 from pypdf import PdfReader
 from synthetic_study import write_study
@@ -29,3 +31,36 @@ def test_incomplete_record_said_on_the_first_page(tmp_path):
     text = first_page(build_report("tiny", uri, tmp_path / "live.pdf"))
     assert "INCOMPLETE RECORD" in text and f"parent run {live.info.run_id}) has not ended" in text, text
     assert "Only 2 of the 5 cells of the study file as last run are finished (1 failed, 2 not run yet" in text, text
+
+
+PARTIAL = Path(__file__).resolve().parents[2] / "results" / "published" / "locomotion_authors"  # 10 of 30 cells
+
+
+def test_a_partial_record_expands_without_its_data_file():
+    """The study file of a record on a file source expands with the data its cells recorded (the digest a cell
+    id hashes), without the file: the published partial record's 10 cells are 10 of its study's 30."""
+    import json
+
+    from benchmark.study.design import recorded_study
+    from tasks.sources import DataRef
+
+    configs = [json.loads(p.read_text()) for p in sorted(PARTIAL.glob("cells/*/cell_config.json"))]
+    refs = {c["task"]: DataRef(**c["data"]) for c in configs}
+    study = recorded_study((PARTIAL / "study.toml").read_text(), "study.toml", refs)
+    assert len(study.cells) == 30 and {c["cell_id"] for c in configs} < {c.cell_id for c in study.cells}
+    without = recorded_study((PARTIAL / "study.toml").read_text(), "study.toml", {})  # ids not the run's
+    assert len(without.cells) == 30 and not {c["cell_id"] for c in configs} & {c.cell_id for c in without.cells}
+
+
+def test_an_imported_partial_record_says_which_cells_and_experiments_are_missing(tmp_path):
+    """An import carries no runner's count of the study's cells: the report counts them from the study file."""
+    from benchmark.record.transfer import import_record
+    from reports.record import load_record
+
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    import_record(PARTIAL, uri)
+    incomplete = load_record("locomotion_authors", uri).incomplete
+    assert incomplete == (
+        "Only 10 of the 30 cells of the study file as last run are finished (0 failed, 20 not run yet or interrupted): "
+        "every table and figure covers the finished cells only.",
+        "Incomplete experiments (finished/all cells): project 6/15, authors 4/15."), incomplete
