@@ -26,6 +26,7 @@ import pandas as pd
 
 from benchmark import names
 from benchmark.stats import statistics as st
+from tasks.errors import InputError
 
 if TYPE_CHECKING:
     from benchmark.study.analysis import CellScore
@@ -41,11 +42,26 @@ PAPER_FIGURES: dict[str, dict[int, str]] = {
 }
 
 
+def export_study(export: Path) -> Study:
+    """The export's study file, expanded with the data its cells recorded (`cell_config.json`): an export of a
+    study on a file source reads without the file."""
+    import json
+
+    from benchmark.study.design import recorded_study
+    from tasks.sources import DataRef
+
+    refs = {}
+    for path in sorted(Path(export).glob("cells/*/cell_config.json")):
+        config = json.loads(path.read_text())
+        if config.get("data"):
+            refs[config["task"]] = DataRef(**config["data"])
+    return recorded_study((Path(export) / names.A_STUDY_FILE).read_text(), str(Path(export) / names.A_STUDY_FILE),
+                          refs)
+
+
 def experiment_cells(export: Path, experiment: str) -> pd.DataFrame:
     """The exported agent cells of one experiment of the study (one row per cell, cells.csv's columns)."""
-    from benchmark.study.design import load_study
-
-    study = load_study(Path(export) / names.A_STUDY_FILE)
+    study = export_study(export)
     ids = {c.cell_id for c in study.cells if experiment in c.experiments and c.kind == names.CELL_KIND_AGENT}
     if not ids:
         raise ValueError(f"{export}: no agent cells in experiment {experiment!r}; experiments: "
@@ -98,8 +114,13 @@ def experiment_table(export: Path, experiment: str, methods: tuple[str, ...] | N
     """The table of one experiment of an export, its methods in the registry's order, the paper's figures
     beside it where it gives some."""
     from baselines.registry import method_names
+    from tasks.registry import get_task
 
     cells = complete_seeds(experiment_cells(export, experiment))
+    by_return = sorted(t for t in set(cells[names.P_TASK]) if get_task(t).score_kind == "return")
+    if by_return:  # the table counts successes; a return's table is the report's (`benchmark report`)
+        raise InputError(f"{export}: experiment {experiment!r} is scored by return ({', '.join(by_return)}); allowed: "
+                         "experiments of tasks scored by success")
     methods = methods or tuple(m for m in method_names() if m in set(cells[names.P_METHOD]))
     return ablation_table(cells, methods, PAPER_FIGURES.get(experiment))
 
@@ -116,10 +137,9 @@ def export_scores(export: Path, study: Study | None = None) -> list[CellScore]:
     """Every finished agent cell of an export as the claims need it (benchmark.study.analysis.CellScore): its
     experiments from the export's study file (`study`, if already loaded), its score from cells.csv."""
     from benchmark.study import analysis as an
-    from benchmark.study.design import load_study
     from tasks.registry import get_task
 
-    study = study or load_study(Path(export) / names.A_STUDY_FILE)
+    study = study or export_study(export)
     cells = pd.read_csv(Path(export) / "cells.csv").set_index(names.T_CELL_ID)
     return [an.cell_score(c, c.experiments, cells.loc[c.cell_id], get_task(c.task).score_kind)
             for c in study.cells if c.kind == names.CELL_KIND_AGENT and c.cell_id in cells.index]
@@ -130,11 +150,10 @@ def exploratory_table(export: Path) -> str:
     as the report's claims page shows them: a Markdown table for docs/results.md's exploratory section."""
     from baselines.registry import method_names
     from benchmark.study import analysis as an
-    from benchmark.study.design import load_study
 
     from .claims import COLUMNS, test_row
 
-    study = load_study(Path(export) / names.A_STUDY_FILE)
+    study = export_study(export)
     scores = export_scores(export, study)
     tests = an.evaluate(an.exploratory(scores, study.reference, method_names()), scores)
     lines = ["| " + " | ".join(COLUMNS) + " |", "|" + " --- |" * len(COLUMNS)]
@@ -148,10 +167,13 @@ def main(argv: list[str] | None = None) -> None:
                         "data ablations, post hoc")
     parser.add_argument("--methods", nargs="+", default=None, help="default: every registered method, BC first")
     args = parser.parse_args(argv)
-    if args.experiment == "exploratory":
-        print(exploratory_table(args.export))
-        return
-    print(experiment_table(args.export, args.experiment, tuple(args.methods) if args.methods else None))
+    try:
+        if args.experiment == "exploratory":
+            print(exploratory_table(args.export))
+            return
+        print(experiment_table(args.export, args.experiment, tuple(args.methods) if args.methods else None))
+    except (InputError, ValueError) as exc:  # one line naming the problem, not a traceback
+        raise SystemExit(f"error: {exc}") from None
 
 
 if __name__ == "__main__":

@@ -63,3 +63,18 @@ def test_an_unfinished_seed_is_left_out_until_it_is_whole() -> None:
     partial = cells[~((cells[names.P_SEED] == 2) & (cells[names.P_METHOD] == "ccil") & (cells[names.P_NUM_DEMOS] == 100))]
     assert sorted(complete_seeds(partial)[names.P_SEED].unique()) == [0, 1]
     assert len(complete_seeds(cells)) == len(cells)
+
+
+def test_an_export_of_a_study_on_a_file_source_reads_without_the_file(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The study file names a data file by an environment variable that a reader of the export has not set: the
+    export's cells carry the data's digest, which is all a cell id needs."""
+    from pathlib import Path
+
+    from reports.markdown import export_scores, main
+
+    monkeypatch.delenv("CCIL_BENCH_HOPPER_DATA", raising=False)
+    export = Path(__file__).resolve().parents[2] / "results" / "published" / "locomotion_authors"
+    scores = export_scores(export)
+    assert len(scores) == 10 and {s.experiments for s in scores} == {("project",), ("authors",)}
+    with pytest.raises(SystemExit, match="experiment 'authors' is scored by return .Hopper-v5.; allowed"):
+        main([str(export), "authors"])  # one line naming the problem: the success table has no returns
