@@ -119,7 +119,11 @@ def test_row(t: an.ClaimTest) -> list[str]:
 
 def notes(claims: Claims) -> list[str]:
     families = sorted({(t.family, t.family_size, t.alpha) for t in claims.tests if t.family_size})
+    untested = sorted({t.family for t in claims.tests} - {f for f, _, _ in families})
+    holm = [f"'{f}' {m} tests at alpha {a:g}" for f, m, a in families]
+    holm += [f"'{f}' none yet (no test of it has 2 complete replicates)" for f in untested]
     covers = sorted({f"{t.claim}: {t.covers}" for t in claims.tests if t.comparison is not None})
+    covers = covers or ["nothing tested yet (every test has fewer than 2 complete replicates)"]
     return [
         *claims.status,
         "The test: per replicate (a training seed on its data seed), the mean over the pooled sizes (for 'all tasks': "
@@ -128,8 +132,7 @@ def notes(claims: Claims) -> list[str]:
         "replicates: 2/2^k). It holds its level however a seed's effect persists across the sizes "
         "(tests/test_statistics_simulation.py). Mean differences are in points of success rate (or in return); n: "
         "the replicates with every pair of the test finished.",
-        "p Holm: Holm's step-down adjustment over every test of the family: "
-        + "; ".join(f"'{f}' {m} tests at alpha {a:g}" for f, m, a in families) + ".",
+        "p Holm: Holm's step-down adjustment over every test of the family: " + "; ".join(holm) + ".",
         "Detects (80%): the smallest mean pooled difference the t-test over this many replicates finds with power 0.8 "
         "at the spread of the per-replicate differences this record shows (noncentral t; benchmark.stats.power; the trials' "
         "binomial noise where every replicate's difference is equal), before the Holm adjustment.",

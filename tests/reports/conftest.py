@@ -16,3 +16,17 @@ def synthetic_store(tmp_path_factory: pytest.TempPathFactory) -> str:
     tiny = [{"task": "GraspCube", "method": m, "num_demos": 20, "seed": 0, "cell_kind": "agent"} for m in ("bc", "ccil")]
     write_study(uri, root / "artifacts-tiny", "tiny", cells=tiny, diagnostics=False)
     return uri
+
+
+@pytest.fixture(scope="session")
+def partial_record(tmp_path_factory: pytest.TempPathFactory):
+    """The published locomotion_authors record (10 of its study's 30 cells; no claim has 2 complete
+    replicates yet) imported into a fresh store and read back (`reports.record.Record`)."""
+    from pathlib import Path
+
+    from benchmark.record.transfer import import_record
+    from reports.record import load_record
+
+    uri = f"sqlite:///{tmp_path_factory.mktemp('partial') / 'mlflow.db'}"
+    import_record(Path(__file__).resolve().parents[2] / "results" / "published" / "locomotion_authors", uri)
+    return load_record("locomotion_authors", uri)

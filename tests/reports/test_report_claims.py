@@ -132,3 +132,14 @@ def test_a_record_without_declared_claims_gets_exploratory_tests(tmp_path: Path)
 
 def test_a_record_without_ablations_has_no_claims_page(synthetic_store: str) -> None:
     assert rc.claims_pages(load_record("tiny", synthetic_store)) == ([], [])
+
+
+def test_a_claim_not_testable_yet_is_said_so_not_left_blank(partial_record) -> None:
+    """A partial record whose one claim has fewer than 2 complete replicates: the notes say no family was tested,
+    instead of 'the family: .'"""
+    from reports.claims import notes, record_claims
+
+    text = " ".join(notes(record_claims(partial_record)))
+    assert "every test of the family: 'primary' none yet (no test of it has 2 complete replicates)." in text, text
+    assert "What each claim covers: nothing tested yet (every test has fewer than 2 complete replicates)." in text
+    assert ": ." not in text

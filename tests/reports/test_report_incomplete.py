@@ -52,15 +52,9 @@ def test_a_partial_record_expands_without_its_data_file():
     assert len(without.cells) == 30 and not {c["cell_id"] for c in configs} & {c.cell_id for c in without.cells}
 
 
-def test_an_imported_partial_record_says_which_cells_and_experiments_are_missing(tmp_path):
+def test_an_imported_partial_record_says_which_cells_and_experiments_are_missing(partial_record):
     """An import carries no runner's count of the study's cells: the report counts them from the study file."""
-    from benchmark.record.transfer import import_record
-    from reports.record import load_record
-
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    import_record(PARTIAL, uri)
-    incomplete = load_record("locomotion_authors", uri).incomplete
-    assert incomplete == (
+    assert partial_record.incomplete == (
         "Only 10 of the 30 cells of the study file as last run are finished (0 failed, 20 not run yet or interrupted): "
         "every table and figure covers the finished cells only.",
-        "Incomplete experiments (finished/all cells): project 6/15, authors 4/15."), incomplete
+        "Incomplete experiments (finished/all cells): project 6/15, authors 4/15."), partial_record.incomplete
