@@ -14,7 +14,6 @@ from matplotlib.ticker import MaxNLocator
 
 from baselines import ccil
 from benchmark import names
-from benchmark.stats import statistics as st
 
 from .estimates import estimate, versus_bc
 from .general_figures import (
@@ -386,7 +385,8 @@ def lipschitz_quantile_grid(record: Record) -> Figure:
                "q (columns). Colour: success minus BC's with the same data (green above BC, red below). A cell is "
                f"crossed out unless it differs from BC at p < 0.05 by the exact test (Boschloo; the seed t-test over "
                f"seeds when several), Holm-adjusted over the figure's {m} cells; each cell also shows the paper's "
-               "unadjusted z-test stars (per seed when several). " + "; ".join(f"{t}: {n} demos, BC {bc.rate:.0%}" if bc else f"{t}: no BC"
+               "unadjusted z-test stars (per seed when several); a star's sign is its direction, + above BC, "
+               "\u2212 below. " + "; ".join(f"{t}: {n} demos, BC {bc.rate:.0%}" if bc else f"{t}: no BC"
                                                          for t, n, _, _, _, bc in grids) + ".")
     fig, axes = page("7. Lipschitz constraint x label rejection quantile", 1, len(grids), caption)
     for ax, (task, n, ks, qs, entries, bc) in zip(axes[0], grids, strict=True):
@@ -401,10 +401,10 @@ def lipschitz_quantile_grid(record: Record) -> Figure:
             if v is None:
                 z = ""
             elif v.agent is not None:
-                z = f"z {v.agent.stars_z}"
+                z = f"z {v.stars(v.agent.p_z)}"
             else:
                 z = v.seed_counts()
-            exact = f"{'B' if v is not None and v.agent is not None else 't'} {st.stars(p)}" if p is not None else "no BC"
+            exact = f"{'B' if v is not None and v.agent is not None else 't'} {v.stars(p)}" if p is not None else "no BC"
             ax.text(j, i, f"{est.rate:.0%}\n{z}\n{exact}", ha="center", va="center", fontsize=8)
             if p is None or p >= 0.05:
                 ax.plot([j - 0.45, j + 0.45], [i - 0.45, i + 0.45], color="0.2", lw=1)

@@ -52,6 +52,9 @@ class Estimate:
         return "Wilson 95%" if self.n_seeds == 1 else "bootstrap 95% (seeds x ICs)"
 
 
+BELOW = "\u2212"  # the minus sign marking a star where the group is below BC
+
+
 @dataclass(frozen=True)
 class Versus:
     """A group against the BC agents paired with it (the same seeds, data and trial noise)."""
@@ -86,13 +89,30 @@ class Versus:
                                         for c in self.per_seed)
         return f"{'W' if self.by_return else 'z'}/seed {better}+ {worse}- of {len(self.per_seed)}"
 
+    @property
+    def difference(self) -> float:
+        """The group's score minus its BC agents' (success rate or mean return): a star's direction."""
+        if self.agent is None:
+            return self.method.mean_difference
+        if self.by_return:
+            return self.agent.difference
+        return self.agent.success_a / self.agent.trials_a - self.agent.success_b / self.agent.trials_b
+
+    def stars(self, p: float) -> str:
+        """The stars of p with the direction of the difference: '+**' above BC, '−**' below (a star alone
+        would make a significant loss look like a win); 'ns' has none."""
+        mark = st.stars(p)
+        if mark == st.NOT_SIGNIFICANT or self.difference == 0:
+            return mark
+        return ("+" if self.difference > 0 else BELOW) + mark
+
     def label(self, p_adjusted: float | None = None) -> str:
-        """Stars naming their test: 'z **** / B ***' (one seed; 'W ***', Welch's t, for returns); 't ns' (the
-        seed t-test) over the per-seed counts, 'z/seed 2+ 0- of 5' (several seeds)."""
+        """Stars naming their test, with their direction: 'z +**** / B +***' (one seed; 'W −***', Welch's t,
+        for returns); 't ns' (the seed t-test) over the per-seed counts, 'z/seed 2+ 0- of 5' (several seeds)."""
         p = self.p if p_adjusted is None else p_adjusted
         if self.agent is not None:
-            return f"W {st.stars(p)}" if self.by_return else f"z {self.agent.stars_z} / B {st.stars(p)}"
-        return f"t {st.stars(p)}\n{self.seed_counts()}"
+            return f"W {self.stars(p)}" if self.by_return else f"z {self.stars(self.agent.p_z)} / B {self.stars(p)}"
+        return f"t {self.stars(p)}\n{self.seed_counts()}"
 
 
 def _by_return(record: Record, cell_ids: Sequence[str]) -> bool:

@@ -37,7 +37,8 @@ STAR_NOTE = ("Stars: z = the paper's pooled two-proportion z-test (unadjusted, a
              "t = the seed t-test on per-seed paired differences (Holm-adjusted), the seed being the unit, "
              "and z/seed 2+ 0- of 5 = how many seeds' agents the z-test finds better (+) or worse (-) than their own BC "
              "at p<0.05 (claims about single agents). "
-             "**** p<0.001, *** p<0.01, ** p<0.05, * p<0.1, ns otherwise.")
+             "**** p<0.001, *** p<0.01, ** p<0.05, * p<0.1, ns otherwise; a star's sign is its direction: +** "
+             "above BC, \u2212** below BC (a significant loss).")
 
 
 def tasks_of(frame: pd.DataFrame) -> list[str]:

@@ -70,7 +70,8 @@ def test_pairing_and_config_choice(synthetic_store: str) -> None:
     m = seeds.method
     assert seeds.agent is None and m.n_seeds == 3 and m.p_sign_flip == pytest.approx(0.25)
     assert m.p_value == pytest.approx(ttest_rel(m.rates_a, m.rates_b).pvalue)  # the seed t-test
-    assert len(seeds.per_seed) == 3 and seeds.label().startswith(f"t {m.stars}\nz/seed ")
+    signed = m.stars if m.stars == "ns" else ("+" if m.mean_difference > 0 else "\u2212") + m.stars  # its direction
+    assert len(seeds.per_seed) == 3 and seeds.label().startswith(f"t {signed}\nz/seed ")
     # the per-seed counts: each seed's agent against its own BC agent by the z-test, at p < 0.05
     z = [(stat, p) for stat, p in (proportions_ztest([int(x.sum()), int(y.sum())], [48, 48])
                                    for x, y in zip(m_outcomes(record, coin, "ccil"), m_outcomes(record, coin, "bc"),
