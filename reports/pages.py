@@ -78,24 +78,60 @@ def text_page(title: str, blocks: list[tuple[str, list[str]]]) -> Figure:
     return pages[0]
 
 
+TABLE_SIZE = 7.5  # a table's font size
+TABLE_LEFT, TABLE_WIDTH = 0.03, 0.94  # where a table page's table sits (page fractions)
+CELL_PAD = 0.12  # a table cell's text starts a tenth of the cell's width in (matplotlib's Cell.PAD), and a margin
+
+
+def _wrap_cells(row: list[str], widths: list[float]) -> list[str]:
+    """Each cell's text broken into lines that fit its column (at spaces, e.g. between a config's settings;
+    a word longer than the column is broken too): nothing is cut off or covered by the next column."""
+    from .layout import text_width
+
+    fits = [max(4, int(w * TABLE_WIDTH * (1 - CELL_PAD) / text_width(1, TABLE_SIZE))) for w in widths]
+    return ["\n".join(textwrap.wrap(cell, fit, break_on_hyphens=False)) if len(cell) > fit else cell
+            for cell, fit in zip(row, fits, strict=True)]
+
+
+def _lines(row: list[str]) -> int:
+    return max((cell.count("\n") + 1 for cell in row), default=1)
+
+
+def _chunks(rows: list[list[str]]) -> list[list[list[str]]]:
+    """The rows split into pages of at most TABLE_ROWS lines (a wrapped row counts its lines)."""
+    chunks: list[list[list[str]]] = [[]]
+    used = 0
+    for row in rows:
+        if chunks[-1] and used + _lines(row) > TABLE_ROWS:
+            chunks.append([])
+            used = 0
+        chunks[-1].append(row)
+        used += _lines(row)
+    return chunks
+
+
 def table_pages(title: str, columns: list[str], rows: list[list[str]], notes: list[str],
                 widths: list[float]) -> list[Figure]:
-    """A table split over pages of TABLE_ROWS rows, with its notes under every part."""
-    chunks = [rows[i:i + TABLE_ROWS] for i in range(0, len(rows), TABLE_ROWS)] or [[]]
+    """A table split over pages of TABLE_ROWS lines, its cells wrapped to their columns, with its notes under
+    every part."""
+    columns = _wrap_cells(columns, widths)
+    chunks = _chunks([_wrap_cells(row, widths) for row in rows])
     pages = []
     for index, chunk in enumerate(chunks, start=1):
         fig = Figure(figsize=PAGE, dpi=100)
         suffix = f" ({index}/{len(chunks)})" if len(chunks) > 1 else ""
         fig.text(0.05, 0.94, title + suffix, fontsize=14, fontweight="bold", va="top")
-        ax = fig.add_axes((0.03, 0.2, 0.94, 0.68))
+        ax = fig.add_axes((TABLE_LEFT, 0.2, TABLE_WIDTH, 0.68))
         ax.set_axis_off()
         if chunk:
             table = ax.table(cellText=chunk, colLabels=columns, colWidths=widths, loc="upper center",
                              cellLoc="left", colLoc="left")
             table.auto_set_font_size(False)
-            table.set_fontsize(7.5)
+            table.set_fontsize(TABLE_SIZE)
             table.scale(1.0, 1.25)
+            lines = [_lines(columns), *(_lines(row) for row in chunk)]
             for (r, _), cell in table.get_celld().items():
+                cell.set_height(cell.get_height() * (1 + 0.8 * (lines[r] - 1)))  # a wrapped row is taller
                 cell.set_linewidth(0.3)
                 if r == 0:
                     cell.set_text_props(fontweight="bold")
@@ -117,7 +153,8 @@ def _pct(x: float) -> str:
 def title_page(record: Record, date: datetime, contents: list[str]) -> Figure:
     cells = record.cells
     agents = record.agents
-    kinds = f"{len(agents)} evaluated agents, {len(cells) - len(agents)} dynamics-only cells"
+    policies = f", {len(record.policies)} policies from elsewhere (evaluated, not trained)" if len(record.policies) else ""
+    kinds = f"{len(agents)} evaluated agents{policies}, {len(cells) - len(agents) - len(record.policies)} dynamics-only cells"
     prov = record.provenance
     blocks = [
         ("Record", [f"Study: {record.study} (MLflow experiment {record.experiment_id}); {len(cells)} finished cell "
@@ -252,7 +289,7 @@ def agent_table(record: Record, task: str) -> list[Figure]:
         cells = [*line.lead, f"{est.n_success}/{est.n_trials}", _pct(est.rate), f"{_pct(est.low)}-{_pct(est.high)}"]
         rows.append(cells)
         if v is None:
-            cells += ["reference" if line.is_bc else "no paired BC", "", "", ""]
+            cells += [line.unpaired, "", "", ""]
         else:
             holm_p = next(adjusted)
             a = v.agent
@@ -392,7 +429,7 @@ def _per_task(record: Record, by_success: Callable[[Record, str], list[Figure]],
               by_return: Callable[[Record, str], list[Figure]]) -> list[Figure]:
     """Every task's pages of one table: `by_return` for a task scored by return, `by_success` otherwise."""
     pages = []
-    for task in sorted(record.agents[names.P_TASK].unique()):
+    for task in record.evaluated_tasks():
         pages += (by_return if record.score_kind(task) == "return" else by_success)(record, task)
     return pages
 
