@@ -50,7 +50,7 @@ class Record:
     tracking_uri: str
     experiment_id: str
     cells: pd.DataFrame  # one row per finished cell run, sorted by cell_id
-    trials: pd.DataFrame  # cell_id, ic, trial, success, steps (agent cells only)
+    trials: pd.DataFrame  # cell_id, ic, trial, success, steps (evaluated cells: agents and policies)
     hyperparameters: tuple[str, ...]  # the hyperparameter params present in the record
     provenance: dict[str, list[str]]  # git commits, package versions, machines (distinct, sorted)
     newest_time_ms: int  # end time of the newest finished cell run
@@ -65,6 +65,16 @@ class Record:
         agents = self.cells[self.cells[names.P_CELL_KIND] == "agent"]
         return agents.sort_values([names.P_TASK, "method_order", "config", names.P_NUM_DEMOS, names.P_SEED,
                                    names.T_CELL_ID], kind="stable")
+
+    @cached_property
+    def policies(self) -> pd.DataFrame:
+        """The evaluated policies from elsewhere (cell_kind policy: a study's `policies`), by task and name."""
+        policies = self.cells[self.cells[names.P_CELL_KIND] == names.CELL_KIND_POLICY]
+        return policies.sort_values([names.P_TASK, names.P_METHOD, names.T_CELL_ID], kind="stable")
+
+    def evaluated_tasks(self) -> list[str]:
+        """The tasks with an evaluated agent or policy, sorted."""
+        return sorted(set(self.agents[names.P_TASK]) | set(self.policies[names.P_TASK]))
 
     @cached_property
     def _rows(self) -> pd.DataFrame:
@@ -209,7 +219,8 @@ def load_record(study: str, tracking_uri: str) -> Record:
             cells[column] = ""
 
     trials = []
-    for row in cells[cells[names.P_CELL_KIND] == "agent"].itertuples():
+    evaluated = cells[cells[names.P_CELL_KIND].isin((names.CELL_KIND_AGENT, names.CELL_KIND_POLICY))]
+    for row in evaluated.itertuples():
         data = artifact_bytes(client, row.run_id, names.A_TRIALS_CSV)
         if data is None:
             raise InputError(f"cell {getattr(row, names.T_CELL_ID)} of study {study!r} is finished but "

@@ -42,7 +42,7 @@ def agent_table(record: Record, task: str) -> list[Figure]:
                  _d4rl(record, [getattr(line.row, names.T_CELL_ID)])]
         rows.append(cells)
         if v is None:
-            cells += ["reference" if line.is_bc else "no paired BC", ""]
+            cells += [line.unpaired, ""]
         else:
             holm_p = next(adjusted)
             cells += [f"{_p(v.p)} {st.stars(v.p)}", f"{_p(holm_p)} {st.stars(holm_p)}"]

@@ -25,25 +25,36 @@ def format_p(p: float) -> str:
 class AgentLine:
     """One trained agent of a task: a row of the per-agent table."""
 
-    row: Any  # its row of `Record.agents` (a namedtuple of `itertuples`)
+    row: Any  # its row of `Record.agents` (or `Record.policies`; a namedtuple of `itertuples`)
     est: Estimate
-    versus: Versus | None  # against its paired BC agent; None for a BC agent, or where there is none
+    versus: Versus | None  # against its paired BC agent; None for a BC agent, a policy, or where there is none
     is_bc: bool
+    is_policy: bool = False  # a policy from elsewhere (cell_kind policy): evaluated, not trained, not paired
 
     @property
     def lead(self) -> list[str]:
-        """The table's first cells: agent (config), demos, seed."""
+        """The table's first cells: agent (config), demos, seed ('policy module:factory', -, - for a policy)."""
+        if self.is_policy:
+            return [f"policy {getattr(self.row, names.P_METHOD)}", "-", "-"]
         return [self.row.config, str(getattr(self.row, names.P_NUM_DEMOS)), str(getattr(self.row, names.P_SEED))]
+
+    @property
+    def unpaired(self) -> str:
+        """What the comparison cells say where there is no comparison."""
+        return "reference" if self.is_bc else "not trained: no BC pair" if self.is_policy else "no paired BC"
 
 
 def agent_lines(record: Record, task: str) -> list[AgentLine]:
-    """The task's agents in record order, each with its estimate and its comparison with its paired BC."""
+    """The task's agents in record order, each with its estimate and its comparison with its paired BC, then
+    the policies from elsewhere evaluated on it (rows of their own)."""
     lines = []
     for row in record.agents[record.agents[names.P_TASK] == task].itertuples(index=False):
         cell_id = getattr(row, names.T_CELL_ID)
         est = estimate(record, [cell_id])
         is_bc = getattr(row, names.P_METHOD) == "bc"
         lines.append(AgentLine(row, est, None if is_bc else versus_bc(record, [cell_id]), is_bc))
+    for row in record.policies[record.policies[names.P_TASK] == task].itertuples(index=False):
+        lines.append(AgentLine(row, estimate(record, [getattr(row, names.T_CELL_ID)]), None, False, True))
     return lines
 
 

@@ -69,10 +69,16 @@ def test_a_study_evaluates_a_policy_from_elsewhere_beside_its_agents(tmp_path: P
     agent = runs[by_kind[names.CELL_KIND_AGENT].cell_id]
     assert agent.data.metrics[names.M_N_TRIALS] == 48 and names.T_POLICY not in agent.data.tags
 
-    # the report builds from a record holding a policy cell (its tables are the trained agents')
+    # the report shows the policy cell as a row of its own in the per-agent table, beside the trained agents
+    from pypdf import PdfReader
+
     import benchmark
 
-    assert benchmark.build_report("external", results_dir=results).stat().st_size > 0
+    pdf = PdfReader(benchmark.build_report("external", results_dir=results))
+    text = " ".join(" ".join(page.extract_text() for page in pdf.pages).split())
+    assert f"{direct.n_success}/48" in text and "not trained: no BC pair" in text, text
+    assert "tests.torch_policies:hold_still" in text.split("Results: GraspCube (per agent)")[0].split("agent demos seed")[-1]
+    assert "1 evaluated agents, 1 policies from elsewhere (evaluated, not trained), 0 dynamics-only cells" in text
 
     # exported as plain files and imported into another store, the policy cell's id checks out
     from benchmark.cli import main
