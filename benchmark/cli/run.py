@@ -48,11 +48,13 @@ def run(args: argparse.Namespace) -> int:
     workers = args.workers or (1 if args.executor == "serial" else available_cores())
     if args.dry_run:
         from benchmark.runner import dry_run
+        from benchmark.study.analysis import describe_power
         from benchmark.study.plan import describe_study_power
 
         plan = dry_run(study, workers=workers, tracking_uri=args.tracking_uri, results_dir=args.results_dir)
         print(plan.describe(workers))
         print(describe_study_power(study, plan.finished))
+        print(describe_power(study, plan.finished))  # the declared claims' reach at the planned replicates
         return 0
 
     from benchmark.execution.executor import make_executor

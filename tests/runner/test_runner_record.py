@@ -221,6 +221,11 @@ def test_paper_dry_run_lists_cells_shared_work_and_time_without_writing(tmp_path
     assert "dataset GearInsertion data_seed=0: to collect" in out and "to compute" in out
     assert "estimated time left on 2 worker(s):" in out
     assert "power of the method-level test" in out and "GraspCube: seed SD 0.10 (assumed)" in out
+    # and the declared claims' reach: each claim's test, the replicates it has and the gain they detect
+    assert "power of the declared claims" in out
+    for claim in study.analysis.claims:
+        assert any(line.startswith(f"  {claim.name}: ") and "replicates" in line and "detects +" in line
+                   for line in out.splitlines()), claim.name
     assert sum(line.startswith("  ") and " todo " in line for line in out.splitlines()) == len(study.cells)
     assert list(tmp_path.iterdir()) == []
 
