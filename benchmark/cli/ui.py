@@ -4,7 +4,9 @@ The MLflow server and everything it starts (uvicorn workers) run in a process gr
 `ui` stops when it stops: on Ctrl-C, on SIGTERM or SIGHUP, and, through a small guard process that
 watches `ui`, even when `ui` itself is killed with SIGKILL. `ui` says when the server answers and prints
 the address of the study's comparison (benchmark.record.saved_view: its agent cell runs, flat, with the columns
-of a comparison, in MLflow's model-training view) and of the same runs' charts.
+of a comparison, in MLflow's model-training view) and of the same runs' charts. With `--tracking-uri
+http://HOST:PORT` (a running `mlflow server`) nothing is started: the view is written through that server and
+its addresses on it are printed.
 """
 
 from __future__ import annotations
@@ -129,7 +131,7 @@ def prepare_view(uri: str, study: str) -> None:
 
     record = StudyRecord(uri, study, create=False)
     saved_view.publish(record.client, record.experiment_id)
-    saved_view.add_order_tags(record.client, record.cell_runs())
+    saved_view.add_order_tags(record.client, record.cell_runs(), saved_view.method_order(record.study_file()))
 
 
 def wait_ready(url: str, server: subprocess.Popen, timeout: float) -> bool:
@@ -163,9 +165,35 @@ def stop_group(server: subprocess.Popen, grace: float = STOP_GRACE_SECONDS) -> N
             time.sleep(0.1)
 
 
+def is_server(uri: str) -> bool:
+    """A tracking URI of a running MLflow server (http or https): it has its UI already."""
+    return uri.split("://", 1)[0].lower() in ("http", "https")
+
+
+def show_on_server(uri: str, study_name: str | None) -> int:
+    """`ui --tracking-uri http://HOST:PORT`: the server is running and serves its own UI, so nothing is
+    started; the study's view is written through it and its addresses printed."""
+    study, experiment_id = find_study(uri, study_name)
+    base = uri.rstrip("/")
+    if experiment_id is None:
+        print(f"the tracking server {base} holds no study yet: {base}/#/experiments", flush=True)
+        return 0
+    prepare_view(uri, study)
+    print(f"on the running tracking server (nothing started): {base}/{saved_view.page(experiment_id)} "
+          f"(study {study}'s agents, compared)", flush=True)
+    print(f"charts (score against data size, training loss): {base}/{saved_view.page(experiment_id, charts=True)}",
+          flush=True)
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     if not 0 < args.port < 65536:
         raise InputError(f"--port: got {args.port}; allowed: 1..65535")
+    from benchmark.record.tracking import resolve_tracking_uri
+
+    uri = resolve_tracking_uri(args.tracking_uri, args.results_dir)
+    if is_server(uri):
+        return show_on_server(uri, args.study)
     check_host(args.host, args.allow_remote)
     cmd = command(args)
     uri = cmd[cmd.index("--backend-store-uri") + 1]

@@ -7,7 +7,7 @@ view" button writes them. The runs page opens one from `?viewStateShareKey=<id>`
 
 - lists the agent cell runs, flat: MLflow nests child runs under their parent only while the table is
   sorted by start time, and this one is sorted by the `ccil_bench.order` tag of each cell run (task, data
-  size, method, seed, run name; see `order_key`);
+  size, method: the reference first, then the study's order, seed, run name; see `order_key`);
 - shows the columns of a comparison: task, method, data size, seed, successes, success rate and its
   Wilson interval, or mean return and its interval (MLflow shows only the columns whose metric exists);
 - in its chart mode (`compareRunsMode=CHART`, the runs page's chart toggle) plots success rate and mean
@@ -25,7 +25,7 @@ from __future__ import annotations
 import json
 import time
 import urllib.parse
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from benchmark import names
@@ -45,14 +45,32 @@ _SECTIONS = (("compare", "Score against data size", True),
              ("other", "Model metrics", False))
 
 
-def order_key(params: Mapping[str, str], run_name: str) -> str:
-    """A cell run's place in the view: task, data size, method, seed, then its run name (hyperparameter
+def method_order(study_text: str) -> tuple[str, ...]:
+    """The study file's methods in the view's order: its reference first (BC unless it names another), then
+    the others as its experiments list them (() for a file that does not parse: every method ranks alike)."""
+    import tomllib
+
+    try:
+        raw = tomllib.loads(study_text)
+    except tomllib.TOMLDecodeError:
+        return ()
+    reference = raw.get("reference", "bc")
+    listed = [m for e in raw.get("experiment", []) if isinstance(e, dict) for m in e.get("methods", [])
+              if isinstance(m, str)]
+    return tuple(dict.fromkeys([reference if isinstance(reference, str) else "bc", *listed]))
+
+
+def order_key(params: Mapping[str, str], run_name: str, methods: Sequence[str] = ()) -> str:
+    """A cell run's place in the view: task, data size, method (by its place in `methods`, the study's
+    `method_order`; one not in it after them, alphabetically), seed, then its run name (hyperparameter
     variants side by side), as one string whose text order is that order (numbers zero-padded)."""
     def number(value: str | None, width: int) -> str:
         return value.zfill(width) if value and value.isdigit() else (value or "")
 
-    return " ".join([params.get(names.P_TASK, ""), number(params.get(names.P_NUM_DEMOS), 6),
-                     params.get(names.P_METHOD, ""), number(params.get(names.P_SEED), 6), run_name])
+    method = params.get(names.P_METHOD, "")
+    rank = methods.index(method) if method in methods else len(methods)
+    return " ".join([params.get(names.P_TASK, ""), number(params.get(names.P_NUM_DEMOS), 6), f"{rank:03d}", method,
+                     number(params.get(names.P_SEED), 6), run_name])
 
 
 def state() -> dict[str, Any]:
@@ -106,15 +124,16 @@ def publish(client: Any, experiment_id: str) -> None:
         {"name": VIEW_NAME, "createdAt": created, "updatedAt": now, "state": text}))
 
 
-def add_order_tags(client: Any, runs: list[Any]) -> int:
-    """Tag the cell runs that lack their order tag (records written before it existed, or imported from
-    them); returns how many were tagged."""
+def add_order_tags(client: Any, runs: list[Any], methods: Sequence[str] = ()) -> int:
+    """Tag the cell runs whose order tag is missing or not the one `methods` (the study's `method_order`)
+    gives (records written before it existed or before methods were ranked, or imported from them); returns
+    how many were tagged."""
     from mlflow.entities import RunTag
 
-    todo = [r for r in runs if names.T_ORDER not in r.data.tags]
+    keys = {r.info.run_id: order_key(r.data.params, r.info.run_name or "", methods) for r in runs}
+    todo = [r for r in runs if r.data.tags.get(names.T_ORDER) != keys[r.info.run_id]]
     for run in todo:
-        client.log_batch(run.info.run_id, tags=[RunTag(names.T_ORDER, order_key(run.data.params,
-                                                                                 run.info.run_name or ""))])
+        client.log_batch(run.info.run_id, tags=[RunTag(names.T_ORDER, keys[run.info.run_id])])
     return len(todo)
 
 

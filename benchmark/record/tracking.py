@@ -329,6 +329,7 @@ class StudyRecord:
         self.uri = uri
         self.study_name = study_name
         self.analysis = ""  # the invocation's study analysis identity (start_invocation)
+        self.methods: tuple[str, ...] = ()  # the study's methods in the saved view's order (start_invocation)
         self.client = MlflowClient(tracking_uri=uri)
         experiment = self.client.get_experiment_by_name(study_name)
         # False for a study never recorded here, or one whose experiment was deleted
@@ -466,6 +467,7 @@ class StudyRecord:
 
     def start_invocation(self, study: Study, workers: int, num_todo: int) -> str:
         self.analysis = study.analysis.identity
+        self.methods = saved_view.method_order(study.text)
         tags = {names.RUN_KIND: names.RUN_KIND_PARENT, names.T_STUDY: study.name,
                 names.T_STUDY_FILE: str(study.path), names.T_HEARTBEAT: f"{time.time():.0f}", **environment_tags()}
         if self.analysis:
@@ -506,7 +508,7 @@ class StudyRecord:
             names.RUN_KIND: names.RUN_KIND_CELL, names.PARENT_RUN_ID: self.parent_run_id,
             names.T_STUDY: self.study_name, names.T_CELL_ID: cell.cell_id,
             names.T_PAIRED_BC_CELL_ID: cell.paired_bc_cell_id, names.T_EXPERIMENTS: ",".join(cell.experiments),
-            names.T_ORDER: saved_view.order_key(params, run_name), **environment_tags(), **result.tags,
+            names.T_ORDER: saved_view.order_key(params, run_name, self.methods), **environment_tags(), **result.tags,
         }
         if self.analysis:  # the claims declared when the cell ran: a report tells a later change from them
             tags[names.T_ANALYSIS] = self.analysis

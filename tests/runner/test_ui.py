@@ -214,3 +214,42 @@ def test_the_printed_addresses_show_the_comparison_in_a_browser(smoke_run):
             browser.close()
         if proc.poll() is None:
             proc.kill()
+
+
+def test_the_view_puts_the_reference_first_then_the_study_order() -> None:
+    study = 'name = "s"\nreference = "noise_bc"\n[[experiment]]\nmethods = ["ccil", "bc"]\n[[experiment]]\nmethods = ["bc"]\n'
+    methods = saved_view.method_order(study)
+    assert methods == ("noise_bc", "ccil", "bc")
+    assert saved_view.method_order(load_study("paper").text)[:3] == ("bc", "noise_bc", "ccil")
+    params = [{"task": "A", "num_demos": "20", "method": m, "seed": "0"} for m in ("bc", "ccil", "noise_bc", "other")]
+    ordered = sorted(params, key=lambda p: saved_view.order_key(p, "name", methods))
+    assert [p["method"] for p in ordered] == ["noise_bc", "ccil", "bc", "other"]  # not alphabetical
+
+
+def test_ui_on_a_running_tracking_server_starts_nothing_and_orders_its_runs(tmp_path, capsys):
+    """`ui --tracking-uri http://HOST:PORT`: the view is written through the server, the runs re-ordered by the
+    study's methods, and the addresses printed on that server; no second server is started."""
+    port = free_port()
+    server = subprocess.Popen([sys.executable, "-m", "mlflow", "server", "--backend-store-uri",
+                               f"sqlite:///{tmp_path / 'mlflow.db'}", "--default-artifact-root",
+                               (tmp_path / "artifacts").as_uri(), "--host", "127.0.0.1", "--port", str(port),
+                               "--workers", "1"], start_new_session=True, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL, env={**os.environ, "MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"})
+    try:
+        uri = f"http://127.0.0.1:{port}"
+        assert ui.wait_ready(uri, server, 300)
+        record = StudyRecord(uri, "smoke")
+        record.start_invocation(load_study("smoke"), 1, 0)
+        record.end_invocation(0, 0, 0.0)
+        old = record.client.create_run(record.experiment_id, tags={names.RUN_KIND: names.RUN_KIND_CELL,
+                                                                   names.T_ORDER: "alphabetical"})
+        record.client.log_param(old.info.run_id, names.P_METHOD, "bc")
+        assert main(["ui", "smoke", "--tracking-uri", uri, "--port", str(free_port())]) == 0
+        out = capsys.readouterr().out
+        assert f"{uri}/{saved_view.page(record.experiment_id)}" in out and "nothing started" in out, out
+        assert f"{uri}/{saved_view.page(record.experiment_id, charts=True)}" in out
+        tags = record.client.get_run(old.info.run_id).data.tags
+        assert tags[names.T_ORDER] == saved_view.order_key({names.P_METHOD: "bc"}, old.info.run_name,
+                                                           saved_view.method_order(load_study("smoke").text))
+    finally:
+        ui.stop_group(server)
