@@ -140,7 +140,9 @@ def test_the_printed_addresses_show_the_comparison_in_a_browser(smoke_run):
     results, _ = smoke_run
     study = load_study("smoke")
     run_names = names.run_names(study.cells)
-    expected = [run_names[c.cell_id] for c in sorted(study.cells, key=lambda c: (c.task, c.num_demos, c.method, c.seed))]
+    methods = saved_view.method_order(study.text)  # the reference first, then the study's order
+    expected = [run_names[c.cell_id] for c in sorted(study.cells, key=lambda c: (c.task, c.num_demos,
+                                                                                 methods.index(c.method), c.seed))]
     record = StudyRecord(default_tracking_uri(results), "smoke", create=False)
     parent = record.invocations()[-1].info.run_name
     port = free_port()
