@@ -85,6 +85,16 @@ def test_a_published_record_imports_and_reports(record: Path, tmp_path: Path) ->
     # a record whose study file declared claims before its cells ran opens on them; one that declared none
     # (the paper and locomotion records predate [analysis]) opens on the exploratory tests, titled post hoc,
     # where it compares methods at all
+    # a record that is a part of its study (a long study published in parts) says so on page 1, and how much
+    from reports.markdown import export_study
+
+    study = export_study(record)
+    first = " ".join(PdfReader(tmp_path / "r.pdf").pages[0].extract_text().split())
+    done = sum(1 for c in study.cells if (record / "cells" / c.cell_id).is_dir())
+    if done < len(study.cells):
+        assert f"INCOMPLETE RECORD • Only {done} of the {len(study.cells)} cells of the study file" in first, first
+    else:
+        assert "INCOMPLETE" not in first
     second = PdfReader(tmp_path / "r.pdf").pages[1].extract_text()
     if "[[analysis.claim]]" in (record / "study.toml").read_text():
         assert "Primary claims (declared in the study file before the run)" in second
