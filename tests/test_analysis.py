@@ -3,6 +3,8 @@ test the claims are evaluated by (benchmark.study.analysis, benchmark.stats.stat
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from scipy.stats import ttest_1samp, ttest_rel
@@ -262,3 +264,17 @@ def test_the_recorded_study_text_gives_the_same_analysis(tmp_path):
     assert an.read(ABLATION).claims == ()
     with pytest.raises(InputError, match="recorded study file: analysis.claim"):
         an.read(ABLATION + "\n[analysis]\n")
+
+
+def test_exploratory_keeps_experiments_apart_that_run_other_configs_at_the_same_place():
+    """Two experiments of one study, each one config per method, but different configs on the same task, sizes
+    and seeds (a project's configuration beside the authors'): pooled together a method would have two cells
+    per pair, so each is its own claim."""
+    scores = _scores({("A", "ccil"): 0.05}, experiment="project")
+    scores += [dataclasses.replace(s, cell_id=s.cell_id + "-authors", experiments=("authors",))
+               for s in _scores({("A", "ccil"): 0.0}, experiment="authors")]
+    analysis = an.exploratory(scores, "bc", ("bc", "ccil"))
+    assert [(c.name, c.experiments) for c in analysis.claims] == [("exploratory_authors", ("authors",)),
+                                                                ("exploratory_project", ("project",))]
+    tests = an.evaluate(analysis, scores)  # before: ValueError, "bc has several cells at A ..."
+    assert [t.claim for t in tests if t.comparison is not None] == ["exploratory_authors", "exploratory_project"]

@@ -381,10 +381,16 @@ def exploratory(scores: Sequence[CellScore], reference: str = DEFAULT_REFERENCE,
     order = {m: i for i, m in enumerate(method_order)}
     claims = []
     for kind, names_ in sorted(kept.items()):
-        methods = sorted({s.method for s in scores if set(s.experiments) & set(names_)} - {reference},
-                         key=lambda m: (order.get(m, len(order)), m))
-        claims.append(Claim(EXPLORATORY_FAMILY if len(kept) == 1 else f"{EXPLORATORY_FAMILY}_{kind}", tuple(methods),
-                            reference, tuple(names_), family=EXPLORATORY_FAMILY))
+        base = EXPLORATORY_FAMILY if len(kept) == 1 else f"{EXPLORATORY_FAMILY}_{kind}"
+        pooled = [s for s in scores if set(s.experiments) & set(names_)]
+        keys = [(s.method, *_pair_key(s)) for s in pooled]
+        # Experiments that each run one config per method but different ones at the same place (e.g. two
+        # configurations of one study) cannot pool: a claim each.
+        groups = [(base, names_)] if len(set(keys)) == len(keys) else [(f"{base}_{n}", [n]) for n in names_]
+        for name, group in groups:
+            methods = sorted({s.method for s in scores if set(s.experiments) & set(group)} - {reference},
+                             key=lambda m: (order.get(m, len(order)), m))
+            claims.append(Claim(name, tuple(methods), reference, tuple(group), family=EXPLORATORY_FAMILY))
     return Analysis(tuple(claims), "", declared=False)
 
 
