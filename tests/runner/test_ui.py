@@ -231,15 +231,9 @@ def test_the_view_puts_the_reference_first_then_the_study_order() -> None:
 def test_ui_on_a_running_tracking_server_starts_nothing_and_orders_its_runs(tmp_path, capsys):
     """`ui --tracking-uri http://HOST:PORT`: the view is written through the server, the runs re-ordered by the
     study's methods, and the addresses printed on that server; no second server is started."""
-    port = free_port()
-    server = subprocess.Popen([sys.executable, "-m", "mlflow", "server", "--backend-store-uri",
-                               f"sqlite:///{tmp_path / 'mlflow.db'}", "--default-artifact-root",
-                               (tmp_path / "artifacts").as_uri(), "--host", "127.0.0.1", "--port", str(port),
-                               "--workers", "1"], start_new_session=True, stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL, env={**os.environ, "MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"})
-    try:
-        uri = f"http://127.0.0.1:{port}"
-        assert ui.wait_ready(uri, server, 300)
+    from tests.runner.mlflow_server import mlflow_server
+
+    with mlflow_server(tmp_path / "server") as uri:
         record = StudyRecord(uri, "smoke")
         record.start_invocation(load_study("smoke"), 1, 0)
         record.end_invocation(0, 0, 0.0)
@@ -253,5 +247,3 @@ def test_ui_on_a_running_tracking_server_starts_nothing_and_orders_its_runs(tmp_
         tags = record.client.get_run(old.info.run_id).data.tags
         assert tags[names.T_ORDER] == saved_view.order_key({names.P_METHOD: "bc"}, old.info.run_name,
                                                            saved_view.method_order(load_study("smoke").text))
-    finally:
-        ui.stop_group(server)
