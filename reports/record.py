@@ -307,6 +307,9 @@ def _only(done: int, total: int, failed: int) -> str:
             "cells only.")
 
 
+LISTED_EXPERIMENTS = 30  # incomplete experiments named on the first page; the rest counted
+
+
 def _experiments_line(expected: list, finished: set[str], by_cell: dict[str, object]) -> str:
     """Which experiments are incomplete, 'name done/all' each, and the finished cells of those experiments
     that the expansion does not know (recorded under other task or method versions than this checkout's)."""
@@ -319,6 +322,8 @@ def _experiments_line(expected: list, finished: set[str], by_cell: dict[str, obj
             parts.append(f"{experiment} {done}/{len(cells)}")
             stray |= {cell_id for cell_id, run in by_cell.items() if cell_id not in ids and experiment in
                       run.data.tags.get(names.T_EXPERIMENTS, "").split(",")}
+    if len(parts) > LISTED_EXPERIMENTS:  # the first page must hold them (a text page that overflows is refused)
+        parts = [*parts[:LISTED_EXPERIMENTS], f"and {len(parts) - LISTED_EXPERIMENTS} more"]
     note = (f" ({len(stray)} finished cells of these experiments do not match the study file as this checkout expands it, "
             "e.g. recorded under another task or method version: not counted)") if stray else ""
     return f"Incomplete experiments (finished/all cells): {', '.join(parts)}{note}."

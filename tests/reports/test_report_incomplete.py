@@ -58,3 +58,14 @@ def test_an_imported_partial_record_says_which_cells_and_experiments_are_missing
         "Only 10 of the 30 cells of the study file as last run are finished (0 failed, 20 not run yet or interrupted): "
         "every table and figure covers the finished cells only.",
         "Incomplete experiments (finished/all cells): project 6/15, authors 4/15."), partial_record.incomplete
+
+
+def test_many_incomplete_experiments_are_counted_not_all_named():
+    """The first page must fit: past LISTED_EXPERIMENTS incomplete experiments the rest are counted."""
+    from types import SimpleNamespace
+
+    from reports.record import LISTED_EXPERIMENTS, _experiments_line
+
+    expected = [SimpleNamespace(cell_id=f"c{i}", experiments=(f"e{i}",)) for i in range(LISTED_EXPERIMENTS + 5)]
+    line = _experiments_line(expected, set(), {})
+    assert line.endswith(f"e{LISTED_EXPERIMENTS - 1} 0/1, and 5 more.") and f"e{LISTED_EXPERIMENTS} " not in line
