@@ -140,7 +140,9 @@ def test_the_printed_addresses_show_the_comparison_in_a_browser(smoke_run):
     results, _ = smoke_run
     study = load_study("smoke")
     run_names = names.run_names(study.cells)
-    expected = [run_names[c.cell_id] for c in sorted(study.cells, key=lambda c: (c.task, c.num_demos, c.method, c.seed))]
+    methods = saved_view.method_order(study.text)  # the reference first, then the study's order
+    expected = [run_names[c.cell_id] for c in sorted(study.cells, key=lambda c: (c.task, c.num_demos,
+                                                                                 methods.index(c.method), c.seed))]
     record = StudyRecord(default_tracking_uri(results), "smoke", create=False)
     parent = record.invocations()[-1].info.run_name
     port = free_port()
@@ -214,3 +216,34 @@ def test_the_printed_addresses_show_the_comparison_in_a_browser(smoke_run):
             browser.close()
         if proc.poll() is None:
             proc.kill()
+
+
+def test_the_view_puts_the_reference_first_then_the_study_order() -> None:
+    study = 'name = "s"\nreference = "noise_bc"\n[[experiment]]\nmethods = ["ccil", "bc"]\n[[experiment]]\nmethods = ["bc"]\n'
+    methods = saved_view.method_order(study)
+    assert methods == ("noise_bc", "ccil", "bc")
+    assert saved_view.method_order(load_study("paper").text)[:3] == ("bc", "noise_bc", "ccil")
+    params = [{"task": "A", "num_demos": "20", "method": m, "seed": "0"} for m in ("bc", "ccil", "noise_bc", "other")]
+    ordered = sorted(params, key=lambda p: saved_view.order_key(p, "name", methods))
+    assert [p["method"] for p in ordered] == ["noise_bc", "ccil", "bc", "other"]  # not alphabetical
+
+
+def test_ui_on_a_running_tracking_server_starts_nothing_and_orders_its_runs(tmp_path, capsys):
+    """`ui --tracking-uri http://HOST:PORT`: the view is written through the server, the runs re-ordered by the
+    study's methods, and the addresses printed on that server; no second server is started."""
+    from tests.runner.mlflow_server import mlflow_server
+
+    with mlflow_server(tmp_path / "server") as uri:
+        record = StudyRecord(uri, "smoke")
+        record.start_invocation(load_study("smoke"), 1, 0)
+        record.end_invocation(0, 0, 0.0)
+        old = record.client.create_run(record.experiment_id, tags={names.RUN_KIND: names.RUN_KIND_CELL,
+                                                                   names.T_ORDER: "alphabetical"})
+        record.client.log_param(old.info.run_id, names.P_METHOD, "bc")
+        assert main(["ui", "smoke", "--tracking-uri", uri, "--port", str(free_port())]) == 0
+        out = capsys.readouterr().out
+        assert f"{uri}/{saved_view.page(record.experiment_id)}" in out and "nothing started" in out, out
+        assert f"{uri}/{saved_view.page(record.experiment_id, charts=True)}" in out
+        tags = record.client.get_run(old.info.run_id).data.tags
+        assert tags[names.T_ORDER] == saved_view.order_key({names.P_METHOD: "bc"}, old.info.run_name,
+                                                           saved_view.method_order(load_study("smoke").text))
