@@ -110,17 +110,18 @@ class _Stack:
         count, sizes = len(problems), problems[0].net.sizes
         shapes = [(count, fan_out, fan_in) for fan_in, fan_out in zip(sizes[:-1], sizes[1:], strict=True)]
         total = sum(math.prod(s) + s[0] * s[1] for s in shapes)
-        # One flat buffer of every parameter (and one of their gradients): Adam, the flush and zeroing the
-        # gradients are one operation each, whatever the number of members and layers.
-        self.flat, self.grad = torch.empty(total), torch.zeros(total)
-        self.weights, self.biases = [], []
+        # One flat buffer of every parameter followed by Adam's two moments, and one of the gradients: Adam,
+        # the flush and the gradient's flush are one pass each, whatever the number of members and layers.
+        self.state = torch.empty(3 * total)
+        self.flat, moments = self.state[:total], self.state[total:].zero_()
+        self.grad = torch.zeros(total)
+        self.weights, self.biases, self.weight_grads, self.bias_grads = [], [], [], []
         offset = 0
         for shape in shapes:
-            for out, tail in ((self.weights, shape), (self.biases, shape[:2])):
+            for out, grads, tail in ((self.weights, self.weight_grads, shape), (self.biases, self.bias_grads, shape[:2])):
                 size = math.prod(tail)
-                leaf = self.flat[offset:offset + size].view(tail).requires_grad_()
-                leaf.grad = self.grad[offset:offset + size].view(tail)
-                out.append(leaf)
+                out.append(self.flat[offset:offset + size].view(tail))
+                grads.append(self.grad[offset:offset + size].view(tail))
                 offset += size
         with torch.no_grad():
             for g, problem in enumerate(problems):
@@ -130,11 +131,14 @@ class _Stack:
                     # the member's own parameters become views of the stack (its projection, held-out
                     # loss and observers see the trained values as they change)
                     weight.data, bias.data = self.weights[layer][g], self.biases[layer][g]
-        # torch's default Adam (one tensor: one pass per operation); fused=True is not bit-identical to it
-        # (measured: weight decay 0 differs in the last bit after some 20 steps)
-        self.optimizer = torch.optim.Adam([self.flat], lr=problems[0].lr, weight_decay=problems[0].weight_decay,
-                                          foreach=False)
-        self.flat.grad = self.grad
+        self.adam = _Adam(self.flat, self.grad, moments[:total], moments[total:], problems[0].lr,
+                          problems[0].weight_decay)
+        # every step's activations and gradients go to these (no allocation per step)
+        rows = problems[0].rows
+        self.activations = [torch.empty(count, rows, fan_out) for _, fan_out, _ in shapes[:-1]]
+        self.input_grads = [torch.empty(count, rows, fan_in) for _, _, fan_in in shapes[1:]]
+        self.weight_grads_t = [torch.empty(count, fan_in, fan_out) for _, fan_out, fan_in in shapes]
+        self.output = torch.empty(count, rows, sizes[-1])
 
     def run(self) -> list[float | BaseException]:
         problems, steps = self.problems, self.problems[0].steps
@@ -158,7 +162,11 @@ class _Stack:
                             live[g], results[g] = False, exc
                             x = idle
                     inputs.append(x)
-                output = self._forward(inputs[0][None] if len(inputs) == 1 else torch.stack(inputs))
+                x = inputs[0][None] if len(inputs) == 1 else torch.stack(inputs)
+                self._forward(x)
+                # autograd runs from the members' losses to the stack's output only; `_backward` is the
+                # stack's own backward (the same operations autograd's would run, into fixed buffers)
+                output = self.output.detach().requires_grad_()
                 total = None
                 for g, problem in enumerate(problems):
                     if not live[g]:
@@ -176,17 +184,13 @@ class _Stack:
                     total = loss if total is None else total + loss
                 if total is None:
                     break
-                self.grad.zero_()
                 total.backward()
-                flush(self.grad)
-                self.optimizer.step()
+                self._backward(x, output.grad if output.grad is not None else torch.zeros_like(output))
+                self.adam.step()
                 for g, problem in enumerate(problems):
                     if live[g] and problem.project:
                         problem.net.project()
-                flush(self.flat)
-                for moment in self.optimizer.state[self.flat].values():
-                    if moment.dim():
-                        flush(moment)
+                flush(self.state)  # the parameters and Adam's moments
                 for g, problem in enumerate(problems):
                     if live[g]:
                         notify(problem.observers, problem.what, step + 1, steps, results[g], problem.held_out,
@@ -195,13 +199,28 @@ class _Stack:
             self._release()
         return results
 
-    def _forward(self, x: torch.Tensor) -> torch.Tensor:
-        last = len(self.weights) - 1
-        for layer, (weight, bias) in enumerate(zip(self.weights, self.biases, strict=True)):
-            x = torch.baddbmm(bias[:, None, :], x, weight.transpose(1, 2))
-            if layer < last:
-                x = torch.relu_(x)  # in place: baddbmm's backward needs its inputs, not its output
-        return x
+    @torch.no_grad()
+    def _forward(self, x: torch.Tensor) -> None:
+        outputs = [*self.activations, self.output]
+        for weight, bias, out in zip(self.weights, self.biases, outputs, strict=True):
+            x = torch.baddbmm(bias[:, None, :], x, weight.transpose(1, 2), out=out)
+            if out is not self.output:
+                torch.relu_(x)
+
+    @torch.no_grad()
+    def _backward(self, x: torch.Tensor, grad: torch.Tensor) -> None:
+        """The flushed gradients of every weight and bias into `self.grad`, from the output's `grad`:
+        autograd's formulas for baddbmm and relu (weight: input^T grad, transposed; bias: grad summed
+        over the rows; input: grad weight, zero where relu's output is), the same kernels on the same
+        operands, so the same bits; the flush (`flush`) as the copy into place."""
+        inputs = [x, *self.activations]
+        for layer in reversed(range(len(self.weights))):
+            weight_grad_t = torch.bmm(inputs[layer].transpose(1, 2), grad, out=self.weight_grads_t[layer])
+            flush(weight_grad_t.transpose(1, 2), out=self.weight_grads[layer])
+            flush(torch.sum(grad, 1, out=self.bias_grads[layer]))
+            if layer:
+                below = torch.bmm(grad, self.weights[layer], out=self.input_grads[layer - 1])
+                grad = torch.ops.aten.threshold_backward.grad_input(below, inputs[layer], 0, grad_input=below)
 
     @torch.no_grad()
     def _release(self) -> None:
@@ -209,6 +228,37 @@ class _Stack:
         for g, problem in enumerate(self.problems):
             for layer, (weight, bias) in enumerate(zip(problem.net.weights, problem.net.biases, strict=True)):
                 weight.data, bias.data = self.weights[layer][g].detach().clone(), self.biases[layer][g].detach().clone()
+
+
+class _Adam:
+    """torch.optim.Adam's default step (its single-tensor path, betas 0.9 / 0.999, eps 1e-8) on one flat
+    parameter tensor, operation for operation, so bit for bit; without the optimizer's per-step Python
+    machinery and allocations, and with the moments where the caller keeps them (`state`: one flush).
+    torch's fused=True is not bit-identical to it (measured: weight decay 0 differs in the last bit after
+    some 20 steps)."""
+
+    beta1, beta2, eps = 0.9, 0.999, 1e-8
+
+    def __init__(self, param: torch.Tensor, grad: torch.Tensor, exp_avg: torch.Tensor, exp_avg_sq: torch.Tensor,
+                 lr: float, weight_decay: float):
+        self.param, self.grad, self.exp_avg, self.exp_avg_sq = param, grad, exp_avg, exp_avg_sq
+        self.lr, self.weight_decay = lr, weight_decay
+        self.denominator = torch.empty_like(param)
+        self.steps = 0
+
+    @torch.no_grad()
+    def step(self) -> None:
+        self.steps += 1
+        grad = self.grad.add_(self.param, alpha=self.weight_decay) if self.weight_decay != 0 else self.grad
+        self.exp_avg.lerp_(grad, 1 - self.beta1)
+        self.exp_avg_sq.mul_(self.beta2).addcmul_(grad, grad, value=1 - self.beta2)
+        step = float(self.steps)  # torch counts steps in a float32 tensor and reads them back as a float
+        bias_correction1 = 1 - self.beta1**step
+        bias_correction2 = 1 - self.beta2**step
+        step_size = self.lr / bias_correction1
+        bias_correction2_sqrt = bias_correction2**0.5
+        denominator = torch.sqrt(self.exp_avg_sq, out=self.denominator).div_(bias_correction2_sqrt).add_(self.eps)
+        self.param.addcdiv_(self.exp_avg, denominator, value=-step_size)
 
 
 _GROUP: contextvars.ContextVar[_Rendezvous | None] = contextvars.ContextVar("stack_group", default=None)

@@ -179,7 +179,8 @@ _SHRINK = float(np.nextafter(np.float32(FLUSH_BELOW), np.float32(0)))
 
 
 @torch.no_grad()
-def flush(t: torch.Tensor) -> None:
+def flush(t: torch.Tensor, out: torch.Tensor | None = None) -> None:
     """`t.masked_fill_(t.abs() < FLUSH_BELOW, 0.0)` in one pass and no allocation (measured 25x faster): the
-    same bits, NaN and infinities kept, -0.0 made +0.0 (hardshrink's kernel: 0 where -l <= x <= l)."""
-    torch.hardshrink(t, _SHRINK, out=t)
+    same bits, NaN and infinities kept, -0.0 made +0.0 (hardshrink's kernel: 0 where -l <= x <= l). With
+    `out`: the flushed values of `t` written there instead (a copy and the flush in one pass)."""
+    torch.hardshrink(t, _SHRINK, out=t if out is None else out)
