@@ -175,14 +175,14 @@ def fit_dynamics(obs: np.ndarray, actions: np.ndarray, next_obs: np.ndarray, obs
         return loss
 
     def loss(output: torch.Tensor, indices: torch.Tensor) -> torch.Tensor:
-        return ((output * delta_norm.mask - target[indices]) ** 2).sum(-1).mean() / denominator
+        return ((output * delta_norm.mask - target.index_select(0, indices)) ** 2).sum(-1).mean() / denominator
 
     net.train()
     batches = generator(seed, STREAM_DYNAMICS_BATCHES)
     if soft is None:
-        train_network(Problem(net, z.__getitem__, loss, len(s), steps=steps, batch_size=batch_size, lr=lr,
-                              weight_decay=weight_decay, batches=batches, what="dynamics model", epochs=epochs,
-                              project=True))
+        train_network(Problem(net, lambda indices: z.index_select(0, indices), loss, len(s), steps=steps,
+                              batch_size=batch_size, lr=lr, weight_decay=weight_decay, batches=batches,
+                              what="dynamics model", epochs=epochs, project=True))
     else:  # the penalty runs the network on other inputs too: the single network's loop
         train(net.parameters(), loss_of_batch, len(s), steps=steps, batch_size=batch_size, lr=lr,
               weight_decay=weight_decay, batches=batches, what="dynamics model", after_step=net.project,

@@ -156,14 +156,14 @@ def fit_policy(obs: np.ndarray, actions: np.ndarray, obs_layout: Layout, act_lay
         noise_std = torch.as_tensor(applied, dtype=torch.float32)
 
     def inputs(indices: torch.Tensor) -> torch.Tensor:
-        x = obs_t[indices]
+        x = obs_t.index_select(0, indices)  # the rows of x[indices], faster than indexing
         if num_noisy:
             noise = torch.randn(num_noisy, x.shape[1], generator=batches) * noise_std
             x = torch.cat([x[:num_noisy] + noise, x[num_noisy:]])
         return x
 
     def loss(output: torch.Tensor, indices: torch.Tensor) -> torch.Tensor:
-        return loss_fn(policy.head(output), target[indices])
+        return loss_fn(policy.head(output), target.index_select(0, indices))
 
     held_out = None
     if held_obs is not None:

@@ -69,7 +69,7 @@ class Fit:
                                                                            config.batch_size, math.inf)
             loss_fn = ActionLoss(act_layout, config.position_weight, config.rotation_weight, config.opening_weight)
             self.target = unit_quaternions(torch.randn(ROWS, act_layout.dim, generator=data), act_layout)
-            self.loss_of_output = lambda y, i: loss_fn(unit_quaternions(y, act_layout), self.target[i])
+            self.loss_of_rows = lambda y, target: loss_fn(unit_quaternions(y, act_layout), target)
         else:
             config = CCILConfig()
             self.sizes = [obs_layout.dim + act_layout.dim, *config.dynamics_hidden_sizes, obs_layout.dim]
@@ -77,7 +77,7 @@ class Fit:
                                                            config.dynamics_batch_size)
             self.lipschitz = PAPER_LIPSCHITZ
             self.target = torch.randn(ROWS, obs_layout.dim, generator=data)
-            self.loss_of_output = lambda y, i: ((y - self.target[i]) ** 2).sum(-1).mean() / self.sizes[-1]
+            self.loss_of_rows = lambda y, target: ((y - target) ** 2).sum(-1).mean() / self.sizes[-1]
         self.kind, self.seed = kind, seed
         self.x = torch.randn(ROWS, self.sizes[0], generator=data)
 
@@ -85,14 +85,17 @@ class Fit:
         return MLP(self.sizes, generator(self.seed, 1), lipschitz=self.lipschitz)
 
     def problem(self, steps: int) -> Problem:
-        return Problem(self.net(), self.x.__getitem__, self.loss_of_output, ROWS, steps=steps,
+        """The problem as fit_policy / fit_dynamics pose it (rows gathered by index_select)."""
+        return Problem(self.net(), lambda i: self.x.index_select(0, i),
+                       lambda y, i: self.loss_of_rows(y, self.target.index_select(0, i)), ROWS, steps=steps,
                        batch_size=self.batch_size, lr=self.lr, weight_decay=self.weight_decay,
                        batches=generator(self.seed, 2), what=self.kind, project=math.isfinite(self.lipschitz))
 
-    def today(self, steps: int) -> MLP:
-        net = self.net()
-        today_train(list(net.parameters()), lambda i: self.loss_of_output(net(self.x[i]), i), ROWS, steps,
-                    self.batch_size, self.lr, self.weight_decay, generator(self.seed, 2), net.project)
+    def today(self, steps: int, net: MLP | None = None) -> MLP:
+        """Today's loop on a fresh network (or `net`), rows gathered by indexing as it did."""
+        net = self.net() if net is None else net
+        today_train(list(net.parameters()), lambda i: self.loss_of_rows(net(self.x[i]), self.target[i]), ROWS,
+                    steps, self.batch_size, self.lr, self.weight_decay, generator(self.seed, 2), net.project)
         return net
 
     def floor(self, steps: int) -> Callable[[], None]:
