@@ -10,6 +10,14 @@ trained as one stack: every layer's weights of G networks as one [G, out, in] te
 one `torch.baddbmm` per layer, one backward of the sum of the members' losses, one Adam step over one
 flat buffer holding every member's parameters.
 
+The step allocates nothing of a layer's size: activations and gradients go to buffers of the stack.
+Autograd runs only from the members' losses back to the stack's output; the stack's own backward
+(`_Stack._backward`) then runs the operations autograd's formulas for baddbmm and relu would run, with
+the same kernels on the same operands, and `_Adam` is torch's default Adam step operation for operation,
+so the bits are those of autograd and torch.optim.Adam (the golden record checks them). Adam's moments
+follow the parameters in one buffer: the subnormal flush of all three is one pass, and the gradient's
+flush is the copy into place.
+
 Why the bits do not depend on the group: a batched matrix product computes each member's product as
 the single one (measured on the pinned kernels: outputs and gradients identical to `F.linear` on the
 member alone), the gradient of a sum reaches each member's loss with weight exactly 1, and Adam, the
