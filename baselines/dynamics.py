@@ -37,7 +37,6 @@ from baselines.training import (
     STREAM_DYNAMICS_INIT,
     STREAM_DYNAMICS_PENALTY,
     generator,
-    train,
 )
 from tasks.layout import Layout
 
@@ -59,9 +58,18 @@ class SoftLipschitz:
 
     def penalty(self, f: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor, rng: torch.Generator) -> torch.Tensor:
         """weight * mean over rows and draws of relu(||f(z + eps xi) - f(z)|| - bound * ||eps xi||)."""
+        moved, still, step = self.draw(z, rng)
+        return self.of_outputs(f(moved), f(still), step)
+
+    def draw(self, z: torch.Tensor, rng: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The penalty's inputs (z + eps xi, z, each row `samples` times) and its steps eps xi."""
         step = torch.randn((len(z) * self.samples, z.shape[1]), generator=rng) * self.eps
         z_rep = z.repeat_interleave(self.samples, dim=0)
-        rise = torch.linalg.vector_norm(f(z_rep + step) - f(z_rep), dim=-1)
+        return z_rep + step, z_rep, step
+
+    def of_outputs(self, moved: torch.Tensor, still: torch.Tensor, step: torch.Tensor) -> torch.Tensor:
+        """The penalty from f's outputs on `draw`'s inputs."""
+        rise = torch.linalg.vector_norm(moved - still, dim=-1)
         return self.weight * torch.relu(rise - self.bound * torch.linalg.vector_norm(step, dim=-1)).mean()
 
 
@@ -168,25 +176,31 @@ def fit_dynamics(obs: np.ndarray, actions: np.ndarray, next_obs: np.ndarray, obs
     soft = soft if soft is not None and soft.active else None
     penalty_rng = generator(seed, STREAM_DYNAMICS_PENALTY) if soft is not None else None
 
-    def loss_of_batch(indices: torch.Tensor) -> torch.Tensor:
-        loss = ((model._f(z[indices]) - target[indices]) ** 2).sum(-1).mean() / denominator
-        if soft is not None:
-            loss = loss + soft.penalty(model._f, z[indices], penalty_rng)
-        return loss
-
-    def loss(output: torch.Tensor, indices: torch.Tensor) -> torch.Tensor:
+    def mse(output: torch.Tensor, indices: torch.Tensor) -> torch.Tensor:
         return ((output * delta_norm.mask - target.index_select(0, indices)) ** 2).sum(-1).mean() / denominator
 
-    net.train()
-    batches = generator(seed, STREAM_DYNAMICS_BATCHES)
     if soft is None:
-        train_network(Problem(net, lambda indices: z.index_select(0, indices), loss, len(s), steps=steps,
-                              batch_size=batch_size, lr=lr, weight_decay=weight_decay, batches=batches,
-                              what="dynamics model", epochs=epochs, project=True))
-    else:  # the penalty runs the network on other inputs too: the single network's loop
-        train(net.parameters(), loss_of_batch, len(s), steps=steps, batch_size=batch_size, lr=lr,
-              weight_decay=weight_decay, batches=batches, what="dynamics model", after_step=net.project,
-              epochs=epochs)
+        inputs, loss, extra_passes = (lambda indices: z.index_select(0, indices)), mse, ()
+    else:  # the network's two other passes: on the penalty's perturbed rows and on its rows repeated
+        steps_drawn: list[torch.Tensor] = []
+
+        def inputs(indices: torch.Tensor) -> tuple[torch.Tensor, ...]:
+            rows = z.index_select(0, indices)
+            moved, still, step = soft.draw(rows, penalty_rng)
+            steps_drawn[:] = [step]
+            return rows, moved, still
+
+        def loss(outputs: tuple[torch.Tensor, ...], indices: torch.Tensor) -> torch.Tensor:
+            output, moved, still = outputs
+            return mse(output, indices) + soft.of_outputs(moved * delta_norm.mask, still * delta_norm.mask,
+                                                          steps_drawn[0])
+
+        extra_passes = (soft.samples, soft.samples)
+
+    net.train()
+    train_network(Problem(net, inputs, loss, len(s), steps=steps, batch_size=batch_size, lr=lr,
+                          weight_decay=weight_decay, batches=generator(seed, STREAM_DYNAMICS_BATCHES),
+                          what="dynamics model", epochs=epochs, project=True, extra_passes=extra_passes))
     net.freeze()
     model.meta["train_mse"] = model.mse(s, a, s_next)
     return model

@@ -60,8 +60,8 @@ class Problem:
     """One network's training (see the module docstring); `project`: apply `net.project()` after each step."""
 
     net: MLP
-    inputs: Callable[[torch.Tensor], torch.Tensor]  # minibatch indices -> the network's input rows
-    loss: Callable[[torch.Tensor, torch.Tensor], torch.Tensor]  # (network output, indices) -> loss
+    inputs: Callable[[torch.Tensor], torch.Tensor | tuple[torch.Tensor, ...]]  # indices -> the input rows
+    loss: Callable[[torch.Tensor | tuple[torch.Tensor, ...], torch.Tensor], torch.Tensor]  # (output, indices)
     num_examples: int
     steps: int
     batch_size: int
@@ -72,6 +72,9 @@ class Problem:
     epochs: int = 0
     held_out: Callable[[], float] | None = None
     project: bool = False
+    # The network's other passes of a step, as multiples of the minibatch's rows: `inputs` then returns a
+    # tuple (the minibatch's rows, then each pass's) and `loss` gets the tuple of their outputs.
+    extra_passes: tuple[int, ...] = ()
     observers: tuple[Observer, ...] = field(default_factory=lambda: _OBSERVERS.get())
 
     def __post_init__(self) -> None:
@@ -88,7 +91,12 @@ class Problem:
     @property
     def key(self) -> tuple:
         """Problems with equal keys can be trained as one stack."""
-        return (tuple(self.net.sizes), self.rows, self.steps, self.lr, self.weight_decay)
+        return (tuple(self.net.sizes), self.rows, self.extra_passes, self.steps, self.lr, self.weight_decay)
+
+    @property
+    def pass_rows(self) -> tuple[int, ...]:
+        """Rows of each pass of the network in a step (the minibatch's first)."""
+        return (self.rows, *(self.rows * k for k in self.extra_passes))
 
     def batch_indices(self) -> Iterator[torch.Tensor]:
         return batch_indices(self.num_examples, self.batch_size, self.steps, self.epochs, self.batches)
@@ -141,21 +149,17 @@ class _Stack:
                     weight.data, bias.data = self.weights[layer][g], self.biases[layer][g]
         self.adam = _Adam(self.flat, self.grad, moments[:total], moments[total:], problems[0].lr,
                           problems[0].weight_decay)
-        # every step's activations and gradients go to these (no allocation per step)
-        rows = problems[0].rows
-        self.activations = [torch.empty(count, rows, fan_out) for _, fan_out, _ in shapes[:-1]]
-        self.input_grads = [torch.empty(count, rows, fan_in) for _, _, fan_in in shapes[1:]]
-        self.weight_grads_t = [torch.empty(count, fan_in, fan_out) for _, fan_out, fan_in in shapes]
-        self.output = torch.empty(count, rows, sizes[-1])
+        # every step's activations and gradients go to these, per pass (no allocation per step)
+        self.passes = [_Pass(count, rows, shapes) for rows in problems[0].pass_rows]
 
     def run(self) -> list[float | BaseException]:
         problems, steps = self.problems, self.problems[0].steps
         results: list[float | BaseException] = [math.nan] * len(problems)
         live = [True] * len(problems)
         streams = [p.batch_indices() for p in problems]
-        rows, width = problems[0].rows, problems[0].net.sizes[0]
+        width, single = problems[0].net.sizes[0], len(self.passes) == 1
         every = max(1, steps // HELD_OUT_POINTS)
-        idle = torch.zeros(rows, width)  # a failed member's input rows
+        idle = tuple(torch.zeros(rows, width) for rows in problems[0].pass_rows)  # a failed member's inputs
         try:
             for step in range(steps):
                 indices: list[torch.Tensor | None] = [None] * len(problems)
@@ -166,21 +170,21 @@ class _Stack:
                         try:
                             indices[g] = next(streams[g])
                             x = problem.inputs(indices[g])
+                            x = (x,) if single else x
                         except Exception as exc:  # noqa: BLE001 - a member's own failure is its result
                             live[g], results[g] = False, exc
                             x = idle
                     inputs.append(x)
-                x = inputs[0][None] if len(inputs) == 1 else torch.stack(inputs)
-                self._forward(x)
-                # autograd runs from the members' losses to the stack's output only; `_backward` is the
+                xs = [rows[0][None] if len(rows) == 1 else torch.stack(rows) for rows in zip(*inputs, strict=True)]
+                # autograd runs from the members' losses to the stack's outputs only; `_backward` is the
                 # stack's own backward (the same operations autograd's would run, into fixed buffers)
-                output = self.output.detach().requires_grad_()
+                outputs = [self._forward(x, p).detach().requires_grad_() for x, p in zip(xs, self.passes, strict=True)]
                 total = None
                 for g, problem in enumerate(problems):
                     if not live[g]:
                         continue
                     try:
-                        loss = problem.loss(output[g], indices[g])
+                        loss = problem.loss(outputs[0][g] if single else tuple(o[g] for o in outputs), indices[g])
                         value = loss.item()
                     except Exception as exc:  # noqa: BLE001
                         live[g], results[g] = False, exc
@@ -193,7 +197,7 @@ class _Stack:
                 if total is None:
                     break
                 total.backward()
-                self._backward(x, output.grad if output.grad is not None else torch.zeros_like(output))
+                self._backward(xs, [o.grad if o.grad is not None else torch.zeros_like(o) for o in outputs])
                 self.adam.step()
                 for g, problem in enumerate(problems):
                     if live[g] and problem.project:
@@ -208,27 +212,38 @@ class _Stack:
         return results
 
     @torch.no_grad()
-    def _forward(self, x: torch.Tensor) -> None:
-        outputs = [*self.activations, self.output]
+    def _forward(self, x: torch.Tensor, buffers: _Pass) -> torch.Tensor:
+        outputs = [*buffers.activations, buffers.output]
         for weight, bias, out in zip(self.weights, self.biases, outputs, strict=True):
             x = torch.baddbmm(bias[:, None, :], x, weight.transpose(1, 2), out=out)
-            if out is not self.output:
+            if out is not buffers.output:
                 torch.relu_(x)
+        return x
 
     @torch.no_grad()
-    def _backward(self, x: torch.Tensor, grad: torch.Tensor) -> None:
-        """The flushed gradients of every weight and bias into `self.grad`, from the output's `grad`:
-        autograd's formulas for baddbmm and relu (weight: input^T grad, transposed; bias: grad summed
-        over the rows; input: grad weight, zero where relu's output is), the same kernels on the same
-        operands, so the same bits; the flush (`flush`) as the copy into place."""
-        inputs = [x, *self.activations]
-        for layer in reversed(range(len(self.weights))):
-            weight_grad_t = torch.bmm(inputs[layer].transpose(1, 2), grad, out=self.weight_grads_t[layer])
+    def _backward(self, xs: list[torch.Tensor], grads: list[torch.Tensor]) -> None:
+        """The flushed gradients of every weight and bias into `self.grad`, from each pass's input and
+        output gradient: autograd's formulas for baddbmm and relu (weight: input^T grad, transposed;
+        bias: grad summed over the rows; input: grad weight, zero where relu's output is), the same
+        kernels on the same operands, so the same bits; the flush (`flush`) as the copy into place.
+        Several passes: each parameter's gradients summed in the order autograd sums them for a loss
+        of the first pass's term plus the others' (measured: the later passes first, the first last)."""
+        for buffers, x, grad in zip(self.passes, xs, grads, strict=True):
+            inputs = [x, *buffers.activations]
+            for layer in reversed(range(len(self.weights))):
+                torch.bmm(inputs[layer].transpose(1, 2), grad, out=buffers.weight_grads_t[layer])
+                torch.sum(grad, 1, out=buffers.bias_grads[layer])
+                if layer:
+                    below = torch.bmm(grad, self.weights[layer], out=buffers.input_grads[layer - 1])
+                    grad = torch.ops.aten.threshold_backward.grad_input(below, inputs[layer], 0, grad_input=below)
+        first, *others = self.passes
+        for layer in range(len(self.weights)):
+            weight_grad_t, bias_grad = first.weight_grads_t[layer], first.bias_grads[layer]
+            if others:
+                weight_grad_t = _sum_later_first([p.weight_grads_t[layer] for p in others]).add_(weight_grad_t)
+                bias_grad = _sum_later_first([p.bias_grads[layer] for p in others]).add_(bias_grad)
             flush(weight_grad_t.transpose(1, 2), out=self.weight_grads[layer])
-            flush(torch.sum(grad, 1, out=self.bias_grads[layer]))
-            if layer:
-                below = torch.bmm(grad, self.weights[layer], out=self.input_grads[layer - 1])
-                grad = torch.ops.aten.threshold_backward.grad_input(below, inputs[layer], 0, grad_input=below)
+            flush(bias_grad, out=self.bias_grads[layer])
 
     @torch.no_grad()
     def _release(self) -> None:
@@ -236,6 +251,26 @@ class _Stack:
         for g, problem in enumerate(self.problems):
             for layer, (weight, bias) in enumerate(zip(problem.net.weights, problem.net.biases, strict=True)):
                 weight.data, bias.data = self.weights[layer][g].detach().clone(), self.biases[layer][g].detach().clone()
+
+
+def _sum_later_first(terms: list[torch.Tensor]) -> torch.Tensor:
+    """(... (t[-1] + t[-2]) + ...) + t[0], into the last term's buffer."""
+    total = terms[-1]
+    for term in reversed(terms[:-1]):
+        total = total.add_(term)
+    return total
+
+
+class _Pass:
+    """One pass's buffers: activations, input gradients, each layer's transposed weight gradient and bias
+    gradient, the output."""
+
+    def __init__(self, count: int, rows: int, shapes: list[tuple[int, int, int]]):
+        self.activations = [torch.empty(count, rows, fan_out) for _, fan_out, _ in shapes[:-1]]
+        self.input_grads = [torch.empty(count, rows, fan_in) for _, _, fan_in in shapes[1:]]
+        self.weight_grads_t = [torch.empty(count, fan_in, fan_out) for _, fan_out, fan_in in shapes]
+        self.bias_grads = [torch.empty(count, fan_out) for _, fan_out, _ in shapes]
+        self.output = torch.empty(count, rows, shapes[-1][1])
 
 
 class _Adam:

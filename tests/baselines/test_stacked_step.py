@@ -5,8 +5,9 @@ import math
 import pytest
 import torch
 
+from baselines.dynamics import SoftLipschitz
 from baselines.networks import MLP
-from baselines.stacked import Problem, _Adam, train_network
+from baselines.stacked import Problem, _Adam, grouped, train_network
 from baselines.training import generator, train
 
 
@@ -45,3 +46,52 @@ def test_the_stack_trains_as_autograd_and_torch_adam_do(sizes, lipschitz, weight
     for a, b in zip(reference.parameters(), stacked.parameters(), strict=True):
         assert torch.equal(a, b)
     assert not torch.equal(reference.weights[0], MLP(sizes, generator(0, 2), lipschitz=lipschitz).weights[0])
+
+
+def _penalised(seed: int, reference: bool, bound: float = 0.5):
+    """A network, and its training on MSE plus the soft Lipschitz penalty (three passes of the network a
+    step): with `reference`, `baselines.training.train` on the penalty as CCIL's soft option computed it
+    before the stack trained it; else the stack's Problem (two extra passes)."""
+    x, y = torch.randn(300, 6, generator=generator(seed, 0)), torch.randn(300, 4, generator=generator(seed, 1))
+    net = MLP([6, 24, 24, 4], generator(seed, 2), lipschitz=3.0)
+    soft, rng = SoftLipschitz(bound=bound, weight=0.5, eps=1e-2, samples=3), generator(seed, 4)
+    settings = {"steps": 40, "batch_size": 64, "lr": 1e-2, "weight_decay": 1e-3, "batches": generator(seed, 3)}
+    if reference:
+        def loss_of_batch(i):
+            return ((net(x[i]) - y[i]) ** 2).mean() + soft.penalty(net, x[i], rng)
+        return net, lambda: train(net.parameters(), loss_of_batch, 300, what="reference", after_step=net.project,
+                                  **settings)
+    drawn = []
+
+    def inputs(i):
+        moved, still, step = soft.draw(x[i], rng)
+        drawn[:] = [step]
+        return x[i], moved, still
+
+    def loss(outputs, i):
+        output, moved, still = outputs
+        return ((output - y[i]) ** 2).mean() + soft.of_outputs(moved, still, drawn[0])
+
+    return net, lambda: train_network(Problem(net, inputs, loss, 300, what="stack", project=True,
+                                              extra_passes=(3, 3), **settings))
+
+
+def test_a_loss_on_several_passes_of_the_network_trains_as_autograd_sums_their_gradients():
+    reference, run = _penalised(0, reference=True)
+    run()
+    stacked, run = _penalised(0, reference=False)
+    run()
+    assert all(torch.equal(a, b) for a, b in zip(reference.parameters(), stacked.parameters(), strict=True))
+    # the penalty was active: without it (an unreachable bound) the weights differ
+    free, run = _penalised(0, reference=True, bound=1e9)
+    run()
+    assert not torch.equal(free.weights[0], reference.weights[0])
+    # and inside a group (another seed beside it) the same bits again
+    nets = {}
+    with grouped() as group:
+        for seed in (0, 1):
+            net, run = _penalised(seed, reference=False)
+            nets[seed] = net
+            group.start(run)
+    assert group.stacks == [2]
+    assert all(torch.equal(a, b) for a, b in zip(reference.parameters(), nets[0].parameters(), strict=True))
