@@ -10,6 +10,14 @@ trained as one stack: every layer's weights of G networks as one [G, out, in] te
 one `torch.baddbmm` per layer, one backward of the sum of the members' losses, one Adam step over one
 flat buffer holding every member's parameters.
 
+The step allocates nothing of a layer's size: activations and gradients go to buffers of the stack.
+Autograd runs only from the members' losses back to the stack's output; the stack's own backward
+(`_Stack._backward`) then runs the operations autograd's formulas for baddbmm and relu would run, with
+the same kernels on the same operands, and `_Adam` is torch's default Adam step operation for operation,
+so the bits are those of autograd and torch.optim.Adam (the golden record checks them). Adam's moments
+follow the parameters in one buffer: the subnormal flush of all three is one pass, and the gradient's
+flush is the copy into place.
+
 Why the bits do not depend on the group: a batched matrix product computes each member's product as
 the single one (measured on the pinned kernels: outputs and gradients identical to `F.linear` on the
 member alone), the gradient of a sum reaches each member's loss with weight exactly 1, and Adam, the
@@ -52,8 +60,8 @@ class Problem:
     """One network's training (see the module docstring); `project`: apply `net.project()` after each step."""
 
     net: MLP
-    inputs: Callable[[torch.Tensor], torch.Tensor]  # minibatch indices -> the network's input rows
-    loss: Callable[[torch.Tensor, torch.Tensor], torch.Tensor]  # (network output, indices) -> loss
+    inputs: Callable[[torch.Tensor], torch.Tensor | tuple[torch.Tensor, ...]]  # indices -> the input rows
+    loss: Callable[[torch.Tensor | tuple[torch.Tensor, ...], torch.Tensor], torch.Tensor]  # (output, indices)
     num_examples: int
     steps: int
     batch_size: int
@@ -64,6 +72,9 @@ class Problem:
     epochs: int = 0
     held_out: Callable[[], float] | None = None
     project: bool = False
+    # The network's other passes of a step, as multiples of the minibatch's rows: `inputs` then returns a
+    # tuple (the minibatch's rows, then each pass's) and `loss` gets the tuple of their outputs.
+    extra_passes: tuple[int, ...] = ()
     observers: tuple[Observer, ...] = field(default_factory=lambda: _OBSERVERS.get())
 
     def __post_init__(self) -> None:
@@ -80,7 +91,12 @@ class Problem:
     @property
     def key(self) -> tuple:
         """Problems with equal keys can be trained as one stack."""
-        return (tuple(self.net.sizes), self.rows, self.steps, self.lr, self.weight_decay)
+        return (tuple(self.net.sizes), self.rows, self.extra_passes, self.steps, self.lr, self.weight_decay)
+
+    @property
+    def pass_rows(self) -> tuple[int, ...]:
+        """Rows of each pass of the network in a step (the minibatch's first)."""
+        return (self.rows, *(self.rows * k for k in self.extra_passes))
 
     def batch_indices(self) -> Iterator[torch.Tensor]:
         return batch_indices(self.num_examples, self.batch_size, self.steps, self.epochs, self.batches)
@@ -110,17 +126,18 @@ class _Stack:
         count, sizes = len(problems), problems[0].net.sizes
         shapes = [(count, fan_out, fan_in) for fan_in, fan_out in zip(sizes[:-1], sizes[1:], strict=True)]
         total = sum(math.prod(s) + s[0] * s[1] for s in shapes)
-        # One flat buffer of every parameter (and one of their gradients): Adam, the flush and zeroing the
-        # gradients are one operation each, whatever the number of members and layers.
-        self.flat, self.grad = torch.empty(total), torch.zeros(total)
-        self.weights, self.biases = [], []
+        # One flat buffer of every parameter followed by Adam's two moments, and one of the gradients: Adam,
+        # the flush and the gradient's flush are one pass each, whatever the number of members and layers.
+        self.state = torch.empty(3 * total)
+        self.flat, moments = self.state[:total], self.state[total:].zero_()
+        self.grad = torch.zeros(total)
+        self.weights, self.biases, self.weight_grads, self.bias_grads = [], [], [], []
         offset = 0
         for shape in shapes:
-            for out, tail in ((self.weights, shape), (self.biases, shape[:2])):
+            for out, grads, tail in ((self.weights, self.weight_grads, shape), (self.biases, self.bias_grads, shape[:2])):
                 size = math.prod(tail)
-                leaf = self.flat[offset:offset + size].view(tail).requires_grad_()
-                leaf.grad = self.grad[offset:offset + size].view(tail)
-                out.append(leaf)
+                out.append(self.flat[offset:offset + size].view(tail))
+                grads.append(self.grad[offset:offset + size].view(tail))
                 offset += size
         with torch.no_grad():
             for g, problem in enumerate(problems):
@@ -130,20 +147,19 @@ class _Stack:
                     # the member's own parameters become views of the stack (its projection, held-out
                     # loss and observers see the trained values as they change)
                     weight.data, bias.data = self.weights[layer][g], self.biases[layer][g]
-        # torch's default Adam (one tensor: one pass per operation); fused=True is not bit-identical to it
-        # (measured: weight decay 0 differs in the last bit after some 20 steps)
-        self.optimizer = torch.optim.Adam([self.flat], lr=problems[0].lr, weight_decay=problems[0].weight_decay,
-                                          foreach=False)
-        self.flat.grad = self.grad
+        self.adam = _Adam(self.flat, self.grad, moments[:total], moments[total:], problems[0].lr,
+                          problems[0].weight_decay)
+        # every step's activations and gradients go to these, per pass (no allocation per step)
+        self.passes = [_Pass(count, rows, shapes) for rows in problems[0].pass_rows]
 
     def run(self) -> list[float | BaseException]:
         problems, steps = self.problems, self.problems[0].steps
         results: list[float | BaseException] = [math.nan] * len(problems)
         live = [True] * len(problems)
         streams = [p.batch_indices() for p in problems]
-        rows, width = problems[0].rows, problems[0].net.sizes[0]
+        width, single = problems[0].net.sizes[0], len(self.passes) == 1
         every = max(1, steps // HELD_OUT_POINTS)
-        idle = torch.zeros(rows, width)  # a failed member's input rows
+        idle = tuple(torch.zeros(rows, width) for rows in problems[0].pass_rows)  # a failed member's inputs
         try:
             for step in range(steps):
                 indices: list[torch.Tensor | None] = [None] * len(problems)
@@ -154,17 +170,21 @@ class _Stack:
                         try:
                             indices[g] = next(streams[g])
                             x = problem.inputs(indices[g])
+                            x = (x,) if single else x
                         except Exception as exc:  # noqa: BLE001 - a member's own failure is its result
                             live[g], results[g] = False, exc
                             x = idle
                     inputs.append(x)
-                output = self._forward(inputs[0][None] if len(inputs) == 1 else torch.stack(inputs))
+                xs = [rows[0][None] if len(rows) == 1 else torch.stack(rows) for rows in zip(*inputs, strict=True)]
+                # autograd runs from the members' losses to the stack's outputs only; `_backward` is the
+                # stack's own backward (the same operations autograd's would run, into fixed buffers)
+                outputs = [self._forward(x, p).detach().requires_grad_() for x, p in zip(xs, self.passes, strict=True)]
                 total = None
                 for g, problem in enumerate(problems):
                     if not live[g]:
                         continue
                     try:
-                        loss = problem.loss(output[g], indices[g])
+                        loss = problem.loss(outputs[0][g] if single else tuple(o[g] for o in outputs), indices[g])
                         value = loss.item()
                     except Exception as exc:  # noqa: BLE001
                         live[g], results[g] = False, exc
@@ -176,17 +196,13 @@ class _Stack:
                     total = loss if total is None else total + loss
                 if total is None:
                     break
-                self.grad.zero_()
                 total.backward()
-                flush(self.grad)
-                self.optimizer.step()
+                self._backward(xs, [o.grad if o.grad is not None else torch.zeros_like(o) for o in outputs])
+                self.adam.step()
                 for g, problem in enumerate(problems):
                     if live[g] and problem.project:
                         problem.net.project()
-                flush(self.flat)
-                for moment in self.optimizer.state[self.flat].values():
-                    if moment.dim():
-                        flush(moment)
+                flush(self.state)  # the parameters and Adam's moments
                 for g, problem in enumerate(problems):
                     if live[g]:
                         notify(problem.observers, problem.what, step + 1, steps, results[g], problem.held_out,
@@ -195,13 +211,39 @@ class _Stack:
             self._release()
         return results
 
-    def _forward(self, x: torch.Tensor) -> torch.Tensor:
-        last = len(self.weights) - 1
-        for layer, (weight, bias) in enumerate(zip(self.weights, self.biases, strict=True)):
-            x = torch.baddbmm(bias[:, None, :], x, weight.transpose(1, 2))
-            if layer < last:
-                x = torch.relu_(x)  # in place: baddbmm's backward needs its inputs, not its output
+    @torch.no_grad()
+    def _forward(self, x: torch.Tensor, buffers: _Pass) -> torch.Tensor:
+        outputs = [*buffers.activations, buffers.output]
+        for weight, bias, out in zip(self.weights, self.biases, outputs, strict=True):
+            x = torch.baddbmm(bias[:, None, :], x, weight.transpose(1, 2), out=out)
+            if out is not buffers.output:
+                torch.relu_(x)
         return x
+
+    @torch.no_grad()
+    def _backward(self, xs: list[torch.Tensor], grads: list[torch.Tensor]) -> None:
+        """The flushed gradients of every weight and bias into `self.grad`, from each pass's input and
+        output gradient: autograd's formulas for baddbmm and relu (weight: input^T grad, transposed;
+        bias: grad summed over the rows; input: grad weight, zero where relu's output is), the same
+        kernels on the same operands, so the same bits; the flush (`flush`) as the copy into place.
+        Several passes: each parameter's gradients summed in the order autograd sums them for a loss
+        of the first pass's term plus the others' (measured: the later passes first, the first last)."""
+        for buffers, x, grad in zip(self.passes, xs, grads, strict=True):
+            inputs = [x, *buffers.activations]
+            for layer in reversed(range(len(self.weights))):
+                torch.bmm(inputs[layer].transpose(1, 2), grad, out=buffers.weight_grads_t[layer])
+                torch.sum(grad, 1, out=buffers.bias_grads[layer])
+                if layer:
+                    below = torch.bmm(grad, self.weights[layer], out=buffers.input_grads[layer - 1])
+                    grad = torch.ops.aten.threshold_backward.grad_input(below, inputs[layer], 0, grad_input=below)
+        first, *others = self.passes
+        for layer in range(len(self.weights)):
+            weight_grad_t, bias_grad = first.weight_grads_t[layer], first.bias_grads[layer]
+            if others:
+                weight_grad_t = _sum_later_first([p.weight_grads_t[layer] for p in others]).add_(weight_grad_t)
+                bias_grad = _sum_later_first([p.bias_grads[layer] for p in others]).add_(bias_grad)
+            flush(weight_grad_t.transpose(1, 2), out=self.weight_grads[layer])
+            flush(bias_grad, out=self.bias_grads[layer])
 
     @torch.no_grad()
     def _release(self) -> None:
@@ -209,6 +251,57 @@ class _Stack:
         for g, problem in enumerate(self.problems):
             for layer, (weight, bias) in enumerate(zip(problem.net.weights, problem.net.biases, strict=True)):
                 weight.data, bias.data = self.weights[layer][g].detach().clone(), self.biases[layer][g].detach().clone()
+
+
+def _sum_later_first(terms: list[torch.Tensor]) -> torch.Tensor:
+    """(... (t[-1] + t[-2]) + ...) + t[0], into the last term's buffer."""
+    total = terms[-1]
+    for term in reversed(terms[:-1]):
+        total = total.add_(term)
+    return total
+
+
+class _Pass:
+    """One pass's buffers: activations, input gradients, each layer's transposed weight gradient and bias
+    gradient, the output."""
+
+    def __init__(self, count: int, rows: int, shapes: list[tuple[int, int, int]]):
+        self.activations = [torch.empty(count, rows, fan_out) for _, fan_out, _ in shapes[:-1]]
+        self.input_grads = [torch.empty(count, rows, fan_in) for _, _, fan_in in shapes[1:]]
+        self.weight_grads_t = [torch.empty(count, fan_in, fan_out) for _, fan_out, fan_in in shapes]
+        self.bias_grads = [torch.empty(count, fan_out) for _, fan_out, _ in shapes]
+        self.output = torch.empty(count, rows, shapes[-1][1])
+
+
+class _Adam:
+    """torch.optim.Adam's default step (its single-tensor path, betas 0.9 / 0.999, eps 1e-8) on one flat
+    parameter tensor, operation for operation, so bit for bit; without the optimizer's per-step Python
+    machinery and allocations, and with the moments where the caller keeps them (`state`: one flush).
+    torch's fused=True is not bit-identical to it (measured: weight decay 0 differs in the last bit after
+    some 20 steps)."""
+
+    beta1, beta2, eps = 0.9, 0.999, 1e-8
+
+    def __init__(self, param: torch.Tensor, grad: torch.Tensor, exp_avg: torch.Tensor, exp_avg_sq: torch.Tensor,
+                 lr: float, weight_decay: float):
+        self.param, self.grad, self.exp_avg, self.exp_avg_sq = param, grad, exp_avg, exp_avg_sq
+        self.lr, self.weight_decay = lr, weight_decay
+        self.denominator = torch.empty_like(param)
+        self.steps = 0
+
+    @torch.no_grad()
+    def step(self) -> None:
+        self.steps += 1
+        grad = self.grad.add_(self.param, alpha=self.weight_decay) if self.weight_decay != 0 else self.grad
+        self.exp_avg.lerp_(grad, 1 - self.beta1)
+        self.exp_avg_sq.mul_(self.beta2).addcmul_(grad, grad, value=1 - self.beta2)
+        step = float(self.steps)  # torch counts steps in a float32 tensor and reads them back as a float
+        bias_correction1 = 1 - self.beta1**step
+        bias_correction2 = 1 - self.beta2**step
+        step_size = self.lr / bias_correction1
+        bias_correction2_sqrt = bias_correction2**0.5
+        denominator = torch.sqrt(self.exp_avg_sq, out=self.denominator).div_(bias_correction2_sqrt).add_(self.eps)
+        self.param.addcdiv_(self.exp_avg, denominator, value=-step_size)
 
 
 _GROUP: contextvars.ContextVar[_Rendezvous | None] = contextvars.ContextVar("stack_group", default=None)
