@@ -20,7 +20,14 @@ import pandas as pd
 
 from baselines import ccil, noise_bc
 from benchmark import names
-from benchmark.record.tracking import StudyRecord, artifact_bytes, newest_finished, open_study, search_runs
+from benchmark.record.tracking import (
+    StudyRecord,
+    artifact_bytes,
+    newest_finished,
+    open_study,
+    search_runs,
+    study_file_cells,
+)
 from tasks.errors import InputError
 
 # Params that are integers or floats in the record (MLflow stores every param as a string).
@@ -248,24 +255,6 @@ def load_record(study: str, tracking_uri: str) -> Record:
                   study_file=study_file, incomplete=_incomplete(record, by_cell, study_file), _client=client)
 
 
-def _study_cells(study_file: str, finished: dict[str, object]) -> list | None:
-    """The cells of the study file as last run, expanded by this checkout with the data the finished cells
-    recorded (an imported record has no data file, nor the runner's count); None if it does not expand here."""
-    from benchmark.study.design import recorded_study
-    from tasks.sources import DataRef
-
-    refs = {}
-    for run in finished.values():
-        tags = run.data.tags
-        if tags.get(names.T_DATA_SOURCE, "expert") != "expert":
-            refs[run.data.params.get(names.P_TASK, "")] = DataRef(tags[names.T_DATA_SOURCE], tags.get(names.T_DATA_PATH, ""),
-                                                                  tags.get(names.T_DATASET_SHA256, ""))
-    try:
-        return list(recorded_study(study_file, "the study file as last run", refs).cells) if study_file else None
-    except InputError:
-        return None
-
-
 def _incomplete(record: StudyRecord, by_cell: dict[str, object], study_file: str) -> tuple[str, ...]:
     """What the first page must say when the record is not the whole study: invocations not closed (still
     running, or killed before closing), and cells of the study file as last run that are not finished (by
@@ -283,7 +272,7 @@ def _incomplete(record: StudyRecord, by_cell: dict[str, object], study_file: str
                      "are missing here.")
     failed = {r.data.tags.get(names.T_CELL_ID) for r in record.cell_runs()
               if r.data.tags.get(names.T_STATUS) == names.STATUS_FAILED} - finished - {None}
-    expected = _study_cells(study_file, by_cell)
+    expected = study_file_cells(study_file, by_cell)
     if expected is not None:
         missing = [c for c in expected if c.cell_id not in finished]
         if missing:

@@ -226,6 +226,24 @@ def newest_finished(runs: Iterable[Any]) -> dict[str, Any]:
     return by_cell
 
 
+def study_file_cells(study_file: str, finished: Mapping[str, Any]) -> list | None:
+    """The cells of the study file as last run, expanded by this checkout with the data the finished cells
+    recorded (an imported record has no data file, nor the runner's count); None if it does not expand here."""
+    from benchmark.study.design import recorded_study
+    from tasks.sources import DataRef
+
+    refs = {}
+    for run in finished.values():
+        tags = run.data.tags
+        if tags.get(names.T_DATA_SOURCE, "expert") != "expert":
+            refs[run.data.params.get(names.P_TASK, "")] = DataRef(tags[names.T_DATA_SOURCE], tags.get(names.T_DATA_PATH, ""),
+                                                                  tags.get(names.T_DATASET_SHA256, ""))
+    try:
+        return list(recorded_study(study_file, "the study file as last run", refs).cells) if study_file else None
+    except InputError:
+        return None
+
+
 def _chunks(items: list, size: int) -> Iterator[list]:
     for i in range(0, len(items), size):
         yield items[i:i + size]

@@ -103,15 +103,19 @@ def _run_json(client: Any, run: Any) -> dict[str, Any]:
 
 
 DIAGNOSTICS = ("all", "figures", "none")  # which cells' label diagnostics (the large artifact) to export
+CELLS = ("all", "study")  # every finished cell of the store's study, or those of its study file as last run
 
 
-def export_study(study: str, tracking_uri: str, out: Path, diagnostics: str = "all") -> Path:
+def export_study(study: str, tracking_uri: str, out: Path, diagnostics: str = "all", cells: str = "all") -> Path:
     """Write the study's finished cells to `out` (replacing an earlier export there); returns `out`.
     `diagnostics`: every cell's label diagnostics; only those of each task's cells at its smallest data
     size and lowest training seed (the agents the report's label figures show: a record small enough to
-    commit); or none."""
+    commit); or none. `cells`: every finished cell, or only those of the study file as last run (a store
+    that also holds an older design's cells, imported to reuse the ones the new design shares)."""
     if diagnostics not in DIAGNOSTICS:
         raise InputError(f"--diagnostics {diagnostics}: allowed: {', '.join(DIAGNOSTICS)}")
+    if cells not in CELLS:
+        raise InputError(f"--cells {cells}: allowed: {', '.join(CELLS)}")
     out = Path(out)
     if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / MANIFEST).is_file())):
         raise InputError(f"--out {out}: exists and is not an export directory (no {MANIFEST}); allowed: a new "
@@ -120,6 +124,8 @@ def export_study(study: str, tracking_uri: str, out: Path, diagnostics: str = "a
 
     record = open_study(tracking_uri, study)
     finished = record.finished_cells()
+    if cells == "study":
+        finished = _of_study_file(record.study_file(), finished, study)
     if not finished:
         raise InputError(f"study {study!r} at {tracking_uri} has no finished cell runs: nothing to export")
     client = record.client
@@ -162,6 +168,17 @@ def export_study(study: str, tracking_uri: str, out: Path, diagnostics: str = "a
         if staging.exists():
             shutil.rmtree(staging)
     return out
+
+
+def _of_study_file(study_file: str, finished: dict[str, Any], study: str) -> dict[str, Any]:
+    from benchmark.record.tracking import study_file_cells
+
+    expected = study_file_cells(study_file, finished)
+    if expected is None:
+        why = "does not expand in this checkout" if study_file else "is not in the record"
+        raise InputError(f"--cells study: the study file of {study!r} as last run {why}; allowed: --cells all")
+    ids = {cell.cell_id for cell in expected}
+    return {cell_id: run for cell_id, run in finished.items() if cell_id in ids}
 
 
 def _first_cells(finished: dict[str, Any]) -> set[str]:

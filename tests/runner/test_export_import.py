@@ -402,3 +402,25 @@ def test_a_version_1_export_is_refused_until_signed(exported, tmp_path, capsys) 
     assert "version 1 has no digests" in capsys.readouterr().err and not (tmp_path / "target").exists()
     assert main(["sign", str(old)]) == 0
     assert main(["import", str(old), "--results-dir", str(tmp_path / "target")]) == 0
+
+
+def test_cells_study_leaves_out_an_older_designs_cells(source, tmp_path, capsys) -> None:
+    """A store that holds cells the study file as last run no longer has (an older design, imported to
+    reuse what both share): `--cells study` exports only the current design's; the default keeps all."""
+    results = tmp_path / "results"
+    shutil.copytree(source[0], results)
+    bc_only = write_study(tmp_path, MICRO.replace('methods = ["bc", "ccil"]', 'methods = ["bc"]')
+                          .replace("video_trials = 1", "video_trials = 0"), "micro.toml")
+    assert main(["run", str(bc_only), "--workers", "1", "--results-dir", str(results)]) == 0  # nothing to run
+    finished = _finished(results)
+    current_ids = {cell.cell_id for cell in load_study(bc_only).cells} & set(finished)
+    left_out = set(finished) - current_ids  # the CCIL agent of the older design
+    assert current_ids and left_out and {finished[c].data.params.get(names.P_METHOD) for c in left_out} == {"ccil"}
+    everything, current = tmp_path / "all", tmp_path / "current"
+    assert main(["export", "micro", "--out", str(everything), "--results-dir", str(results)]) == 0
+    assert main(["export", "micro", "--out", str(current), "--cells", "study", "--results-dir", str(results)]) == 0
+    assert json.loads((everything / MANIFEST).read_text())["cells"] == sorted(finished)
+    assert json.loads((current / MANIFEST).read_text())["cells"] == sorted(current_ids)
+    with pytest.raises(SystemExit) as bad:
+        main(["export", "micro", "--out", str(tmp_path / "x"), "--cells", "some", "--results-dir", str(results)])
+    assert bad.value.code == 2 and "--cells" in capsys.readouterr().err and not (tmp_path / "x").exists()
