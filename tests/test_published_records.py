@@ -3,6 +3,7 @@ back as a valid export, and the results document's tables (docs/results.md) quot
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pandas as pd
@@ -18,7 +19,9 @@ PUBLISHED = sorted(p for p in (ROOT / "results" / "published").glob("*") if (p /
 @pytest.mark.parametrize("record", PUBLISHED, ids=lambda p: p.name)
 def test_a_published_record_is_a_valid_export(record: Path) -> None:
     manifest, cells, _ = read_export(record)  # every file validated, nothing unpickled
-    assert manifest["study"] == record.name and len(cells) == len(manifest["cells"]) > 0
+    # named by its study; a later record of the same study beside an earlier one adds a suffix (paper_converged)
+    assert record.name == manifest["study"] or record.name.startswith(manifest["study"] + "_")
+    assert len(cells) == len(manifest["cells"]) > 0
 
 
 def test_results_locomotion_table_quotes_the_published_record() -> None:
@@ -78,10 +81,11 @@ def test_a_published_record_imports_and_reports(record: Path, tmp_path: Path) ->
 
     from benchmark.cli import main
 
+    study_name = json.loads((record / "manifest.json").read_text())["study"]
     assert main(["import", str(record), "--results-dir", str(tmp_path)]) == 0
-    assert main(["report", record.name, "--results-dir", str(tmp_path), "--out", str(tmp_path / "r.pdf")]) == 0
+    assert main(["report", study_name, "--results-dir", str(tmp_path), "--out", str(tmp_path / "r.pdf")]) == 0
     text = " ".join(page.extract_text() for page in PdfReader(tmp_path / "r.pdf").pages)
-    assert f"ccil-bench report: {record.name}" in text and "what these statistics can and cannot claim" in text
+    assert f"ccil-bench report: {study_name}" in text and "what these statistics can and cannot claim" in text
     # a record whose study file declared claims before its cells ran opens on them; one that declared none
     # (the paper and locomotion records predate [analysis]) opens on the exploratory tests, titled post hoc,
     # where it compares methods at all
