@@ -74,7 +74,8 @@ def text_page(title: str, blocks: list[tuple[str, list[str]]]) -> Figure:
     """A page of headed paragraphs that must fit on one page (the title page, the closing page)."""
     pages = text_pages(title, blocks)
     if len(pages) > 1:  # a page that overflows is a bug in the caller's split, not something to hide
-        raise ValueError(f"text page {title!r} overflows")
+        lines = {head: len(body) for head, body in blocks}
+        raise ValueError(f"text page {title!r} overflows ({len(pages)} pages; paragraphs per block: {lines})")
     return pages[0]
 
 
@@ -160,15 +161,27 @@ def title_page(record: Record, date: datetime, contents: list[str]) -> Figure:
         ("Record", [f"Study: {record.study} (MLflow experiment {record.experiment_id}); {len(cells)} finished cell "
                     f"runs: {kinds}.",
                     f"Date of the newest run in the record: {date.strftime('%Y-%m-%d %H:%M UTC')}.",
-                    f"Git commit: {', '.join(prov['git commit']) or 'not recorded'}.",
-                    f"Package versions: {'; '.join(prov['package versions']) or 'not recorded'}.",
-                    f"Machine: {'; '.join(prov['machine']) or 'not recorded'}.",
-                    f"Numerics (baselines.numerics, per worker): {'; '.join(prov['numerics']) or 'not recorded'}."]),
+                    f"Git commit: {_few(prov['git commit'], ', ')}.",
+                    f"Package versions: {_few(prov['package versions'], '; ')}.",
+                    f"Machine: {_few(prov['machine'], '; ')}.",
+                    f"Numerics (baselines.numerics, per worker): {_few(prov['numerics'], '; ')}."]),
         ("Contents", contents),
     ]
     if record.incomplete:  # first, where nobody can miss it
         blocks.insert(0, ("INCOMPLETE RECORD", list(record.incomplete)))
-    return text_page(f"ccil-bench report: {record.study}", blocks)
+    title = f"ccil-bench report: {record.study}"
+    if len(text_pages(title, blocks)) > 1:  # a long partial record: the contents as one paragraph, not a list
+        blocks[-1] = ("Contents", ["; ".join(contents) + "."])
+    return text_page(title, blocks)
+
+
+def _few(values: list[str], sep: str, shown: int = 3) -> str:
+    """At most `shown` values and how many more (a record made across sessions holds many; every one is in
+    each cell run's tags): the first page must hold them."""
+    if not values:
+        return "not recorded"
+    more = f"{sep}and {len(values) - shown} more (each cell run's tags name its own)" if len(values) > shown else ""
+    return sep.join(values[:shown]) + more
 
 
 def _task_notes(task: str, version: int) -> list[str]:

@@ -101,7 +101,11 @@ def test_a_published_record_imports_and_reports(record: Path, tmp_path: Path) ->
         assert "INCOMPLETE" not in first
     second = PdfReader(tmp_path / "r.pdf").pages[1].extract_text()
     if "[[analysis.claim]]" in (record / "study.toml").read_text():
-        assert "Primary claims (declared in the study file before the run)" in second
+        from reports.claims import LATE, PRIMARY
+
+        # declared before the run, or, where the record reuses cells finished before the claims were declared
+        # (paper_converged shares record 2's), titled as declared late
+        assert PRIMARY in second or LATE in second
     else:
         assert "Primary claims" not in second
         import csv
