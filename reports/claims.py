@@ -1,17 +1,22 @@
 """The report's first page: the primary claims the study file declared before the run, tested as declared.
 
-Three cases, said in the page's title:
-- the record's study file declares an `[analysis]` and every agent cell was run under it (the cells' analysis
-  tag): "Primary claims (declared in the study file before the run)";
-- it declares one that differs from what some cells (the first ones, typically) were run under, or that they
-  were run without: the same tests, titled and marked as declared after the run began, not primary;
-- it declares none: the pooled tests of the record's data ablations (`benchmark.study.analysis.exploratory`), titled
-  exploratory (post hoc), never primary.
-Everything after this page is secondary.
+Judged per test: a test is primary only when every cell it reads (`ClaimTest.cells`: its task(s), the method
+and the reference at the pooled sizes, its replicates) ran under the study file's `[analysis]` as last run (the
+cells' analysis tag). A test reading a cell run under another analysis, or before one was declared, read results
+recorded before the claim was: its row says "after N of its M cells ran" and it is exploratory. Cells no claim
+reads demote nothing. The title:
+- every test primary: "Primary claims (declared in the study file before the run)";
+- some: primary claims, the tests marked late excluded from that status (`PARTLY`);
+- none: declared after the run began, not primary (`LATE`);
+- no `[analysis]` declared: the pooled tests of the record's data ablations (`benchmark.study.analysis.exploratory`),
+  titled exploratory (post hoc), never primary.
+Holm's family stays as declared (every declared test of the family, late ones included). Everything after this page
+is secondary. `judge` is the one seam the PDF page and `reports.markdown` (an export's claims) share.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from types import SimpleNamespace
 
@@ -24,12 +29,16 @@ from tasks.errors import InputError
 from .record import Record
 
 PRIMARY = "Primary claims (declared in the study file before the run)"
+PARTLY = "Primary claims (declared before the run), except the tests marked declared late (NOT primary)"
 LATE = "Claims declared after the run began (NOT primary: the study file's analysis changed)"
 EXPLORATORY = "Exploratory (post hoc): pooled comparisons the study file did not declare"
+BEFORE = "before the run"
 
 COLUMNS = ["claim", "comparison", "task", "pooled", "n", "mean difference", "95% interval", "p", "p sign-flip",
            "p Holm", "detects (80%)"]
 WIDTHS = [0.09, 0.1, 0.11, 0.07, 0.03, 0.1, 0.11, 0.12, 0.07, 0.1, 0.1]
+DECLARED = "declared"  # the column a declared analysis adds: when each test's claim was declared
+DECLARED_WIDTHS = [0.1, 0.08, 0.11, 0.06, 0.03, 0.09, 0.09, 0.09, 0.06, 0.08, 0.08, 0.13]
 
 
 @dataclass(frozen=True)
@@ -40,6 +49,7 @@ class Claims:
     analysis: an.Analysis
     tests: list[an.ClaimTest]
     status: list[str]  # what the page must say about when the analysis was declared
+    declared: list[str] | None = None  # per test: BEFORE, or "after N of its M cells ran"; None: none declared
 
 
 def record_scores(record: Record) -> list[an.CellScore]:
@@ -56,32 +66,71 @@ def record_scores(record: Record) -> list[an.CellScore]:
 
 def record_claims(record: Record) -> Claims | None:
     """The claims of the record's study file (or, declaring none, the exploratory ones); None: nothing to test."""
+    agents = record.agents
+    tags = dict(zip(agents[names.T_CELL_ID], agents[names.T_ANALYSIS], strict=True)) if len(agents) else {}
+    return judge(record.study_file, record_scores(record), tags)
+
+
+def declared_when(test: an.ClaimTest, tags: Mapping[str, str], identity: str) -> str:
+    """BEFORE when every cell the test reads ran under the declared analysis `identity`; else how many did not."""
+    late = sum(1 for c in test.cells if tags.get(c, "") != identity)
+    return BEFORE if not late else f"after {late} of its {len(test.cells)} cells ran"
+
+
+def judge(study_text: str, scores: Sequence[an.CellScore], tags: Mapping[str, str]) -> Claims | None:
+    """The claims of a study file's text (or, declaring none, the exploratory ones) tested on `scores`, each test
+    judged primary or declared late by the analysis tags of the cells it reads (`tags`: cell id -> the identity
+    of the analysis it ran under, "" for none); None: nothing to test."""
     from baselines.registry import method_names
 
     status = []
     try:
-        declared = an.read(record.study_file) if record.study_file.strip() else an.Analysis()
+        declared = an.read(study_text) if study_text.strip() else an.Analysis()
     except InputError as exc:
         declared = an.Analysis()
         status.append(f"The study file's [analysis] could not be read ({exc}); shown instead: exploratory tests.")
-    scores = record_scores(record)
-    if declared.claims:
-        tags = record.agents[names.T_ANALYSIS] if names.T_ANALYSIS in record.agents else []
-        other = sum(1 for t in tags if t != declared.identity)
-        if other:
-            status.append(f"{other} of the record's {len(tags)} agent cells were run under another [analysis] of the "
-                          "study file, or before it declared one: the claims below were written or changed after the "
-                          "run began, so they are not primary (a forking path: read them as exploratory).")
-        analysis, title = declared, LATE if other else PRIMARY
-    else:
-        reference = _reference(record.study_file)
-        analysis, title = an.exploratory(scores, reference, method_names()), EXPLORATORY
+    if not declared.claims:
+        analysis = an.exploratory(scores, _reference(study_text), method_names())
         status.append("The study file declares no [analysis]: these tests were chosen after seeing the record (post "
                       "hoc). They are exploratory, never primary; a claim needs a study file whose [analysis] is "
                       "fixed before its first cell runs.")
-    if not analysis.claims:
-        return None
-    return Claims(title, analysis, an.evaluate(analysis, scores), status)
+        return Claims(EXPLORATORY, analysis, an.evaluate(analysis, scores), status) if analysis.claims else None
+    tests = an.evaluate(declared, scores)
+    when = [declared_when(t, tags, declared.identity) for t in tests]
+    late = [t for t, w in zip(tests, when, strict=True) if w != BEFORE]
+    if late:
+        read = {c for t in late for c in t.cells if tags.get(c, "") != declared.identity}
+        status.append(
+            f"Declared late (NOT primary): {_names(late)}. {len(read)} of the cells they read ran under another "
+            "[analysis] of the study file, or before it declared one: their results were recorded before the claim "
+            "was declared, so read these tests as exploratory (rerunning those cells would give the same bits: "
+            "it would not make them primary).")
+    unread = {c for c, tag in tags.items() if tag != declared.identity} - {c for t in tests for c in t.cells}
+    if unread:
+        status.append(f"{len(unread)} agent cell{'s' if len(unread) != 1 else ''} ran under another [analysis] or "
+                      "none, but no test reads them: they demote nothing.")
+    if late and len(late) < len(tests):
+        status.append("Holm's families are kept as declared: each test's adjustment is over every declared test of "
+                      "its family, the late ones included.")
+    title = PRIMARY if not late else LATE if len(late) == len(tests) else PARTLY
+    return Claims(title, declared, tests, status, when)
+
+
+def _names(tests: Sequence[an.ClaimTest]) -> str:
+    """'claim: method - reference on task, task; ...' for the tests named, grouped by claim and comparison."""
+    groups: dict[tuple[str, str], list[str]] = {}
+    for t in tests:
+        groups.setdefault((t.claim, f"{t.method} - {t.reference}"), []).append(t.task)
+    return "; ".join(f"{claim}: {pair} on {', '.join(tasks)}" for (claim, pair), tasks in groups.items())
+
+
+def table(claims: Claims) -> tuple[list[str], list[list[str]], list[float]]:
+    """The columns, rows and column widths of the claims as the page (and docs/results.md) show them: a declared
+    analysis adds the column saying when each test's claim was declared."""
+    rows = [test_row(t) for t in claims.tests]
+    if claims.declared is None:
+        return COLUMNS, rows, WIDTHS
+    return [*COLUMNS, DECLARED], [[*r, w] for r, w in zip(rows, claims.declared, strict=True)], DECLARED_WIDTHS
 
 
 def _reference(study_text: str) -> str:
@@ -150,6 +199,7 @@ def claims_pages(record: Record, first: int = 2) -> tuple[list[Figure], list[str
     claims = record_claims(record)
     if claims is None:
         return [], []
-    pages = table_pages(claims.title, COLUMNS, [test_row(t) for t in claims.tests], notes(claims), WIDTHS)
+    columns, rows, widths = table(claims)
+    pages = table_pages(claims.title, columns, rows, notes(claims), widths)
     span = f"Page {first}" if len(pages) == 1 else f"Pages {first}-{first + len(pages) - 1}"
     return pages, [f"{span}: {claims.title}; everything after it is secondary."]

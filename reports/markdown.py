@@ -3,8 +3,10 @@
 
     python -m reports.markdown results/published/paper data_ablation_GraspCube
 
-Also `python -m reports.markdown EXPORT exploratory`: the pooled tests of the export's data ablations,
-chosen after the fact (`exploratory_table`, docs/results.md's exploratory section).
+Also `python -m reports.markdown EXPORT claims` (or `exploratory`): the export's claims as the report's first
+page tests them, its title first (`export_claims`, `claims_table`): the declared ones, each test judged primary or declared late,
+or, where the study file declared none, the pooled tests of its data ablations chosen after the fact
+(docs/results.md's exploratory section).
 
 Reads the export's plain files (`benchmark.record.transfer`: `study.toml` says which cells belong to the
 experiment, `cells.csv` has their counts), keeps the training seeds whose cells are all finished, and
@@ -31,6 +33,8 @@ from tasks.errors import InputError
 if TYPE_CHECKING:
     from benchmark.study.analysis import CellScore
     from benchmark.study.design import Study
+
+    from .claims import Claims
 
 BC = "bc"
 # The paper's own success rates, BC -> CCIL, by data size: the numbers its text gives (section V; its
@@ -145,31 +149,44 @@ def export_scores(export: Path, study: Study | None = None) -> list[CellScore]:
             for c in study.cells if c.kind == names.CELL_KIND_AGENT and c.cell_id in cells.index]
 
 
-def exploratory_table(export: Path) -> str:
-    """The pooled tests of an export's data ablations, chosen after the fact (benchmark.study.analysis.exploratory),
-    as the report's claims page shows them: a Markdown table for docs/results.md's exploratory section."""
-    from baselines.registry import method_names
-    from benchmark.study import analysis as an
+def export_claims(export: Path) -> Claims:
+    """The export's claims as the report's first page has them (`reports.claims.judge`): the declared ones, each
+    test judged primary or declared late by the analysis tags of the cells it reads; or, the study file declaring
+    none, the pooled tests of its data ablations, post hoc."""
+    from benchmark.record.transfer import read_export
 
-    from .claims import COLUMNS, test_row
+    from .claims import judge
 
     study = export_study(export)
-    scores = export_scores(export, study)
-    tests = an.evaluate(an.exploratory(scores, study.reference, method_names()), scores)
-    lines = ["| " + " | ".join(COLUMNS) + " |", "|" + " --- |" * len(COLUMNS)]
-    return "\n".join(lines + ["| " + " | ".join(test_row(t)) + " |" for t in tests])
+    _, cells, study_text = read_export(Path(export))
+    tags = {c.cell_id: str(c.run["tags"].get(names.T_ANALYSIS, "")) for c in cells}
+    claims = judge(study_text, export_scores(export, study), tags)
+    if claims is None:
+        raise InputError(f"{export}: no claims to test (no [analysis] declared, and no data ablation compares "
+                         "a method with the reference over 2 complete replicates)")
+    return claims
+
+
+def claims_table(claims: Claims) -> str:
+    """The claims' table (`reports.claims.table`, the page's columns and rows) in Markdown, for docs/results.md."""
+    from .claims import table
+
+    columns, rows, _ = table(claims)
+    lines = ["| " + " | ".join(columns) + " |", "|" + " --- |" * len(columns)]
+    return "\n".join(lines + ["| " + " | ".join(row) + " |" for row in rows])
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("export", type=Path)
-    parser.add_argument("experiment", help="an experiment of the export, or 'exploratory': the pooled tests of its "
-                        "data ablations, post hoc")
+    parser.add_argument("experiment", help="an experiment of the export, or 'claims' (or 'exploratory'): its "
+                        "claims as the report's first page tests them (post hoc where it declared none)")
     parser.add_argument("--methods", nargs="+", default=None, help="default: every registered method, BC first")
     args = parser.parse_args(argv)
     try:
-        if args.experiment == "exploratory":
-            print(exploratory_table(args.export))
+        if args.experiment in ("claims", "exploratory"):
+            claims = export_claims(args.export)
+            print(f"{claims.title}\n\n{claims_table(claims)}")
             return
         print(experiment_table(args.export, args.experiment, tuple(args.methods) if args.methods else None))
     except (InputError, ValueError) as exc:  # one line naming the problem, not a traceback

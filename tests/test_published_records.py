@@ -58,9 +58,12 @@ def test_results_paper_tables_are_the_published_record(experiment: str) -> None:
 def test_results_exploratory_table_is_the_published_record_pooled_post_hoc() -> None:
     """The results document's exploratory section quotes the pooled tests of the committed paper record, and says so: the
     record's study file declared no analysis, so the tests are exploratory, never primary."""
-    from reports.markdown import exploratory_table
+    from reports.claims import EXPLORATORY
+    from reports.markdown import claims_table, export_claims
 
-    table = exploratory_table(ROOT / "results" / "published" / "paper")
+    claims = export_claims(ROOT / "results" / "published" / "paper")
+    assert claims.title == EXPLORATORY
+    table = claims_table(claims)
     results = RESULTS.read_text()
     assert table in results, ("docs/results.md's exploratory table differs from the published record: paste `python -m "
                              "reports.markdown results/published/paper exploratory`")
@@ -101,11 +104,11 @@ def test_a_published_record_imports_and_reports(record: Path, tmp_path: Path) ->
         assert "INCOMPLETE" not in first
     second = PdfReader(tmp_path / "r.pdf").pages[1].extract_text()
     if "[[analysis.claim]]" in (record / "study.toml").read_text():
-        from reports.claims import LATE, PRIMARY
+        from reports.claims import LATE, PARTLY, PRIMARY
 
         # declared before the run, or, where the record reuses cells finished before the claims were declared
-        # (paper_converged shares record 2's), titled as declared late
-        assert PRIMARY in second or LATE in second
+        # (paper_converged shares record 2's), the tests reading them marked late (all of them: titled late)
+        assert PRIMARY in second or PARTLY in second or LATE in second
     else:
         assert "Primary claims" not in second
         import csv

@@ -269,6 +269,7 @@ class ClaimTest:
     p_adjusted: float = math.nan
     family_size: int = 0
     detectable: float | None = None  # the smallest mean pooled gain detected with power 0.8 at this spread
+    cells: tuple[str, ...] = ()  # the ids of the cells it reads: both methods at its levels, its complete replicates
 
     @property
     def p(self) -> float:
@@ -334,10 +335,14 @@ def _test(claim: Claim, method: str, scope: list[str], scores: list[CellScore], 
                for e in eval_seeds):
             replicates.append(rep)
     kind = next((s.kind for s in by_key.values()), "success")
+    # Untested yet: every cell it has so far (what it will read); tested: the cells of its complete replicates
+    every = tuple(sorted(s.cell_id for s in by_key.values()))
     base = ClaimTest(claim.name, claim.family, method, claim.reference, task, kind, tuple(levels), tuple(replicates),
-                     tuple(sorted({d for _, d in replicates})), tuple(eval_seeds), TESTS[claim.test], claim.alpha, None)
+                     tuple(sorted({d for _, d in replicates})), tuple(eval_seeds), TESTS[claim.test], claim.alpha, None,
+                     cells=every)
     if len(replicates) < 2 or len(eval_seeds) != 1:
         return base
+    pooled = tuple(sorted(s.cell_id for s in by_key.values() if (s.seed, s.data_seed) in set(replicates)))
 
     def grid(m: str) -> np.ndarray:
         return np.array([[by_key[(m, t, n, r, d, eval_seeds[0])].score for t, n in levels] for r, d in replicates])
@@ -356,7 +361,7 @@ def _test(claim: Claim, method: str, scope: list[str], scores: list[CellScore], 
     detectable = None
     if claim.test != "sign_flip" or 2.0 / 2 ** len(replicates) < claim.alpha:
         detectable = pw.t_detectable_difference(len(replicates), sd, claim.alpha) if sd > 0 else 0.0
-    return dataclasses.replace(base, comparison=comparison, detectable=detectable)
+    return dataclasses.replace(base, comparison=comparison, detectable=detectable, cells=pooled)
 
 
 def exploratory(scores: Sequence[CellScore], reference: str = DEFAULT_REFERENCE,

@@ -51,14 +51,15 @@ def _result(cell, tmp: Path) -> CellResult:
                       artifact_dir=out, started_at=1.7e9, ended_at=1.7e9 + 1)
 
 
-def _run(study_path: Path, uri: str, tmp: Path) -> None:
-    """One invocation as the runner logs it: the study file on the parent run, every cell's run."""
+def _run(study_path: Path, uri: str, tmp: Path, only=lambda cell: True) -> None:
+    """One invocation as the runner logs it: the study file on the parent run, every cell's run (or `only`'s)."""
     study = load_study(study_path)
+    cells = [c for c in study.cells if only(c)]
     record = StudyRecord(uri, study.name)
-    record.start_invocation(study, 1, len(study.cells))
-    for cell in study.cells:
+    record.start_invocation(study, 1, len(cells))
+    for cell in cells:
         record.log_cell(cell, _result(cell, tmp))
-    record.end_invocation(len(study.cells), 0, 1.0)
+    record.end_invocation(len(cells), 0, 1.0)
 
 
 @pytest.fixture
@@ -97,9 +98,53 @@ def test_claims_changed_after_the_first_cell_are_said_not_to_be_primary(declared
     record.start_invocation(study, 1, 0)
     record.end_invocation(0, 0, 1.0)
     claims = rc.record_claims(load_record("declared", uri))
-    assert claims.title == rc.LATE and "not primary" in claims.status[0]
-    assert "16 of the record's 16 agent cells" in claims.status[0]
+    assert claims.title == rc.LATE and "NOT primary" in claims.status[0]
+    assert "16 of the cells they read ran under another [analysis]" in claims.status[0]
+    assert claims.declared == ["after 16 of its 16 cells ran"]
     assert claims.tests[0].alpha == 0.01  # the claims as the study file now says, marked as late
+
+
+TWO_TASKS = STUDY.replace('tasks = ["GraspCube"]', 'tasks = ["GraspCube", "GraspCoin"]')
+BEFORE_ANALYSIS = TWO_TASKS[:TWO_TASKS.index("[[analysis.claim]]")]
+
+
+def test_only_the_tests_reading_cells_run_before_the_claims_were_declared_are_late(tmp_path: Path) -> None:
+    """GraspCoin's cells ran before the study file declared its [analysis] (their results seen), GraspCube's after:
+    the GraspCoin test and the test over all tasks read late cells and are marked so on their rows; the GraspCube
+    test is primary; the title says some are; Holm's family stays the three declared tests."""
+    path, uri = tmp_path / "declared.toml", f"sqlite:///{tmp_path / 'mlflow.db'}"
+    (tmp_path / "results").mkdir()
+    path.write_text(BEFORE_ANALYSIS)
+    _run(path, uri, tmp_path / "results", only=lambda c: c.task == "GraspCoin")
+    path.write_text(TWO_TASKS)
+    _run(path, uri, tmp_path / "results", only=lambda c: c.task == "GraspCube")
+    claims = rc.record_claims(load_record("declared", uri))
+    assert [(t.task, w) for t, w in zip(claims.tests, claims.declared, strict=True)] == [
+        ("GraspCoin", "after 16 of its 16 cells ran"), ("GraspCube", rc.BEFORE),
+        ("all tasks", "after 16 of its 32 cells ran")]
+    assert claims.title == rc.PARTLY
+    assert "Declared late (NOT primary): ccil_over_sizes: ccil - bc on GraspCoin, all tasks." in claims.status[0]
+    assert "recorded before the claim was declared" in claims.status[0]
+    assert {t.family_size for t in claims.tests} == {3} and "late ones included" in " ".join(claims.status)
+    columns, rows, widths = rc.table(claims)
+    assert columns[-1] == rc.DECLARED and [r[-1] for r in rows] == claims.declared and len(widths) == len(columns)
+
+
+def test_late_cells_no_claim_reads_demote_nothing(tmp_path: Path) -> None:
+    """A probe experiment run before the [analysis] was declared, which no claim reads: every test stays primary."""
+    probe = '\n[[experiment]]\nname = "probe"\ntasks = ["GraspCoin"]\nmethods = ["bc"]\nnum_demos = [30]\nseeds = [0]\n'
+    path, uri = tmp_path / "declared.toml", f"sqlite:///{tmp_path / 'mlflow.db'}"
+    (tmp_path / "results").mkdir()
+    path.write_text(STUDY[:STUDY.index("[[analysis.claim]]")] + probe)
+    _run(path, uri, tmp_path / "results", only=lambda c: "probe" in c.experiments)
+    path.write_text(STUDY + probe)
+    _run(path, uri, tmp_path / "results", only=lambda c: "probe" not in c.experiments)
+    record = load_record("declared", uri)
+    assert set(record.agents[names.T_ANALYSIS]) == {"", load_study(path).analysis.identity}  # the probe: no tag
+    claims = rc.record_claims(record)
+    assert claims.title == rc.PRIMARY and claims.declared == [rc.BEFORE]
+    assert claims.status == ["1 agent cell ran under another [analysis] or none, but no test reads them: they "
+                             "demote nothing."]
 
 
 def test_the_report_puts_the_claims_first(declared, tmp_path: Path) -> None:
