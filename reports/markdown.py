@@ -37,6 +37,7 @@ if TYPE_CHECKING:
     from .claims import Claims
 
 BC = "bc"
+CONFIG = "config"  # experiment_cells' column: the method and the values its grid sweeps
 # The paper's own success rates, BC -> CCIL, by data size: the numbers its text gives (section V; its
 # Fig. 4a plots the rest, without numbers). Shown beside this project's rows of the same experiment.
 PAPER_FIGURES: dict[str, dict[int, str]] = {
@@ -63,15 +64,41 @@ def export_study(export: Path) -> Study:
                           refs)
 
 
-def experiment_cells(export: Path, experiment: str) -> pd.DataFrame:
-    """The exported agent cells of one experiment of the study (one row per cell, cells.csv's columns)."""
-    study = export_study(export)
-    ids = {c.cell_id for c in study.cells if experiment in c.experiments and c.kind == names.CELL_KIND_AGENT}
-    if not ids:
-        raise ValueError(f"{export}: no agent cells in experiment {experiment!r}; experiments: "
-                         f"{', '.join(study.experiment_names())}")
+def experiment_cells(export: Path, experiment: str, study: Study | None = None) -> pd.DataFrame:
+    """The exported agent cells of one experiment of the study (one row per cell, cells.csv's columns), in the
+    study file's order, with `config`: the method and the values its grid sweeps (`Study.swept`; the method
+    alone where it runs one config), labelled as the report labels configs."""
+    from .record import config_label
+
+    study = study or export_study(export)
+    mine = [c for c in study.cells if experiment in c.experiments and c.kind == names.CELL_KIND_AGENT]
+    if not mine:
+        agents = [e for e in study.experiment_names()
+                  if any(e in c.experiments and c.kind == names.CELL_KIND_AGENT for c in study.cells)]
+        kinds = sorted({c.kind for c in study.cells if experiment in c.experiments})
+        what = f"its cells are of kind {', '.join(kinds)}, no success to count" if kinds else "no such experiment"
+        raise ValueError(f"{export}: no agent cells in experiment {experiment!r} ({what}); allowed: "
+                         f"{', '.join(agents)}")
+    swept = study.swept(experiment)
+    # configs in the order of their swept values (numbers as numbers), each method's cells together
+    mine.sort(key=lambda c: [_order(c.config.get(k)) for k in swept[c.method]])
+    labels = {c.cell_id: config_label(pd.Series({**c.config, names.P_METHOD: c.method}), swept[c.method])
+              for c in mine}
     cells = pd.read_csv(Path(export) / "cells.csv")
-    return cells[cells[names.T_CELL_ID].isin(ids)]
+    cells = cells[cells[names.T_CELL_ID].isin(labels)].copy()
+    cells[CONFIG] = cells[names.T_CELL_ID].map(labels)
+    order = {cell_id: i for i, cell_id in enumerate(labels)}
+    return cells.sort_values(names.T_CELL_ID, key=lambda ids: ids.map(order))
+
+
+def _order(value: object) -> tuple:
+    """A sort key for a hyperparameter's value: numbers (and "inf") by size, before anything else by its text."""
+    if isinstance(value, bool) or not isinstance(value, int | float | str):
+        return (1, str(value))
+    try:
+        return (0, float(value))
+    except ValueError:
+        return (1, str(value))
 
 
 def ablation_table(cells: pd.DataFrame, methods: tuple[str, ...], paper: dict[int, str] | None = None) -> str:
@@ -114,25 +141,48 @@ def _versus_bc(method: pd.DataFrame, bc: pd.DataFrame) -> str:
     return f"{diff:+.0f} pts, {test}; {better} better, {worse} worse of {len(a)}"
 
 
+def grid_table(cells: pd.DataFrame, methods: tuple[str, ...]) -> str:
+    """Markdown rows per config (the swept values) and data size of an experiment that sweeps hyperparameters:
+    the mean success over its training seeds and the per-seed counts. Nothing is tested across configs: a grid's
+    configs are not replicates, and picking its best is no claim (the report's sweep pages show the same)."""
+    lines = ["| config | demos | seeds | success: mean (per-seed counts) |", "| --- | --- | --- | --- |"]
+    for method in methods:
+        of = cells[cells[names.P_METHOD] == method]
+        for config in dict.fromkeys(of[CONFIG]):
+            at = of[of[CONFIG] == config]
+            for size in sorted(at[names.P_NUM_DEMOS].unique()):
+                rows = at[at[names.P_NUM_DEMOS] == size].sort_values(names.P_SEED)
+                counts = rows[names.M_N_SUCCESS].astype(int).tolist()
+                rate = 100 * rows[names.M_N_SUCCESS].sum() / rows[names.M_N_TRIALS].sum()
+                seeds = ", ".join(str(int(x)) for x in rows[names.P_SEED])
+                lines.append(f"| {config} | {size} | {seeds} | {rate:.0f}% ({', '.join(map(str, counts))}) |")
+    return "\n".join(lines)
+
+
 def experiment_table(export: Path, experiment: str, methods: tuple[str, ...] | None = None) -> str:
-    """The table of one experiment of an export, its methods in the registry's order, the paper's figures
-    beside it where it gives some."""
+    """The table of one experiment of an export, its methods in the registry's order: a data ablation's
+    (`ablation_table`, the paper's figures beside it where it gives some), or, for an experiment whose grid
+    sweeps hyperparameters, one row per config (`grid_table`)."""
     from baselines.registry import method_names
     from tasks.registry import get_task
 
-    cells = complete_seeds(experiment_cells(export, experiment))
+    study = export_study(export)
+    cells = complete_seeds(experiment_cells(export, experiment, study))
     by_return = sorted(t for t in set(cells[names.P_TASK]) if get_task(t).score_kind == "return")
     if by_return:  # the table counts successes; a return's table is the report's (`benchmark report`)
         raise InputError(f"{export}: experiment {experiment!r} is scored by return ({', '.join(by_return)}); allowed: "
                          "experiments of tasks scored by success")
     methods = methods or tuple(m for m in method_names() if m in set(cells[names.P_METHOD]))
+    if any(study.swept(experiment).values()):
+        return grid_table(cells, methods)
     return ablation_table(cells, methods, PAPER_FIGURES.get(experiment))
 
 
 def complete_seeds(cells: pd.DataFrame) -> pd.DataFrame:
     """Only the training seeds whose every cell of the experiment is finished (an interrupted run's last
     seed is left out until it is whole, so every column and comparison has the same seeds)."""
-    groups = cells.groupby([names.P_METHOD, names.P_NUM_DEMOS])[names.P_SEED].apply(set)
+    by = [names.P_METHOD, *([CONFIG] if CONFIG in cells else []), names.P_NUM_DEMOS]
+    groups = cells.groupby(by)[names.P_SEED].apply(set)
     whole = set.intersection(*groups) if len(groups) else set()
     return cells[cells[names.P_SEED].isin(whole)]
 

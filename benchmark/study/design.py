@@ -176,6 +176,16 @@ class Study:
     def experiment_names(self) -> list[str]:
         return list(dict.fromkeys(e for c in self.cells for e in c.experiments))
 
+    def swept(self, experiment: str) -> dict[str, tuple[str, ...]]:
+        """Per method of an experiment's agent cells, the hyperparameters its grid sweeps (those whose value
+        differs among its cells, in the config's order); () for a method run at one config."""
+        configs: dict[str, list[Mapping[str, Any]]] = {}
+        for c in self.cells:
+            if experiment in c.experiments and c.kind == names.CELL_KIND_AGENT:
+                configs.setdefault(c.method, []).append(c.config)
+        return {m: tuple(k for k in cs[0] if len({json.dumps(c.get(k), sort_keys=True) for c in cs}) > 1)
+                for m, cs in configs.items()}
+
     def select(self, experiments: Sequence[str]) -> Study:
         """This study run only for some experiments. Cells, ids and run names stay those of the whole study,
         so a partial run is the same record the whole run would write, and resumes into it."""

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pandas as pd
 import pytest
 
@@ -78,3 +80,43 @@ def test_an_export_of_a_study_on_a_file_source_reads_without_the_file(monkeypatc
     assert len(scores) == 10 and {s.experiments for s in scores} == {("project",), ("authors",)}
     with pytest.raises(SystemExit, match="experiment 'authors' is scored by return .Hopper-v5.; allowed"):
         main([str(export), "authors"])  # one line naming the problem: the success table has no returns
+
+
+PAPER_CONVERGED = Path(__file__).resolve().parents[2] / "results" / "published" / "paper_converged"
+
+
+def test_a_grid_experiment_prints_one_row_per_config_and_tests_nothing_across_configs() -> None:
+    """Record 3's quantile sweep: CCIL at 8 quantiles beside BC, one training seed. Its configs are not seeds: one
+    row each, in the order of the swept value, its count the record's; no p-value across them."""
+    from reports.markdown import experiment_table
+
+    text = experiment_table(PAPER_CONVERGED, "quantile_sweep")
+    rows = [[c.strip() for c in line.split("|")[1:-1]] for line in text.splitlines()[2:]]
+    assert [r[0] for r in rows] == ["bc", *(f"ccil q={q:g}" for q in (0, 0.2, 0.4, 0.6, 0.8, 0.85, 0.9, 1.0))]
+    cells = pd.read_csv(PAPER_CONVERGED / "cells.csv")
+    ccil = cells[(cells[names.P_METHOD] == "ccil") & (cells["quantile"] == 0.4) & (cells[names.P_NUM_DEMOS] == 100)
+                 & (cells["lipschitz"] == 27.0) & (cells["label_selection"] == "quantile") & (cells[names.P_SEED] == 0)]
+    (count,) = ccil[names.M_N_SUCCESS].astype(int)  # the one cell of that config (the grid's K, all labels)
+    assert rows[3] == ["ccil q=0.4", "100", "0", f"{100 * count / 48:.0f}% ({count})"]
+    assert "p =" not in text and "better" not in text
+
+
+def test_a_grid_row_is_the_mean_over_its_seeds_with_the_per_seed_counts() -> None:
+    from reports.markdown import CONFIG, complete_seeds, grid_table
+
+    counts = {("bc", "bc"): [10, 14], ("ccil", "ccil q=0.2"): [20, 31], ("ccil", "ccil q=0.8"): [30, 29]}
+    cells = pd.DataFrame([{names.P_METHOD: m, CONFIG: c, names.P_NUM_DEMOS: 100, names.P_SEED: s, names.M_N_SUCCESS: k,
+                           names.M_N_TRIALS: 48} for (m, c), ks in counts.items() for s, k in enumerate(ks)])
+    text = grid_table(cells, ("bc", "ccil"))
+    assert text.splitlines()[2:] == ["| bc | 100 | 0, 1 | 25% (10, 14) |", "| ccil q=0.2 | 100 | 0, 1 | 53% (20, 31) |",
+                                     "| ccil q=0.8 | 100 | 0, 1 | 61% (30, 29) |"]
+    # a config's unfinished seed leaves that seed out of every config, as in a data ablation
+    assert sorted(complete_seeds(cells.iloc[:-1])[names.P_SEED].unique()) == [0]
+
+
+def test_an_experiment_without_agent_cells_is_named_with_the_allowed_ones() -> None:
+    from reports.markdown import main
+
+    with pytest.raises(SystemExit, match="'local_lipschitz' .its cells are of kind dynamics, no success to count.; "
+                                         "allowed: data_ablation_GraspCube, quantile_sweep"):
+        main([str(PAPER_CONVERGED), "local_lipschitz"])
