@@ -278,3 +278,99 @@ def test_exploratory_keeps_experiments_apart_that_run_other_configs_at_the_same_
                                                                 ("exploratory_project", ("project",))]
     tests = an.evaluate(analysis, scores)  # before: ValueError, "bc has several cells at A ..."
     assert [t.claim for t in tests if t.comparison is not None] == ["exploratory_authors", "exploratory_project"]
+
+
+def test_a_test_reads_the_cells_of_its_complete_replicates_both_methods_at_its_levels():
+    """ClaimTest.cells, what the claims page judges a test's declaration by: the pooled cells, no other."""
+    scores = [s for s in _scores({("A", "ccil"): 0.05, ("B", "ccil"): 0.05})
+              if not (s.method == "ccil" and s.seed == 4 and s.task == "B" and s.num_demos == 20)]
+    a, b, both = an.evaluate(an.Analysis((an.Claim("c", ("ccil",), "bc", ("data",), overall=True),)), scores)
+    pooled = {(s.task, s.seed) for s in scores if s.cell_id in both.cells}
+    assert {s.method for s in scores if s.cell_id in a.cells} == {"ccil", "bc"}
+    assert len(a.cells) == 2 * 3 * 5 and {s.task for s in scores if s.cell_id in a.cells} == {"A"}
+    assert len(b.cells) == 2 * 3 * 4 and len(both.cells) == 2 * 6 * 4 and (4 not in {r for _, r in pooled})
+
+
+PICKLE_STUDY = """
+name = "hop"
+[data]
+source = "ccil_pickle"
+path = "{path}"
+[[experiment]]
+name = "hop"
+tasks = ["Hopper-v5"]
+methods = ["bc", "ccil"]
+num_demos = [5, 10]
+seeds = [0, 1, 2, 3]
+[[analysis.claim]]
+name = "hop"
+methods = ["ccil"]
+experiments = ["hop"]
+"""
+
+
+def _hopper_study(tmp_path):
+    import pickle
+
+    rng = np.random.default_rng(0)
+    data = [{"observations": rng.normal(size=(6, 11)).astype(np.float32),
+             "actions": rng.uniform(-1, 1, (6, 3)).astype(np.float32)} for _ in range(12)]
+    (tmp_path / "hopper.pkl").write_bytes(pickle.dumps(data))
+    return load_study(write_study(tmp_path, PICKLE_STUDY.format(path=tmp_path / "hopper.pkl"), "hop.toml"))
+
+
+def test_a_return_claims_wanted_gain_is_one_sd_of_its_pooled_difference_also_from_a_record(tmp_path):
+    """With the record's spread (hundreds of return), the wanted gain stays one SD of the per-replicate pooled
+    difference, stated in return too: not 1.0 in raw return, which no number of replicates reaches."""
+    from types import SimpleNamespace
+
+    from benchmark.stats import power as pw
+
+    study = _hopper_study(tmp_path)
+    rng = np.random.default_rng(1)
+    returns = {c.cell_id: 1500.0 + 300.0 * rng.standard_normal() for c in study.cells}
+    finished = {c.cell_id: SimpleNamespace(data=SimpleNamespace(metrics={names.M_MEAN_RETURN: returns[c.cell_id],
+                                                                         names.M_N_TRIALS: 10.0}))
+                for c in study.cells}
+    (line,) = [x for x in an.describe_power(study, finished).splitlines() if x.startswith("  hop:")]
+    scores = [an.cell_score(c, c.experiments, finished[c.cell_id].data.metrics, "return") for c in study.cells]
+    sd = an.evaluate(study.analysis, scores)[0].comparison.sd
+    needed, detects = pw.t_replicates_needed(1.0, 1.0), pw.t_detectable_difference(4, 1.0)
+    assert f"SD of the pooled difference {sd:.0f} return (the record's spread (4 replicates))" in line, line
+    assert f"detects +{detects:.2f} SD (= {detects * sd:+.0f} return)" in line, line
+    assert line.endswith(f"+1 SD (= {sd:+.0f} return) needs {needed} replicates"), line
+    # without a record: the same, in SDs only
+    (bare,) = [x for x in an.describe_power(study, {}).splitlines() if x.startswith("  hop:")]
+    assert bare.endswith(f"detects +{detects:.2f} SD; +1 SD needs {needed} replicates"), bare
+
+
+def test_the_assumed_spread_of_a_test_over_tasks_treats_the_tasks_seeds_as_independent(tmp_path):
+    """Before a record: rho 0.5 among a task's sizes (a seed's effect half shared), none across tasks (other
+    networks on other data); one rho over all 4 levels of 2 tasks would overstate the SD."""
+    from benchmark.stats import power as pw
+
+    study = load_study(write_study(tmp_path, ABLATION + CLAIM, "claims.toml"))
+    lines = an.describe_power(study, {}, effect=0.1).splitlines()
+    (line,) = [x for x in lines if x.startswith("  over_sizes: ccil - bc on all tasks")]
+    sd = pw.pooled_difference_sd([0.5] * 4, 48, pw.DEFAULT_SEED_SD, an.ASSUMED_RHO, blocks=[2, 2])
+    assert f"{100 * sd:.2f} pts (assumed spread (seed SD 0.10, rho 0.5, independent across tasks, BC at 50%))" in line
+    assert line.endswith(f"+10 pts needs {pw.t_replicates_needed(0.1, sd)} replicates")
+    assert sd < pw.pooled_difference_sd([0.5] * 4, 48, pw.DEFAULT_SEED_SD, an.ASSUMED_RHO)
+    (one,) = [x for x in lines if x.startswith("  over_sizes: ccil - bc on GraspCube")]
+    assert f"{100 * pw.pooled_difference_sd([0.5] * 2, 48, pw.DEFAULT_SEED_SD, 0.5):.2f} pts" in one
+
+
+def test_the_block_spread_is_the_sd_of_simulated_block_correlated_seed_effects():
+    from benchmark.stats import power as pw
+
+    rng = np.random.default_rng(0)
+    blocks, rho, sd, n = [3, 2], 0.5, 0.1, 10 ** 9  # trials so many that the binomial part vanishes
+    draws = []
+    for _ in range(2):  # method and reference, each its own seed effects
+        parts = [np.sqrt(rho) * rng.standard_normal((40000, 1)) + np.sqrt(1 - rho) * rng.standard_normal((40000, b))
+                 for b in blocks]
+        draws.append(sd * np.concatenate(parts, axis=1))
+    simulated = (draws[0] - draws[1]).mean(axis=1).std()
+    assert simulated == pytest.approx(pw.pooled_difference_sd([0.5] * 5, n, sd, rho, blocks), rel=0.02)
+    with pytest.raises(ValueError, match="sum to the 5 levels"):
+        pw.pooled_difference_sd([0.5] * 5, n, sd, rho, [3, 3])

@@ -172,13 +172,18 @@ def pooled_rejection_rate(design: PooledDesign, effect: float, test: str = st.PO
 
 
 def pooled_difference_sd(base_rates: Sequence[float], n_trials: int = 48, seed_sd: float = DEFAULT_SEED_SD,
-                         rho: float = 0.0) -> float:
+                         rho: float = 0.0, blocks: Sequence[int] | None = None) -> float:
     """The SD of one replicate's pooled difference under `simulate_pooled_rates`' model without clipping: each
     method's seed part 2 seed_sd^2 (1 + (L - 1) rho) / L, plus both agents' binomial noise averaged over the
-    L levels. What a planner assumes before a record shows the spread."""
+    L levels. What a planner assumes before a record shows the spread. `blocks`: the levels split into groups
+    (a pooled test over tasks: each task's sizes, in order) whose seed effects are correlated rho within a
+    group and independent across groups, 2 seed_sd^2 sum_b n_b (1 + (n_b - 1) rho) / L^2; None: one group."""
     rates = np.asarray(base_rates, dtype=float)
     levels = rates.size
-    seed_part = 2.0 * seed_sd ** 2 * (1.0 + (levels - 1) * rho) / levels
+    groups = [levels] if blocks is None else list(blocks)
+    if sum(groups) != levels or any(b < 1 for b in groups):
+        raise ValueError(f"blocks {groups} must be positive and sum to the {levels} levels")
+    seed_part = 2.0 * seed_sd ** 2 * sum(b * (1.0 + (b - 1) * rho) for b in groups) / levels ** 2
     binomial = 2.0 * float((rates * (1.0 - rates)).sum()) / n_trials / levels ** 2
     return math.sqrt(seed_part + binomial)
 

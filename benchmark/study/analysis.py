@@ -429,14 +429,17 @@ def _names(value: Any, where: str, error: Callable[[str, str], Exception]) -> li
 
 # --- what the declared claims can detect (`plan STUDY`) --------------------------------------------------------
 
-ASSUMED_RHO = 0.5  # before a record shows the spread: a seed's effect half shared across the sizes
+ASSUMED_RHO = 0.5  # before a record shows the spread: a seed's effect half shared across a task's sizes
 
 
 def describe_power(study: Any, finished: Mapping[str, Any], n_trials: int = 48, effect: float = 0.15) -> str:
     """Text for `plan STUDY`: per test of the study's declared claims, the replicates the design has, the
-    smallest pooled gain they detect with power 0.8 (before the Holm adjustment), and the replicates a pooled
-    gain of `effect` needs, at the spread of the per-replicate pooled differences the record shows (else
-    assumed: seed SD 0.10, rho 0.5, BC at 50%, or for returns in units of that SD)."""
+    smallest pooled gain they detect with power 0.8 (before the Holm adjustment), and the replicates a wanted
+    pooled gain needs, at the spread of that test's own per-replicate pooled differences in the record (for a
+    test over all tasks, the pooled one's), else assumed: seed SD 0.10, rho 0.5 within a task's sizes and
+    independent across tasks, BC at 50%. A success claim's wanted gain is `effect` (in rate); a return claim's
+    is one SD of its per-replicate pooled difference (returns have no common scale), stated in return as well
+    where the record gives the SD."""
     from benchmark import names
     from tasks.registry import get_task
 
@@ -458,25 +461,39 @@ def describe_power(study: Any, finished: Mapping[str, Any], n_trials: int = 48, 
         k = len(t.replicates)
         head = f"  {t.claim}: {t.method} - {t.reference} on {t.task} ({len(t.levels)} pooled cells, {k} replicates)"
         got = seen.get((t.claim, t.method, t.task))
-        if got is not None and got.comparison is not None and got.comparison.sd > 0:
-            sd, where = got.comparison.sd, f"the record's spread ({got.comparison.n_replicates} replicates)"
-        elif t.kind == "return":
-            sd, where = 1.0, "no spread in the record yet: in SDs of the per-replicate pooled difference"
+        measured = got is not None and got.comparison is not None and got.comparison.sd > 0
+        detects = None
+        if t.kind == "return":
+            # in SDs of the per-replicate pooled difference; the record's SD gives them in return as well
+            sd = got.comparison.sd if measured else 1.0
+            where = (f"the record's spread ({got.comparison.n_replicates} replicates)" if measured else
+                     "no spread in the record yet: in SDs of the per-replicate pooled difference")
+            detects = pw.t_detectable_difference(k, 1.0, t.alpha) if k >= 2 else None
+            needed = pw.t_replicates_needed(1.0, 1.0, t.alpha)
+            spread = f"{sd:.0f} return" if measured else "1 SD"
+            reach = ("fewer than 2 replicates" if detects is None else
+                     f"detects +{detects:.2f} SD{_in_return(detects, sd if measured else None)}")
+            wanted = f"+1 SD{_in_return(1.0, sd if measured else None)}"
         else:
-            sd = pw.pooled_difference_sd([pw.DEFAULT_BASE_RATE] * len(t.levels), n_trials, pw.DEFAULT_SEED_SD,
-                                         ASSUMED_RHO)
-            where = f"assumed spread (seed SD {pw.DEFAULT_SEED_SD:.2f}, rho {ASSUMED_RHO}, BC at 50%)"
-        scale, unit = (1.0, " SD" if where.startswith("no spread") else "") if t.kind == "return" else (100.0, " pts")
-        wanted = effect if t.kind != "return" else 1.0
-        detects = pw.t_detectable_difference(k, sd, t.alpha) if k >= 2 else None
-        needed = pw.t_replicates_needed(wanted, sd, t.alpha)
-        if detects is None:
-            reach = "fewer than 2 replicates"
-        elif t.kind != "return" and detects > 1.0:
-            reach = "detects no gain up to +100 pts"
-        else:
-            reach = f"detects +{scale * detects:.1f}{unit}"
-        lines.append(f"{head}: SD of the pooled difference {scale * sd:.2f}{unit} ({where}); {reach}"
-                     + f"; +{scale * wanted:.0f}{unit} needs " + (f"{needed} replicates" if needed else
-                                                                   f"more than {pw.MAX_SEEDS} replicates"))
+            if measured:
+                sd, where = got.comparison.sd, f"the record's spread ({got.comparison.n_replicates} replicates)"
+            else:
+                blocks = [sum(1 for task, _ in t.levels if task == one) for one in sorted({x for x, _ in t.levels})]
+                sd = pw.pooled_difference_sd([pw.DEFAULT_BASE_RATE] * len(t.levels), n_trials, pw.DEFAULT_SEED_SD,
+                                             ASSUMED_RHO, blocks)
+                across = ", independent across tasks" if len(blocks) > 1 else ""
+                where = f"assumed spread (seed SD {pw.DEFAULT_SEED_SD:.2f}, rho {ASSUMED_RHO}{across}, BC at 50%)"
+            detects = pw.t_detectable_difference(k, sd, t.alpha) if k >= 2 else None
+            needed = pw.t_replicates_needed(effect, sd, t.alpha)
+            spread = f"{100 * sd:.2f} pts"
+            reach = ("fewer than 2 replicates" if detects is None else "detects no gain up to +100 pts"
+                     if detects > 1.0 else f"detects +{100 * detects:.1f} pts")
+            wanted = f"+{100 * effect:.0f} pts"
+        lines.append(f"{head}: SD of the pooled difference {spread} ({where}); {reach}; {wanted} needs "
+                     + (f"{needed} replicates" if needed else f"more than {pw.MAX_SEEDS} replicates"))
     return "\n".join(lines)
+
+
+def _in_return(sds: float, sd: float | None) -> str:
+    """' (= +N return)' for a gain of `sds` SDs where the record gives the SD, else ''."""
+    return "" if sd is None else f" (= {sds * sd:+.0f} return)"
