@@ -71,6 +71,12 @@ class MethodConfig:
         return full
 
     @classmethod
+    def added_defaults(cls) -> dict[str, Any]:
+        """The `added` hyperparameters and their defaults: the behaviour from before each existed (a setting
+        not made, e.g. train_epochs 0 = train_steps), which `identity()` leaves out."""
+        return {f.name: _default(f) for f in fields(cls) if f.metadata.get("added")}
+
+    @classmethod
     def help(cls) -> dict[str, str]:
         """Field name -> (default) help text."""
         out = {}

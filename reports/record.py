@@ -152,12 +152,17 @@ def _method_order(method: str) -> int:
 
 
 def config_label(row: pd.Series, varying: tuple[str, ...]) -> str:
-    """A short name for an agent's hyperparameters, e.g. 'ccil K=inf q=0.8' (only what varies)."""
+    """A short name for an agent's hyperparameters, e.g. 'ccil K=inf q=0.8': only what varies, and of that not
+    a setting at the default that means it is not made (`MethodConfig.added_defaults`: 'train_epochs=0' is
+    no schedule in epochs, the reader needs only the other config's 'train_epochs=200')."""
     short = {ccil.P_LIPSCHITZ: "K", ccil.P_QUANTILE: "q", noise_bc.P_NOISE_STD: "sigma",
              ccil.P_LABEL_SELECTION: "sel", ccil.P_GENERATOR: "gen"}
     parts = [row[names.P_METHOD]]
+    unset = _added_defaults(str(row[names.P_METHOD]))
     for key in varying:
         value = row[key]
+        if key in unset and _same(value, unset[key]):
+            continue
         if isinstance(value, float):
             if math.isnan(value):
                 continue
@@ -166,6 +171,20 @@ def config_label(row: pd.Series, varying: tuple[str, ...]) -> str:
             continue
         parts.append(f"{short.get(key, key)}={value}")
     return " ".join(parts)
+
+
+def _added_defaults(method: str) -> dict[str, object]:
+    from baselines.registry import METHODS
+
+    return METHODS[method].config_cls.added_defaults() if method in METHODS else {}
+
+
+def _same(value: object, default: object) -> bool:
+    """A recorded value (a param read back: number, text or NaN) equal to a config default."""
+    try:
+        return bool(value == default) or float(value) == float(default)
+    except (TypeError, ValueError):
+        return False
 
 
 # Hyperparameters first in a config label, in this order; the rest follow alphabetically.

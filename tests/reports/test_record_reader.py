@@ -49,3 +49,18 @@ def test_a_relative_sqlite_uri_is_read_from_the_working_folder(tmp_path: Path,
     monkeypatch.chdir(tmp_path)
     with pytest.raises(InputError, match=re.escape(f"no MLflow store at {tmp_path.resolve() / 'sub' / 'mlflow.db'} ")):
         load_record("any", "sqlite:///sub/mlflow.db")
+
+
+def test_a_config_label_leaves_out_a_setting_not_made_and_keeps_every_swept_value() -> None:
+    """locomotion_authors: BC with train_steps (train_epochs at its added default 0, i.e. not set) beside BC with
+    train_epochs = 200. The first is 'bc', not 'bc train_epochs=0' (no schedule in epochs); a hyperparameter that
+    is not an added one keeps every value, its default too (a sweep's q=0.85)."""
+    from reports.record import _add_config_columns
+
+    cells = pd.DataFrame([
+        {names.P_METHOD: "bc", names.P_CELL_KIND: "agent", "train_epochs": 0, "quantile": float("nan")},
+        {names.P_METHOD: "bc", names.P_CELL_KIND: "agent", "train_epochs": 200, "quantile": float("nan")},
+        {names.P_METHOD: "ccil", names.P_CELL_KIND: "agent", "train_epochs": 0, "quantile": 0.85},
+        {names.P_METHOD: "ccil", names.P_CELL_KIND: "agent", "train_epochs": 0, "quantile": 0.2}])
+    labels = _add_config_columns(cells, ("train_epochs", "quantile"))["config"].tolist()
+    assert labels == ["bc", "bc train_epochs=200", "ccil q=0.85", "ccil q=0.2"]
