@@ -110,8 +110,8 @@ def judge(study_text: str, scores: Sequence[an.CellScore], tags: Mapping[str, st
         status.append(f"{len(unread)} agent cell{'s' if len(unread) != 1 else ''} ran under another [analysis] or "
                       "none, but no test reads them: they demote nothing.")
     if late and len(late) < len(tests):
-        status.append("Holm's families are kept as declared: each test's adjustment is over every declared test of "
-                      "its family, the late ones included.")
+        status.append("Holm's families are kept as declared: the late tests stay in their family's adjustment (not "
+                      "dropped to make it smaller), so a primary test's p Holm is no smaller for them being late.")
     title = PRIMARY if not late else LATE if len(late) == len(tests) else PARTLY
     return Claims(title, declared, tests, status, when)
 

@@ -4,9 +4,14 @@
     python -m reports.markdown results/published/paper data_ablation_GraspCube
 
 Also `python -m reports.markdown EXPORT claims` (or `exploratory`): the export's claims as the report's first
-page tests them, its title first (`export_claims`, `claims_table`): the declared ones, each test judged primary or declared late,
-or, where the study file declared none, the pooled tests of its data ablations chosen after the fact
-(docs/results.md's exploratory section).
+page tests them, its title first (`export_claims`, `claims_table`): the declared ones, each test judged primary
+or declared late, or, where the study file declared none, the pooled tests of its data ablations chosen after
+the fact (docs/results.md's exploratory section). An experiment whose grid sweeps hyperparameters prints one
+row per config instead (`grid_table`), testing nothing across configs.
+
+Several experiments (or `--pivot`, `--sums`): `sweep_table`, one row per task and size, one column per config,
+the per-seed counts (docs/results.md's calibration tables: `python -m reports.markdown
+results/published/calibration train_length_bc_GraspCube train_length_bc_GraspCoin --sums`).
 
 Reads the export's plain files (`benchmark.record.transfer`: `study.toml` says which cells belong to the
 experiment, `cells.csv` has their counts), keeps the training seeds whose cells are all finished, and
@@ -20,6 +25,7 @@ tables and the test that checks them.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -159,6 +165,68 @@ def grid_table(cells: pd.DataFrame, methods: tuple[str, ...]) -> str:
     return "\n".join(lines)
 
 
+def sweep_table(export: Path, experiments: Sequence[str], sums: bool = False) -> str:
+    """Markdown: one row per task and size of the experiments' agent cells, one column per config (the method
+    and what differs among its cells of that task, as the report labels configs; a setting not made last),
+    each entry the per-seed counts of success. `sums`: under each task's rows its sums per config, the
+    largest in bold (ties to the earlier column) and named in a last column "chosen". Counts only: nothing is
+    tested (docs/results.md's calibration tables: sweeps that choose, on one or two seeds)."""
+    from benchmark.study.design import swept
+
+    from .record import config_label, is_unset
+
+    study = export_study(export)
+    mine = [c for c in study.cells if c.kind == names.CELL_KIND_AGENT and set(c.experiments) & set(experiments)]
+    missing = [e for e in experiments if not any(e in c.experiments for c in mine)]
+    if missing:
+        raise ValueError(f"{export}: no agent cells in experiment {missing[0]!r}; experiments: "
+                         f"{', '.join(study.experiment_names())}")
+    counts = pd.read_csv(Path(export) / "cells.csv").set_index(names.T_CELL_ID)
+    done = [c for c in mine if c.cell_id in counts.index]
+    tasks = list(dict.fromkeys(c.task for c in mine))
+    label: dict[str, str] = {}
+    order: dict[str, tuple] = {}
+    for task in tasks:
+        of = [c for c in mine if c.task == task]
+        axes = swept(of)
+        for c in of:
+            label[c.cell_id] = config_label(pd.Series({**c.config, names.P_METHOD: c.method}), axes[c.method])
+            values = [c.config.get(k) for k in axes[c.method]]
+            made = [not is_unset(c.method, k, v) for k, v in zip(axes[c.method], values, strict=True)]
+            order.setdefault(label[c.cell_id], (_method_rank(c.method), sum(made), [_order(v) for v in values]))
+    columns = sorted(dict.fromkeys(label[c.cell_id] for c in mine), key=lambda x: order[x])
+    seeds = sorted({c.seed for c in done})
+    trials = sorted({int(counts.loc[c.cell_id, names.M_N_TRIALS]) for c in done})
+    corner = f"successes of {'/'.join(map(str, trials))}, training seeds {' / '.join(map(str, seeds))}"
+    lines = ["| " + " | ".join([corner, *columns, *(["chosen"] if sums else [])]) + " |",
+             "|" + " --- |" * (len(columns) + 1 + sums)]
+    for task in tasks:
+        total: dict[str, int] = {}
+        for size in sorted({c.num_demos for c in mine if c.task == task}):
+            row = [f"{task} {size} demos"]
+            for column in columns:
+                at = sorted((c for c in done if c.task == task and c.num_demos == size and label[c.cell_id] == column),
+                            key=lambda c: c.seed)
+                got = [int(counts.loc[c.cell_id, names.M_N_SUCCESS]) for c in at]
+                row.append(" / ".join(map(str, got)))
+                if got:
+                    total[column] = total.get(column, 0) + sum(got)
+            lines.append("| " + " | ".join(row + ([""] if sums else [])) + " |")
+        if sums:
+            best = max(total, key=lambda col: (total[col], -columns.index(col))) if total else ""
+            row = [f"{task}, sum", *(("" if col not in total else f"**{total[col]}**" if col == best else
+                                      str(total[col])) for col in columns), best]
+            lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def _method_rank(method: str) -> int:
+    from baselines.registry import method_names
+
+    order = method_names()
+    return order.index(method) if method in order else len(order)
+
+
 def experiment_table(export: Path, experiment: str, methods: tuple[str, ...] | None = None) -> str:
     """The table of one experiment of an export, its methods in the registry's order: a data ablation's
     (`ablation_table`, the paper's figures beside it where it gives some), or, for an experiment whose grid
@@ -231,9 +299,17 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("export", type=Path)
     parser.add_argument("experiment", help="an experiment of the export, or 'claims' (or 'exploratory'): its "
                         "claims as the report's first page tests them (post hoc where it declared none)")
+    parser.add_argument("more", nargs="*", metavar="EXPERIMENT", help="with --pivot: more experiments, one table")
     parser.add_argument("--methods", nargs="+", default=None, help="default: every registered method, BC first")
+    parser.add_argument("--pivot", action="store_true", help="one row per task and size, one column per config, "
+                        "the per-seed counts (sweep_table)")
+    parser.add_argument("--sums", action="store_true", help="with --pivot: each task's sums per config, the "
+                        "largest named")
     args = parser.parse_args(argv)
     try:
+        if args.pivot or args.more:
+            print(sweep_table(args.export, [args.experiment, *args.more], args.sums))
+            return
         if args.experiment in ("claims", "exploratory"):
             claims = export_claims(args.export)
             print(f"{claims.title}\n\n{claims_table(claims)}")

@@ -158,10 +158,9 @@ def config_label(row: pd.Series, varying: tuple[str, ...]) -> str:
     short = {ccil.P_LIPSCHITZ: "K", ccil.P_QUANTILE: "q", noise_bc.P_NOISE_STD: "sigma",
              ccil.P_LABEL_SELECTION: "sel", ccil.P_GENERATOR: "gen"}
     parts = [row[names.P_METHOD]]
-    unset = _added_defaults(str(row[names.P_METHOD]))
     for key in varying:
         value = row[key]
-        if key in unset and _same(value, unset[key]):
+        if is_unset(str(row[names.P_METHOD]), key, value):
             continue
         if isinstance(value, float):
             if math.isnan(value):
@@ -173,16 +172,16 @@ def config_label(row: pd.Series, varying: tuple[str, ...]) -> str:
     return " ".join(parts)
 
 
-def _added_defaults(method: str) -> dict[str, object]:
+def is_unset(method: str, key: str, value: object) -> bool:
+    """Whether `value` (a config's, or a param read back: number, text or NaN) of the method's hyperparameter
+    `key` is its added default, the setting not made (`MethodConfig.added_defaults`)."""
     from baselines.registry import METHODS
 
-    return METHODS[method].config_cls.added_defaults() if method in METHODS else {}
-
-
-def _same(value: object, default: object) -> bool:
-    """A recorded value (a param read back: number, text or NaN) equal to a config default."""
+    defaults = METHODS[method].config_cls.added_defaults() if method in METHODS else {}
+    if key not in defaults:
+        return False
     try:
-        return bool(value == default) or float(value) == float(default)
+        return bool(value == defaults[key]) or float(value) == float(defaults[key])  # type: ignore[arg-type]
     except (TypeError, ValueError):
         return False
 

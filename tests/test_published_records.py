@@ -55,6 +55,72 @@ def test_results_paper_tables_are_the_published_record(experiment: str) -> None:
         f"results/published/paper {experiment}`")
 
 
+CALIBRATION_TABLES = [  # docs/results.md's calibration tables: the experiments of each, and whether it sums
+    (("noise_levels_GraspCube", "noise_task_GraspCube", "noise_levels_GearInsertion", "noise_task_GearInsertion",
+      "noise_levels_GraspCoin", "noise_task_GraspCoin"), False),
+    (("train_length_GraspCube", "train_length_GraspCoin"), False),
+    (("train_length_bc_GraspCube", "train_length_bc_GraspCoin", "train_length_bc_GearInsertion"), True),
+    (("train_length_ccil_GraspCube", "train_length_ccil_GraspCoin", "train_length_ccil_GearInsertion"), True),
+]
+
+
+@pytest.mark.parametrize(("experiments", "sums"), CALIBRATION_TABLES, ids=lambda x: x[0] if isinstance(x, tuple) else "")
+def test_results_calibration_tables_are_the_published_record(experiments: tuple[str, ...], sums: bool) -> None:
+    from reports.markdown import sweep_table
+
+    table = sweep_table(ROOT / "results" / "published" / "calibration", experiments, sums)
+    command = (f"python -m reports.markdown results/published/calibration {' '.join(experiments)}"
+               + (" --sums" if sums else ""))
+    results = RESULTS.read_text()
+    assert table in results, f"docs/results.md's table of {experiments[0]} differs from the record: paste `{command}`"
+    assert f"`{command}`" in results  # the table says how it is made
+
+
+@pytest.mark.parametrize("experiment", ["quantile_sweep", "cluster_ablation", "lipschitz_sweep"])
+def test_results_record_3_grid_tables_are_the_published_record(experiment: str) -> None:
+    from reports.markdown import experiment_table
+
+    table = experiment_table(ROOT / "results" / "published" / "paper_converged", experiment)
+    assert table in RESULTS.read_text(), (
+        f"docs/results.md's {experiment} table differs from record 3: paste `python -m reports.markdown "
+        f"results/published/paper_converged {experiment}`")
+
+
+def test_results_record_3_claims_are_the_published_record_judged_per_test() -> None:
+    """Record 3 reuses record 2's GraspCoin and robosuite cells, run before paper.toml declared its claims: the
+    tests reading them are marked late, the one over GraspCube's new cells alone is not, and the title says so."""
+    from reports.claims import BEFORE, PARTLY
+    from reports.markdown import claims_table, export_claims
+
+    claims = export_claims(ROOT / "results" / "published" / "paper_converged")
+    assert claims.title == PARTLY
+    when = {(t.claim, t.task): w for t, w in zip(claims.tests, claims.declared, strict=True)}
+    assert when[("ccil_chopstick", "GraspCube")] == BEFORE and when[("ccil_chopstick", "GraspCoin")] != BEFORE
+    results = RESULTS.read_text()
+    assert claims_table(claims) in results, ("docs/results.md's record 3 claims differ from the record: paste "
+                                             "`python -m reports.markdown results/published/paper_converged claims`")
+    assert PARTLY in results
+
+
+def test_results_locomotion_authors_table_quotes_the_published_records() -> None:
+    """The hand-made comparison table of locomotion_authors (seeds 0 / 1 of three configurations beside the
+    authors' published figures): every per-seed return it quotes is the records'."""
+    from reports.markdown import experiment_cells
+
+    published = ROOT / "results" / "published"
+    section = RESULTS.read_text().split("## The `locomotion_authors` study")[1]
+    rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]] for line in section.splitlines()
+            if line.startswith(("| BC |", "| NoiseBC |", "| CCIL |"))}
+    plain = pd.read_csv(published / "locomotion" / "cells.csv")
+    for method, label in (("bc", "BC"), ("noise_bc", "NoiseBC"), ("ccil", "CCIL")):
+        quoted = []
+        for cells in (experiment_cells(published / "locomotion_authors", "project"),
+                      experiment_cells(published / "locomotion_authors", "authors"), plain):
+            mine = cells[(cells["method"] == method) & cells["seed"].isin([0, 1])].sort_values("seed")
+            quoted.append(" / ".join(f"{r:.0f}" for r in mine["mean_return"]) if len(mine) else "not run yet")
+        assert rows[label][1:] == quoted, f"docs/results.md's locomotion_authors row {label} differs from the records"
+
+
 def test_results_exploratory_table_is_the_published_record_pooled_post_hoc() -> None:
     """The results document's exploratory section quotes the pooled tests of the committed paper record, and says so: the
     record's study file declared no analysis, so the tests are exploratory, never primary."""

@@ -159,6 +159,15 @@ class Cell:
         return base if self.kind == names.CELL_KIND_AGENT else f"{base} ({self.kind})"
 
 
+def swept(cells: Sequence[Cell]) -> dict[str, tuple[str, ...]]:
+    """Per method of `cells`, the hyperparameters whose value differs among its cells (in the config's order)."""
+    configs: dict[str, list[Mapping[str, Any]]] = {}
+    for c in cells:
+        configs.setdefault(c.method, []).append(c.config)
+    return {m: tuple(k for k in cs[0] if len({json.dumps(c.get(k), sort_keys=True) for c in cs}) > 1)
+            for m, cs in configs.items()}
+
+
 @dataclass(frozen=True)
 class Study:
     name: str
@@ -177,14 +186,9 @@ class Study:
         return list(dict.fromkeys(e for c in self.cells for e in c.experiments))
 
     def swept(self, experiment: str) -> dict[str, tuple[str, ...]]:
-        """Per method of an experiment's agent cells, the hyperparameters its grid sweeps (those whose value
-        differs among its cells, in the config's order); () for a method run at one config."""
-        configs: dict[str, list[Mapping[str, Any]]] = {}
-        for c in self.cells:
-            if experiment in c.experiments and c.kind == names.CELL_KIND_AGENT:
-                configs.setdefault(c.method, []).append(c.config)
-        return {m: tuple(k for k in cs[0] if len({json.dumps(c.get(k), sort_keys=True) for c in cs}) > 1)
-                for m, cs in configs.items()}
+        """Per method of an experiment's agent cells, the hyperparameters its grid sweeps (`swept`); () for a
+        method run at one config."""
+        return swept([c for c in self.cells if experiment in c.experiments and c.kind == names.CELL_KIND_AGENT])
 
     def select(self, experiments: Sequence[str]) -> Study:
         """This study run only for some experiments. Cells, ids and run names stay those of the whole study,

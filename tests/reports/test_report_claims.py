@@ -125,7 +125,7 @@ def test_only_the_tests_reading_cells_run_before_the_claims_were_declared_are_la
     assert claims.title == rc.PARTLY
     assert "Declared late (NOT primary): ccil_over_sizes: ccil - bc on GraspCoin, all tasks." in claims.status[0]
     assert "recorded before the claim was declared" in claims.status[0]
-    assert {t.family_size for t in claims.tests} == {3} and "late ones included" in " ".join(claims.status)
+    assert {t.family_size for t in claims.tests} == {3} and "late tests stay in their family" in " ".join(claims.status)
     columns, rows, widths = rc.table(claims)
     assert columns[-1] == rc.DECLARED and [r[-1] for r in rows] == claims.declared and len(widths) == len(columns)
 
