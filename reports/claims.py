@@ -29,7 +29,7 @@ from tasks.errors import InputError
 from .record import Record
 
 PRIMARY = "Primary claims (declared in the study file before the run)"
-PARTLY = "Primary claims (declared before the run), except the tests marked declared late (NOT primary)"
+PARTLY = "Primary claims (declared before the run), except the tests marked late (NOT primary)"
 LATE = "Claims declared after the run began (NOT primary: the study file's analysis changed)"
 EXPLORATORY = "Exploratory (post hoc): pooled comparisons the study file did not declare"
 BEFORE = "before the run"
