@@ -150,7 +150,7 @@ def _versus_bc(method: pd.DataFrame, bc: pd.DataFrame) -> str:
 def grid_table(cells: pd.DataFrame, methods: tuple[str, ...]) -> str:
     """Markdown rows per config (the swept values) and data size of an experiment that sweeps hyperparameters:
     the mean success over its training seeds and the per-seed counts. Nothing is tested across configs: a grid's
-    configs are not replicates, and picking its best is no claim (the report's sweep pages show the same)."""
+    configs are not replicates, and picking its best is no claim."""
     lines = ["| config | demos | seeds | success: mean (per-seed counts) |", "| --- | --- | --- | --- |"]
     for method in methods:
         of = cells[cells[names.P_METHOD] == method]
@@ -173,7 +173,7 @@ def sweep_table(export: Path, experiments: Sequence[str], sums: bool = False) ->
     tested (docs/results.md's calibration tables: sweeps that choose, on one or two seeds)."""
     from benchmark.study.design import swept
 
-    from .record import config_label, is_unset
+    from .record import config_label, is_unset, method_order
 
     study = export_study(export)
     mine = [c for c in study.cells if c.kind == names.CELL_KIND_AGENT and set(c.experiments) & set(experiments)]
@@ -193,7 +193,7 @@ def sweep_table(export: Path, experiments: Sequence[str], sums: bool = False) ->
             label[c.cell_id] = config_label(pd.Series({**c.config, names.P_METHOD: c.method}), axes[c.method])
             values = [c.config.get(k) for k in axes[c.method]]
             made = [not is_unset(c.method, k, v) for k, v in zip(axes[c.method], values, strict=True)]
-            order.setdefault(label[c.cell_id], (_method_rank(c.method), sum(made), [_order(v) for v in values]))
+            order.setdefault(label[c.cell_id], (method_order(c.method), sum(made), [_order(v) for v in values]))
     columns = sorted(dict.fromkeys(label[c.cell_id] for c in mine), key=lambda x: order[x])
     seeds = sorted({c.seed for c in done})
     trials = sorted({int(counts.loc[c.cell_id, names.M_N_TRIALS]) for c in done})
@@ -218,13 +218,6 @@ def sweep_table(export: Path, experiments: Sequence[str], sums: bool = False) ->
                                       str(total[col])) for col in columns), best]
             lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
-
-
-def _method_rank(method: str) -> int:
-    from baselines.registry import method_names
-
-    order = method_names()
-    return order.index(method) if method in order else len(order)
 
 
 def experiment_table(export: Path, experiment: str, methods: tuple[str, ...] | None = None) -> str:

@@ -144,7 +144,8 @@ def _method_metrics() -> list[str]:
     return list(dict.fromkeys(m for method in METHODS.values() for m in method.metrics))
 
 
-def _method_order(method: str) -> int:
+def method_order(method: str) -> int:
+    """A method's place in the registry's order (BC first, the reference); unknown methods last."""
     from baselines.registry import method_names  # the registry's order: BC first, the reference
 
     order = method_names()
@@ -194,7 +195,7 @@ LABEL_ORDER = (ccil.P_LIPSCHITZ, ccil.P_QUANTILE, ccil.P_LABEL_SELECTION, ccil.P
 def _add_config_columns(cells: pd.DataFrame, hyper: tuple[str, ...]) -> pd.DataFrame:
     """`config`: the method's hyperparameters that vary among its agents (seed and size excluded)."""
     cells = cells.copy()
-    cells["method_order"] = cells[names.P_METHOD].map(_method_order)
+    cells["method_order"] = cells[names.P_METHOD].map(method_order)
     ordered = [k for k in LABEL_ORDER if k in hyper] + [k for k in hyper if k not in LABEL_ORDER]
     labels = pd.Series("", index=cells.index, dtype=object)
     for _, group in cells.groupby(names.P_METHOD, sort=True):
