@@ -3,8 +3,15 @@
 
     python -m reports.markdown results/published/paper data_ablation_GraspCube
 
-Also `python -m reports.markdown EXPORT exploratory`: the pooled tests of the export's data ablations,
-chosen after the fact (`exploratory_table`, docs/results.md's exploratory section).
+Also `python -m reports.markdown EXPORT claims` (or `exploratory`): the export's claims as the report's first
+page tests them, its title first (`export_claims`, `claims_table`): the declared ones, each test judged primary
+or declared late, or, where the study file declared none, the pooled tests of its data ablations chosen after
+the fact (docs/results.md's exploratory section). An experiment whose grid sweeps hyperparameters prints one
+row per config instead (`grid_table`), testing nothing across configs.
+
+Several experiments (or `--pivot`, `--sums`): `sweep_table`, one row per task and size, one column per config,
+the per-seed counts (docs/results.md's calibration tables: `python -m reports.markdown
+results/published/calibration train_length_bc_GraspCube train_length_bc_GraspCoin --sums`).
 
 Reads the export's plain files (`benchmark.record.transfer`: `study.toml` says which cells belong to the
 experiment, `cells.csv` has their counts), keeps the training seeds whose cells are all finished, and
@@ -18,6 +25,7 @@ tables and the test that checks them.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -32,7 +40,10 @@ if TYPE_CHECKING:
     from benchmark.study.analysis import CellScore
     from benchmark.study.design import Study
 
+    from .claims import Claims
+
 BC = "bc"
+CONFIG = "config"  # experiment_cells' column: the method and the values its grid sweeps
 # The paper's own success rates, BC -> CCIL, by data size: the numbers its text gives (section V; its
 # Fig. 4a plots the rest, without numbers). Shown beside this project's rows of the same experiment.
 PAPER_FIGURES: dict[str, dict[int, str]] = {
@@ -59,15 +70,41 @@ def export_study(export: Path) -> Study:
                           refs)
 
 
-def experiment_cells(export: Path, experiment: str) -> pd.DataFrame:
-    """The exported agent cells of one experiment of the study (one row per cell, cells.csv's columns)."""
-    study = export_study(export)
-    ids = {c.cell_id for c in study.cells if experiment in c.experiments and c.kind == names.CELL_KIND_AGENT}
-    if not ids:
-        raise ValueError(f"{export}: no agent cells in experiment {experiment!r}; experiments: "
-                         f"{', '.join(study.experiment_names())}")
+def experiment_cells(export: Path, experiment: str, study: Study | None = None) -> pd.DataFrame:
+    """The exported agent cells of one experiment of the study (one row per cell, cells.csv's columns), in the
+    study file's order, with `config`: the method and the values its grid sweeps (`Study.swept`; the method
+    alone where it runs one config), labelled as the report labels configs."""
+    from .record import config_label
+
+    study = study or export_study(export)
+    mine = [c for c in study.cells if experiment in c.experiments and c.kind == names.CELL_KIND_AGENT]
+    if not mine:
+        agents = [e for e in study.experiment_names()
+                  if any(e in c.experiments and c.kind == names.CELL_KIND_AGENT for c in study.cells)]
+        kinds = sorted({c.kind for c in study.cells if experiment in c.experiments})
+        what = f"its cells are of kind {', '.join(kinds)}, no success to count" if kinds else "no such experiment"
+        raise ValueError(f"{export}: no agent cells in experiment {experiment!r} ({what}); allowed: "
+                         f"{', '.join(agents)}")
+    swept = study.swept(experiment)
+    # configs in the order of their swept values (numbers as numbers), each method's cells together
+    mine.sort(key=lambda c: [_order(c.config.get(k)) for k in swept[c.method]])
+    labels = {c.cell_id: config_label(pd.Series({**c.config, names.P_METHOD: c.method}), swept[c.method])
+              for c in mine}
     cells = pd.read_csv(Path(export) / "cells.csv")
-    return cells[cells[names.T_CELL_ID].isin(ids)]
+    cells = cells[cells[names.T_CELL_ID].isin(labels)].copy()
+    cells[CONFIG] = cells[names.T_CELL_ID].map(labels)
+    order = {cell_id: i for i, cell_id in enumerate(labels)}
+    return cells.sort_values(names.T_CELL_ID, key=lambda ids: ids.map(order))
+
+
+def _order(value: object) -> tuple:
+    """A sort key for a hyperparameter's value: numbers (and "inf") by size, before anything else by its text."""
+    if isinstance(value, bool) or not isinstance(value, int | float | str):
+        return (1, str(value))
+    try:
+        return (0, float(value))
+    except ValueError:
+        return (1, str(value))
 
 
 def ablation_table(cells: pd.DataFrame, methods: tuple[str, ...], paper: dict[int, str] | None = None) -> str:
@@ -110,25 +147,103 @@ def _versus_bc(method: pd.DataFrame, bc: pd.DataFrame) -> str:
     return f"{diff:+.0f} pts, {test}; {better} better, {worse} worse of {len(a)}"
 
 
+def grid_table(cells: pd.DataFrame, methods: tuple[str, ...]) -> str:
+    """Markdown rows per config (the swept values) and data size of an experiment that sweeps hyperparameters:
+    the mean success over its training seeds and the per-seed counts. Nothing is tested across configs: a grid's
+    configs are not replicates, and picking its best is no claim."""
+    lines = ["| config | demos | seeds | success: mean (per-seed counts) |", "| --- | --- | --- | --- |"]
+    for method in methods:
+        of = cells[cells[names.P_METHOD] == method]
+        for config in dict.fromkeys(of[CONFIG]):
+            at = of[of[CONFIG] == config]
+            for size in sorted(at[names.P_NUM_DEMOS].unique()):
+                rows = at[at[names.P_NUM_DEMOS] == size].sort_values(names.P_SEED)
+                counts = rows[names.M_N_SUCCESS].astype(int).tolist()
+                rate = 100 * rows[names.M_N_SUCCESS].sum() / rows[names.M_N_TRIALS].sum()
+                seeds = ", ".join(str(int(x)) for x in rows[names.P_SEED])
+                lines.append(f"| {config} | {size} | {seeds} | {rate:.0f}% ({', '.join(map(str, counts))}) |")
+    return "\n".join(lines)
+
+
+def sweep_table(export: Path, experiments: Sequence[str], sums: bool = False) -> str:
+    """Markdown: one row per task and size of the experiments' agent cells, one column per config (the method
+    and what differs among its cells of that task, as the report labels configs; a setting not made last),
+    each entry the per-seed counts of success. `sums`: under each task's rows its sums per config, the
+    largest in bold (ties to the earlier column) and named in a last column "chosen". Counts only: nothing is
+    tested (docs/results.md's calibration tables: sweeps that choose, on one or two seeds)."""
+    from benchmark.study.design import swept
+
+    from .record import config_label, is_unset, method_order
+
+    study = export_study(export)
+    mine = [c for c in study.cells if c.kind == names.CELL_KIND_AGENT and set(c.experiments) & set(experiments)]
+    missing = [e for e in experiments if not any(e in c.experiments for c in mine)]
+    if missing:
+        raise ValueError(f"{export}: no agent cells in experiment {missing[0]!r}; experiments: "
+                         f"{', '.join(study.experiment_names())}")
+    counts = pd.read_csv(Path(export) / "cells.csv").set_index(names.T_CELL_ID)
+    done = [c for c in mine if c.cell_id in counts.index]
+    tasks = list(dict.fromkeys(c.task for c in mine))
+    label: dict[str, str] = {}
+    order: dict[str, tuple] = {}
+    for task in tasks:
+        of = [c for c in mine if c.task == task]
+        axes = swept(of)
+        for c in of:
+            label[c.cell_id] = config_label(pd.Series({**c.config, names.P_METHOD: c.method}), axes[c.method])
+            values = [c.config.get(k) for k in axes[c.method]]
+            made = [not is_unset(c.method, k, v) for k, v in zip(axes[c.method], values, strict=True)]
+            order.setdefault(label[c.cell_id], (method_order(c.method), sum(made), [_order(v) for v in values]))
+    columns = sorted(dict.fromkeys(label[c.cell_id] for c in mine), key=lambda x: order[x])
+    seeds = sorted({c.seed for c in done})
+    trials = sorted({int(counts.loc[c.cell_id, names.M_N_TRIALS]) for c in done})
+    corner = f"successes of {'/'.join(map(str, trials))}, training seeds {' / '.join(map(str, seeds))}"
+    lines = ["| " + " | ".join([corner, *columns, *(["chosen"] if sums else [])]) + " |",
+             "|" + " --- |" * (len(columns) + 1 + sums)]
+    for task in tasks:
+        total: dict[str, int] = {}
+        for size in sorted({c.num_demos for c in mine if c.task == task}):
+            row = [f"{task} {size} demos"]
+            for column in columns:
+                at = sorted((c for c in done if c.task == task and c.num_demos == size and label[c.cell_id] == column),
+                            key=lambda c: c.seed)
+                got = [int(counts.loc[c.cell_id, names.M_N_SUCCESS]) for c in at]
+                row.append(" / ".join(map(str, got)))
+                if got:
+                    total[column] = total.get(column, 0) + sum(got)
+            lines.append("| " + " | ".join(row + ([""] if sums else [])) + " |")
+        if sums:
+            best = max(total, key=lambda col: (total[col], -columns.index(col))) if total else ""
+            row = [f"{task}, sum", *(("" if col not in total else f"**{total[col]}**" if col == best else
+                                      str(total[col])) for col in columns), best]
+            lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
 def experiment_table(export: Path, experiment: str, methods: tuple[str, ...] | None = None) -> str:
-    """The table of one experiment of an export, its methods in the registry's order, the paper's figures
-    beside it where it gives some."""
+    """The table of one experiment of an export, its methods in the registry's order: a data ablation's
+    (`ablation_table`, the paper's figures beside it where it gives some), or, for an experiment whose grid
+    sweeps hyperparameters, one row per config (`grid_table`)."""
     from baselines.registry import method_names
     from tasks.registry import get_task
 
-    cells = complete_seeds(experiment_cells(export, experiment))
+    study = export_study(export)
+    cells = complete_seeds(experiment_cells(export, experiment, study))
     by_return = sorted(t for t in set(cells[names.P_TASK]) if get_task(t).score_kind == "return")
     if by_return:  # the table counts successes; a return's table is the report's (`benchmark report`)
         raise InputError(f"{export}: experiment {experiment!r} is scored by return ({', '.join(by_return)}); allowed: "
                          "experiments of tasks scored by success")
     methods = methods or tuple(m for m in method_names() if m in set(cells[names.P_METHOD]))
+    if any(study.swept(experiment).values()):
+        return grid_table(cells, methods)
     return ablation_table(cells, methods, PAPER_FIGURES.get(experiment))
 
 
 def complete_seeds(cells: pd.DataFrame) -> pd.DataFrame:
     """Only the training seeds whose every cell of the experiment is finished (an interrupted run's last
     seed is left out until it is whole, so every column and comparison has the same seeds)."""
-    groups = cells.groupby([names.P_METHOD, names.P_NUM_DEMOS])[names.P_SEED].apply(set)
+    by = [names.P_METHOD, *([CONFIG] if CONFIG in cells else []), names.P_NUM_DEMOS]
+    groups = cells.groupby(by)[names.P_SEED].apply(set)
     whole = set.intersection(*groups) if len(groups) else set()
     return cells[cells[names.P_SEED].isin(whole)]
 
@@ -145,31 +260,52 @@ def export_scores(export: Path, study: Study | None = None) -> list[CellScore]:
             for c in study.cells if c.kind == names.CELL_KIND_AGENT and c.cell_id in cells.index]
 
 
-def exploratory_table(export: Path) -> str:
-    """The pooled tests of an export's data ablations, chosen after the fact (benchmark.study.analysis.exploratory),
-    as the report's claims page shows them: a Markdown table for docs/results.md's exploratory section."""
-    from baselines.registry import method_names
-    from benchmark.study import analysis as an
+def export_claims(export: Path) -> Claims:
+    """The export's claims as the report's first page has them (`reports.claims.judge`): the declared ones, each
+    test judged primary or declared late by the analysis tags of the cells it reads; or, the study file declaring
+    none, the pooled tests of its data ablations, post hoc."""
+    from benchmark.record.transfer import read_export
 
-    from .claims import COLUMNS, test_row
+    from .claims import judge
 
     study = export_study(export)
-    scores = export_scores(export, study)
-    tests = an.evaluate(an.exploratory(scores, study.reference, method_names()), scores)
-    lines = ["| " + " | ".join(COLUMNS) + " |", "|" + " --- |" * len(COLUMNS)]
-    return "\n".join(lines + ["| " + " | ".join(test_row(t)) + " |" for t in tests])
+    _, cells, study_text = read_export(Path(export))
+    tags = {c.cell_id: str(c.run["tags"].get(names.T_ANALYSIS, "")) for c in cells}
+    claims = judge(study_text, export_scores(export, study), tags)
+    if claims is None:
+        raise InputError(f"{export}: no claims to test (no [analysis] declared, and no data ablation compares "
+                         "a method with the reference over 2 complete replicates)")
+    return claims
+
+
+def claims_table(claims: Claims) -> str:
+    """The claims' table (`reports.claims.table`, the page's columns and rows) in Markdown, for docs/results.md."""
+    from .claims import table
+
+    columns, rows, _ = table(claims)
+    lines = ["| " + " | ".join(columns) + " |", "|" + " --- |" * len(columns)]
+    return "\n".join(lines + ["| " + " | ".join(row) + " |" for row in rows])
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("export", type=Path)
-    parser.add_argument("experiment", help="an experiment of the export, or 'exploratory': the pooled tests of its "
-                        "data ablations, post hoc")
+    parser.add_argument("experiment", help="an experiment of the export, or 'claims' (or 'exploratory'): its "
+                        "claims as the report's first page tests them (post hoc where it declared none)")
+    parser.add_argument("more", nargs="*", metavar="EXPERIMENT", help="with --pivot: more experiments, one table")
     parser.add_argument("--methods", nargs="+", default=None, help="default: every registered method, BC first")
+    parser.add_argument("--pivot", action="store_true", help="one row per task and size, one column per config, "
+                        "the per-seed counts (sweep_table)")
+    parser.add_argument("--sums", action="store_true", help="with --pivot: each task's sums per config, the "
+                        "largest named")
     args = parser.parse_args(argv)
     try:
-        if args.experiment == "exploratory":
-            print(exploratory_table(args.export))
+        if args.pivot or args.more:
+            print(sweep_table(args.export, [args.experiment, *args.more], args.sums))
+            return
+        if args.experiment in ("claims", "exploratory"):
+            claims = export_claims(args.export)
+            print(f"{claims.title}\n\n{claims_table(claims)}")
             return
         print(experiment_table(args.export, args.experiment, tuple(args.methods) if args.methods else None))
     except (InputError, ValueError) as exc:  # one line naming the problem, not a traceback

@@ -144,7 +144,8 @@ def _method_metrics() -> list[str]:
     return list(dict.fromkeys(m for method in METHODS.values() for m in method.metrics))
 
 
-def _method_order(method: str) -> int:
+def method_order(method: str) -> int:
+    """A method's place in the registry's order (BC first, the reference); unknown methods last."""
     from baselines.registry import method_names  # the registry's order: BC first, the reference
 
     order = method_names()
@@ -152,12 +153,16 @@ def _method_order(method: str) -> int:
 
 
 def config_label(row: pd.Series, varying: tuple[str, ...]) -> str:
-    """A short name for an agent's hyperparameters, e.g. 'ccil K=inf q=0.8' (only what varies)."""
+    """A short name for an agent's hyperparameters, e.g. 'ccil K=inf q=0.8': only what varies, and of that not
+    a setting at the default that means it is not made (`MethodConfig.added_defaults`: 'train_epochs=0' is
+    no schedule in epochs, the reader needs only the other config's 'train_epochs=200')."""
     short = {ccil.P_LIPSCHITZ: "K", ccil.P_QUANTILE: "q", noise_bc.P_NOISE_STD: "sigma",
              ccil.P_LABEL_SELECTION: "sel", ccil.P_GENERATOR: "gen"}
     parts = [row[names.P_METHOD]]
     for key in varying:
         value = row[key]
+        if is_unset(str(row[names.P_METHOD]), key, value):
+            continue
         if isinstance(value, float):
             if math.isnan(value):
                 continue
@@ -168,6 +173,20 @@ def config_label(row: pd.Series, varying: tuple[str, ...]) -> str:
     return " ".join(parts)
 
 
+def is_unset(method: str, key: str, value: object) -> bool:
+    """Whether `value` (a config's, or a param read back: number, text or NaN) of the method's hyperparameter
+    `key` is its added default, the setting not made (`MethodConfig.added_defaults`)."""
+    from baselines.registry import METHODS
+
+    defaults = METHODS[method].config_cls.added_defaults() if method in METHODS else {}
+    if key not in defaults:
+        return False
+    try:
+        return bool(value == defaults[key]) or float(value) == float(defaults[key])  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return False
+
+
 # Hyperparameters first in a config label, in this order; the rest follow alphabetically.
 LABEL_ORDER = (ccil.P_LIPSCHITZ, ccil.P_QUANTILE, ccil.P_LABEL_SELECTION, ccil.P_GENERATOR,
                noise_bc.P_NOISE_STD)
@@ -176,7 +195,7 @@ LABEL_ORDER = (ccil.P_LIPSCHITZ, ccil.P_QUANTILE, ccil.P_LABEL_SELECTION, ccil.P
 def _add_config_columns(cells: pd.DataFrame, hyper: tuple[str, ...]) -> pd.DataFrame:
     """`config`: the method's hyperparameters that vary among its agents (seed and size excluded)."""
     cells = cells.copy()
-    cells["method_order"] = cells[names.P_METHOD].map(_method_order)
+    cells["method_order"] = cells[names.P_METHOD].map(method_order)
     ordered = [k for k in LABEL_ORDER if k in hyper] + [k for k in hyper if k not in LABEL_ORDER]
     labels = pd.Series("", index=cells.index, dtype=object)
     for _, group in cells.groupby(names.P_METHOD, sort=True):
