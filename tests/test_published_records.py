@@ -10,6 +10,7 @@ import pandas as pd
 import pytest
 
 from benchmark.record.transfer import read_export
+from tasks.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results.md"  # the recorded results, linked from the README
@@ -177,11 +178,15 @@ def test_a_published_record_imports_and_reports(record: Path, tmp_path: Path) ->
         assert PRIMARY in second or PARTLY in second or LATE in second
     else:
         assert "Primary claims" not in second
-        import csv
+        from reports.markdown import export_claims
 
-        with (record / "cells.csv").open() as f:
-            methods = {row["method"] for row in csv.DictReader(f)}
-        if methods - {"bc"}:  # a comparison to test (a BC-only record, the calibration's, has none)
+        # the report (from the imported store) and the export's own files agree on whether there is a
+        # comparison to test post hoc (the calibration's experiments each vary one method's settings: none)
+        try:
+            export_claims(record)
+        except InputError:
+            assert "Exploratory (post hoc)" not in second
+        else:
             assert "Exploratory (post hoc)" in second
 
 
