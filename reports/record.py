@@ -200,11 +200,18 @@ def _add_config_columns(cells: pd.DataFrame, hyper: tuple[str, ...]) -> pd.DataF
     labels = pd.Series("", index=cells.index, dtype=object)
     for _, group in cells.groupby(names.P_METHOD, sort=True):
         agents = group[group[names.P_CELL_KIND] == "agent"]
-        varying = tuple(k for k in ordered if agents[k].astype(str).nunique() > 1)
+        varying = tuple(k for k in ordered if _varies(agents[k]))
         for index, row in group.iterrows():
             labels[index] = config_label(row, varying)
     cells["config"] = labels
     return cells
+
+
+def _varies(values: pd.Series) -> bool:
+    """Whether a setting takes more than one value among the agents that record it: a cell made before the
+    setting existed (an imported older record: '' or NaN) was made at what its default now gives."""
+    recorded = values.dropna().astype(str)
+    return recorded[recorded != ""].nunique() > 1
 
 
 def load_record(study: str, tracking_uri: str) -> Record:

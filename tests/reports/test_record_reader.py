@@ -64,3 +64,27 @@ def test_a_config_label_leaves_out_a_setting_not_made_and_keeps_every_swept_valu
         {names.P_METHOD: "ccil", names.P_CELL_KIND: "agent", "train_epochs": 0, "quantile": 0.2}])
     labels = _add_config_columns(cells, ("train_epochs", "quantile"))["config"].tolist()
     assert labels == ["bc", "bc train_epochs=200", "ccil q=0.85", "ccil q=0.2"]
+
+
+def test_a_setting_only_newer_cells_record_does_not_vary() -> None:
+    """paper_converged holds record 2's cells, made before `eval_noise` and `normalize_with_labels` were
+    recorded: beside cells that record them at one value, they are not a difference between configs (the
+    labels were 'ccil K=27 q=0.85 eval_noise=none eval_noise_size=0.0 normalize_with_labels=False ...': the
+    record reads a param a cell lacks as '')."""
+    from reports.record import _add_config_columns
+
+    nan = float("nan")
+    cells = pd.DataFrame([
+        {names.P_METHOD: "ccil", names.P_CELL_KIND: "agent", "eval_noise": "", "normalize_with_labels": "",
+         "train_steps": 3000},
+        {names.P_METHOD: "ccil", names.P_CELL_KIND: "agent", "eval_noise": "none", "normalize_with_labels": False,
+         "train_steps": 10000},
+        {names.P_METHOD: "ccil", names.P_CELL_KIND: "agent", "eval_noise": "none", "normalize_with_labels": nan,
+         "train_steps": 10000},
+        {names.P_METHOD: "bc", names.P_CELL_KIND: "agent", "eval_noise": "none", "normalize_with_labels": nan,
+         "train_steps": 3000},
+        {names.P_METHOD: "bc", names.P_CELL_KIND: "agent", "eval_noise": "mix", "normalize_with_labels": nan,
+         "train_steps": 3000}])
+    labels = _add_config_columns(cells, ("eval_noise", "normalize_with_labels", "train_steps"))["config"].tolist()
+    assert labels == ["ccil train_steps=3000", "ccil train_steps=10000", "ccil train_steps=10000",
+                      "bc eval_noise=none", "bc eval_noise=mix"]
