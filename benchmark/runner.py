@@ -103,12 +103,20 @@ class Plan:
     critical_path_seconds: float = 0.0  # the longest chain of dependent jobs: no number of workers beats it
     workers: int = 1  # what the groups of cells trained together were sized for (benchmark.study.groups)
 
+    def finished_of_study(self) -> int:
+        """The study file's cells already finished (the store may hold an older design's cells too)."""
+        return sum(c.cell_id in self.finished for c in self.study.cells)
+
     def describe(self, workers: int) -> str:
         from tasks.datasets import dataset_path
 
         study = self.study
-        lines = [f"study {study.name} ({study.path}): {len(study.cells)} cells, {len(self.finished)} finished, "
-                 f"{len(self.todo)} to run" + (f" (experiments {', '.join(study.scope)})" if study.scope else "")]
+        done = self.finished_of_study()
+        other = len(self.finished) - done
+        lines = [f"study {study.name} ({study.path}): {len(study.cells)} cells, {done} finished, "
+                 f"{len(self.todo)} to run" + (f" (experiments {', '.join(study.scope)})" if study.scope else "")
+                 + (f"; the store also holds {other} finished cell(s) this study file no longer has (an older "
+                    "design)" if other else "")]
         counts: dict[str, tuple[int, int]] = {}
         for work in self.stages.values():
             total, missing = counts.get(work.stage, (0, 0))
@@ -324,7 +332,7 @@ def _run_invocation(study: Study, record: StudyRecord, summary: Summary, uri: st
     stale = record.close_stale_runs()
     plan = plan_study(study, results_dir, record.finished_cells(), executor.workers)
     record.update_experiments(list(study.cells), plan.finished)
-    summary.finished_before = len(plan.finished)
+    summary.finished_before = plan.finished_of_study()
     print(plan.describe(executor.workers).splitlines()[0] + f" on {executor.workers} worker(s)"
           + (f"; closed {stale} stale run(s) of an interrupted invocation" if stale else ""), file=out)
     for line in plan.damage_lines():

@@ -411,11 +411,18 @@ def test_cells_study_leaves_out_an_older_designs_cells(source, tmp_path, capsys)
     shutil.copytree(source[0], results)
     bc_only = write_study(tmp_path, MICRO.replace('methods = ["bc", "ccil"]', 'methods = ["bc"]')
                           .replace("video_trials = 1", "video_trials = 0"), "micro.toml")
+    capsys.readouterr()
     assert main(["run", str(bc_only), "--workers", "1", "--results-dir", str(results)]) == 0  # nothing to run
     finished = _finished(results)
     current_ids = {cell.cell_id for cell in load_study(bc_only).cells} & set(finished)
     left_out = set(finished) - current_ids  # the CCIL agent of the older design
     assert current_ids and left_out and {finished[c].data.params.get(names.P_METHOD) for c in left_out} == {"ccil"}
+    # the plan and the summary count the study file's cells, and name the older design's apart
+    out = capsys.readouterr().out
+    cells = len(load_study(bc_only).cells)
+    assert (f"{cells} cells, {len(current_ids)} finished, 0 to run; the store also holds {len(left_out)} finished "
+            "cell(s) this study file no longer has") in out
+    assert f"study micro: {len(current_ids)} cells finished (0 now, {len(current_ids)} before)" in out
     everything, current = tmp_path / "all", tmp_path / "current"
     assert main(["export", "micro", "--out", str(everything), "--results-dir", str(results)]) == 0
     assert main(["export", "micro", "--out", str(current), "--cells", "study", "--results-dir", str(results)]) == 0
