@@ -86,8 +86,8 @@ PAPER_CONVERGED = Path(__file__).resolve().parents[2] / "results" / "published" 
 
 
 def test_a_grid_experiment_prints_one_row_per_config_and_tests_nothing_across_configs() -> None:
-    """Record 3's quantile sweep: CCIL at 8 quantiles beside BC, one training seed. Its configs are not seeds: one
-    row each, in the order of the swept value, its count the record's; no p-value across them."""
+    """Record 3's quantile sweep: CCIL at 8 quantiles beside BC, training seeds 0-2. Its configs are not seeds: one
+    row each, in the order of the swept value, its counts the record's; no p-value across them."""
     from reports.markdown import experiment_table
 
     text = experiment_table(PAPER_CONVERGED, "quantile_sweep")
@@ -95,9 +95,11 @@ def test_a_grid_experiment_prints_one_row_per_config_and_tests_nothing_across_co
     assert [r[0] for r in rows] == ["bc", *(f"ccil q={q:g}" for q in (0, 0.2, 0.4, 0.6, 0.8, 0.85, 0.9, 1.0))]
     cells = pd.read_csv(PAPER_CONVERGED / "cells.csv")
     ccil = cells[(cells[names.P_METHOD] == "ccil") & (cells["quantile"] == 0.4) & (cells[names.P_NUM_DEMOS] == 100)
-                 & (cells["lipschitz"] == 27.0) & (cells["label_selection"] == "quantile") & (cells[names.P_SEED] == 0)]
-    (count,) = ccil[names.M_N_SUCCESS].astype(int)  # the one cell of that config (the grid's K, all labels)
-    assert rows[3] == ["ccil q=0.4", "100", "0", f"{100 * count / 48:.0f}% ({count})"]
+                 & (cells["lipschitz"] == 27.0) & (cells["label_selection"] == "quantile")].sort_values(names.P_SEED)
+    counts = ccil[names.M_N_SUCCESS].astype(int).tolist()  # the config's cells (the grid's K), one per seed
+    assert len(counts) == 3 and ccil[names.P_SEED].tolist() == [0, 1, 2]
+    assert rows[3] == ["ccil q=0.4", "100", "0, 1, 2",
+                       f"{100 * sum(counts) / (48 * 3):.0f}% ({', '.join(map(str, counts))})"]
     assert "p =" not in text and "better" not in text
 
 
