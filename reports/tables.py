@@ -95,9 +95,10 @@ def non_bc_agents(record: Record, task: str) -> pd.DataFrame:
 
 
 def method_comparisons(record: Record, agents: pd.DataFrame) -> list[Versus]:
-    """The comparisons with BC of the (config, demos) groups of `agents` with two or more seeds, sorted."""
+    """The comparisons with BC of the (config, demos) groups of `agents` with two or more seeds paired with a
+    finished BC agent, sorted (a partial record may have two seeds of a method and one of BC: no seed test)."""
     groups = [sorted(g[names.T_CELL_ID]) for _, g in agents.groupby(["config", names.P_NUM_DEMOS], sort=True)]
-    return [v for ids in groups if len(ids) > 1 and (v := versus_bc(record, ids)) is not None]
+    return [v for ids in groups if len(ids) > 1 and (v := versus_bc(record, ids)) is not None and v.method is not None]
 
 
 def seed_test_sentence(method_v: list[Versus]) -> str:
