@@ -16,7 +16,7 @@ is secondary. `judge` is the one seam the PDF page and `reports.markdown` (an ex
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from types import SimpleNamespace
 
@@ -71,9 +71,14 @@ def record_claims(record: Record) -> Claims | None:
     return judge(record.study_file, record_scores(record), tags)
 
 
+def ran_before(cells: Iterable[str], tags: Mapping[str, str], identity: str) -> set[str]:
+    """The `cells` that ran under another analysis than `identity`, or under none (tag "" or no tag)."""
+    return {c for c in cells if tags.get(c, "") != identity}
+
+
 def declared_when(test: an.ClaimTest, tags: Mapping[str, str], identity: str) -> str:
     """BEFORE when every cell the test reads ran under the declared analysis `identity`; else how many did not."""
-    late = sum(1 for c in test.cells if tags.get(c, "") != identity)
+    late = len(ran_before(test.cells, tags, identity))
     return BEFORE if not late else f"after {late} of its {len(test.cells)} cells ran"
 
 
@@ -99,13 +104,13 @@ def judge(study_text: str, scores: Sequence[an.CellScore], tags: Mapping[str, st
     when = [declared_when(t, tags, declared.identity) for t in tests]
     late = [t for t, w in zip(tests, when, strict=True) if w != BEFORE]
     if late:
-        read = {c for t in late for c in t.cells if tags.get(c, "") != declared.identity}
+        read = ran_before({c for t in late for c in t.cells}, tags, declared.identity)
         status.append(
             f"Declared late (NOT primary): {_names(late)}. {len(read)} of the cells they read ran under another "
             "[analysis] of the study file, or before it declared one: their results were recorded before the claim "
             "was declared, so read these tests as exploratory (rerunning those cells would give the same bits: "
             "it would not make them primary).")
-    unread = {c for c, tag in tags.items() if tag != declared.identity} - {c for t in tests for c in t.cells}
+    unread = ran_before(tags, tags, declared.identity) - {c for t in tests for c in t.cells}
     if unread:
         status.append(f"{len(unread)} agent cell{'s' if len(unread) != 1 else ''} ran under another [analysis] or "
                       "none, but no test reads them: they demote nothing.")

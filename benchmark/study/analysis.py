@@ -342,7 +342,8 @@ def _test(claim: Claim, method: str, scope: list[str], scores: list[CellScore], 
                      cells=every)
     if len(replicates) < 2 or len(eval_seeds) != 1:
         return base
-    pooled = tuple(sorted(s.cell_id for s in by_key.values() if (s.seed, s.data_seed) in set(replicates)))
+    complete = set(replicates)
+    pooled = tuple(sorted(s.cell_id for s in by_key.values() if (s.seed, s.data_seed) in complete))
 
     def grid(m: str) -> np.ndarray:
         return np.array([[by_key[(m, t, n, r, d, eval_seeds[0])].score for t, n in levels] for r, d in replicates])
@@ -462,7 +463,6 @@ def describe_power(study: Any, finished: Mapping[str, Any], n_trials: int = 48, 
         head = f"  {t.claim}: {t.method} - {t.reference} on {t.task} ({len(t.levels)} pooled cells, {k} replicates)"
         got = seen.get((t.claim, t.method, t.task))
         measured = got is not None and got.comparison is not None and got.comparison.sd > 0
-        detects = None
         if t.kind == "return":
             # in SDs of the per-replicate pooled difference; the record's SD gives them in return as well
             sd = got.comparison.sd if measured else 1.0
