@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import typing
+from collections.abc import Mapping
 from dataclasses import MISSING, dataclass, field, fields
 from typing import Any, ClassVar, Self
 
@@ -75,6 +76,12 @@ class MethodConfig:
         """The `added` hyperparameters and their defaults: the behaviour from before each existed (a setting
         not made, e.g. train_epochs 0 = train_steps), which `identity()` leaves out."""
         return {f.name: _default(f) for f in fields(cls) if f.metadata.get("added")}
+
+    @classmethod
+    def unused(cls, values: Mapping[str, Any]) -> frozenset[str]:
+        """The hyperparameters a config with these `values` (a config's, or params read back as text) does
+        not read, given its other settings: a label leaves them out. Subclasses say which."""
+        return frozenset()
 
     @classmethod
     def help(cls) -> dict[str, str]:

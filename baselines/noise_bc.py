@@ -11,6 +11,7 @@ not standardised, so theirs stays as it is). The applied stds are recorded: the 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -36,6 +37,10 @@ class NoiseBCConfig(PolicyConfig):
     noise_from: str = hp("noise_std", "where the noise's std comes from: 'noise_std' (that number, standardised "
                                       "units) or 'task' (the task's sensor noise model, per dimension, divided by "
                                       "the data's std; noise_std unused)", added=True)
+
+    @classmethod
+    def unused(cls, values: Mapping[str, Any]) -> frozenset[str]:
+        return frozenset({"noise_std"}) if values.get("noise_from") == "task" else frozenset()
 
     def validate(self) -> None:
         super().validate()

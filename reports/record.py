@@ -155,13 +155,18 @@ def method_order(method: str) -> int:
 def config_label(row: pd.Series, varying: tuple[str, ...]) -> str:
     """A short name for an agent's hyperparameters, e.g. 'ccil K=inf q=0.8': only what varies, and of that not
     a setting at the default that means it is not made (`MethodConfig.added_defaults`: 'train_epochs=0' is
-    no schedule in epochs, the reader needs only the other config's 'train_epochs=200')."""
+    no schedule in epochs, the reader needs only the other config's 'train_epochs=200'), nor one the config
+    does not read (`MethodConfig.unused`: NoiseBC's sigma under noise_from=task)."""
     short = {ccil.P_LIPSCHITZ: "K", ccil.P_QUANTILE: "q", noise_bc.P_NOISE_STD: "sigma",
              ccil.P_LABEL_SELECTION: "sel", ccil.P_GENERATOR: "gen"}
-    parts = [row[names.P_METHOD]]
+    from baselines.registry import METHODS
+
+    method = str(row[names.P_METHOD])
+    unused = METHODS[method].config_cls.unused(row.to_dict()) if method in METHODS else frozenset()
+    parts = [method]
     for key in varying:
         value = row[key]
-        if is_unset(str(row[names.P_METHOD]), key, value):
+        if key in unused or is_unset(method, key, value):
             continue
         if isinstance(value, float):
             if math.isnan(value):

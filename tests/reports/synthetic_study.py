@@ -196,7 +196,7 @@ def write_study(tracking_uri: str, artifact_root: Path, study: str = STUDY, cell
         cell_id = _cell_id(cell)
         params = {**cell, "task_version": "2", "method_version": "1", "data_seed": "0", "eval_seed": "7"}
         paired = "" if cell["method"] == "bc" or cell["cell_kind"] == "dynamics" else \
-            bc_ids[(cell["task"], cell["num_demos"], cell["seed"])]
+            bc_ids.get((cell["task"], cell["num_demos"], cell["seed"]), _cell_id({**cell, "method": "bc"}))  # not run
         tags = {names.RUN_KIND: names.RUN_KIND_CELL, names.T_STUDY: study, names.T_CELL_ID: cell_id,
                 names.T_PAIRED_BC_CELL_ID: paired, names.PARENT_RUN_ID: parent.info.run_id,
                 names.T_STATUS: names.STATUS_FAILED if failed else names.STATUS_FINISHED,

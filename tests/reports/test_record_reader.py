@@ -66,6 +66,19 @@ def test_a_config_label_leaves_out_a_setting_not_made_and_keeps_every_swept_valu
     assert labels == ["bc", "bc train_epochs=200", "ccil q=0.85", "ccil q=0.2"]
 
 
+def test_a_config_label_leaves_out_a_hyperparameter_the_config_does_not_read() -> None:
+    """calibration: NoiseBC at sigma 0.03 / 0.1 and with the task's own noise (noise_from = task, where noise_std
+    is not read). The last is 'noise_bc noise_from=task', not 'noise_bc sigma=0.1 noise_from=task'."""
+    from reports.record import _add_config_columns
+
+    cells = pd.DataFrame([
+        {names.P_METHOD: "noise_bc", names.P_CELL_KIND: "agent", "noise_std": 0.03, "noise_from": "noise_std"},
+        {names.P_METHOD: "noise_bc", names.P_CELL_KIND: "agent", "noise_std": 0.1, "noise_from": "noise_std"},
+        {names.P_METHOD: "noise_bc", names.P_CELL_KIND: "agent", "noise_std": 0.1, "noise_from": "task"}])
+    labels = _add_config_columns(cells, ("noise_std", "noise_from"))["config"].tolist()
+    assert labels == ["noise_bc sigma=0.03", "noise_bc sigma=0.1", "noise_bc noise_from=task"]
+
+
 def test_a_setting_only_newer_cells_record_does_not_vary() -> None:
     """paper_converged holds record 2's cells, made before `eval_noise` and `normalize_with_labels` were
     recorded: beside cells that record them at one value, they are not a difference between configs (the

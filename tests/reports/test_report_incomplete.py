@@ -69,3 +69,19 @@ def test_many_incomplete_experiments_are_counted_not_all_named():
     expected = [SimpleNamespace(cell_id=f"c{i}", experiments=(f"e{i}",)) for i in range(LISTED_EXPERIMENTS + 5)]
     line = _experiments_line(expected, set(), {})
     assert line.endswith(f"e{LISTED_EXPERIMENTS - 1} 0/1, and 5 more.") and f"e{LISTED_EXPERIMENTS} " not in line
+
+
+def test_a_method_with_two_seeds_and_one_paired_bc_agent_gets_no_seed_test(tmp_path):
+    """A partial record (record 3 of `paper` stopped mid-size: NoiseBC seeds 0 and 1 at 500 demos, BC seed 0
+    only): the findings compare each agent with BC, and the seed t-test, which needs two paired seeds, is left
+    out (the report failed on it: 'NoneType' object has no attribute 'mean_difference')."""
+    from reports.pages import findings
+    from reports.record import load_record
+
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    cells = [{"task": "GraspCube", "method": m, "num_demos": 20, "seed": s, "cell_kind": "agent"}
+             for m, s in (("bc", 0), ("noise_bc", 0), ("noise_bc", 1))]
+    write_study(uri, tmp_path / "artifacts", "partial", cells=cells, diagnostics=False)
+    (line,) = findings(load_record("partial", uri))
+    assert line.startswith("GraspCube: of 1 agents compared with their paired BC agent"), line
+    assert "seed t-test" not in line, line
