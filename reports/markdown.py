@@ -2,6 +2,7 @@
 (docs/results.md) and closing notes.
 
     python -m reports.markdown results/published/paper data_ablation_GraspCube
+    python -m reports.markdown results/published/paper_converged data_ablation_GraspCube --beside results/published/paper
 
 Also `python -m reports.markdown EXPORT claims` (or `exploratory`): the export's claims as the report's first
 page tests them, its title first (`export_claims`, `claims_table`): the declared ones, each test judged primary
@@ -107,10 +108,15 @@ def _order(value: object) -> tuple:
         return (1, str(value))
 
 
-def ablation_table(cells: pd.DataFrame, methods: tuple[str, ...], paper: dict[int, str] | None = None) -> str:
-    """Markdown rows per data size (see the module docstring); `paper`: size -> the paper's figure text."""
+def ablation_table(cells: pd.DataFrame, methods: tuple[str, ...], paper: dict[int, str] | None = None,
+                   beside: tuple[str, pd.DataFrame] | None = None) -> str:
+    """Markdown rows per data size (see the module docstring); `paper`: size -> the paper's figure text;
+    `beside`: (its name, its cells) another record of the experiment (an earlier design), each method's mean
+    over its complete seeds at the same size."""
     header = ["demos", *(f"{m} (seeds)" for m in methods),
               *(f"{m} - bc: seed t-test; z-test per agent" for m in methods if m != BC)]
+    if beside is not None:
+        header.append(f"record `{beside[0]}`: {' / '.join(methods)} (seeds)")
     if paper is not None:
         header.append("paper (BC -> CCIL)")
     lines = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
@@ -125,10 +131,23 @@ def ablation_table(cells: pd.DataFrame, methods: tuple[str, ...], paper: dict[in
         for m in methods:
             if m != BC:
                 row.append(_versus_bc(by[m], by[BC]))
+        if beside is not None:
+            row.append(_means(beside[1][beside[1][names.P_NUM_DEMOS] == size], methods))
         if paper is not None:
             row.append(paper.get(int(size), ""))
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
+
+
+def _means(at: pd.DataFrame, methods: tuple[str, ...]) -> str:
+    """Each method's mean success at one size, '58% / 34% / 58% (5)' with the seeds' number last, or each
+    with its own where they differ ('62% (3) / -'; '-': no cells)."""
+    rows = [at[at[names.P_METHOD] == m] for m in methods]
+    means = [f"{100 * r[names.M_N_SUCCESS].mean() / r[names.M_N_TRIALS].iloc[0]:.0f}%" if len(r) else "-" for r in rows]
+    seeds = [len(r) for r in rows]
+    if len(set(seeds)) == 1:
+        return f"{' / '.join(means)} ({seeds[0]})"
+    return " / ".join(f"{m} ({n})" if n else m for m, n in zip(means, seeds, strict=True))
 
 
 def _versus_bc(method: pd.DataFrame, bc: pd.DataFrame) -> str:
@@ -220,10 +239,12 @@ def sweep_table(export: Path, experiments: Sequence[str], sums: bool = False) ->
     return "\n".join(lines)
 
 
-def experiment_table(export: Path, experiment: str, methods: tuple[str, ...] | None = None) -> str:
+def experiment_table(export: Path, experiment: str, methods: tuple[str, ...] | None = None,
+                     beside: Path | None = None) -> str:
     """The table of one experiment of an export, its methods in the registry's order: a data ablation's
-    (`ablation_table`, the paper's figures beside it where it gives some), or, for an experiment whose grid
-    sweeps hyperparameters, one row per config (`grid_table`)."""
+    (`ablation_table`, the paper's figures beside it where it gives some, and `beside`'s means: another export
+    of the experiment, e.g. the previous record), or, for an experiment whose grid sweeps hyperparameters, one
+    row per config (`grid_table`)."""
     from baselines.registry import method_names
     from tasks.registry import get_task
 
@@ -235,8 +256,12 @@ def experiment_table(export: Path, experiment: str, methods: tuple[str, ...] | N
                          "experiments of tasks scored by success")
     methods = methods or tuple(m for m in method_names() if m in set(cells[names.P_METHOD]))
     if any(study.swept(experiment).values()):
+        if beside is not None:
+            raise InputError(f"{export}: experiment {experiment!r} sweeps hyperparameters; --beside is for data "
+                             "ablations")
         return grid_table(cells, methods)
-    return ablation_table(cells, methods, PAPER_FIGURES.get(experiment))
+    other = None if beside is None else (Path(beside).name, complete_seeds(experiment_cells(beside, experiment)))
+    return ablation_table(cells, methods, PAPER_FIGURES.get(experiment), other)
 
 
 def complete_seeds(cells: pd.DataFrame) -> pd.DataFrame:
@@ -294,6 +319,8 @@ def main(argv: list[str] | None = None) -> None:
                         "claims as the report's first page tests them (post hoc where it declared none)")
     parser.add_argument("more", nargs="*", metavar="EXPERIMENT", help="with --pivot: more experiments, one table")
     parser.add_argument("--methods", nargs="+", default=None, help="default: every registered method, BC first")
+    parser.add_argument("--beside", type=Path, default=None, metavar="EXPORT", help="a data ablation: another "
+                        "export's means of the same experiment beside each row (e.g. the previous record)")
     parser.add_argument("--pivot", action="store_true", help="one row per task and size, one column per config, "
                         "the per-seed counts (sweep_table)")
     parser.add_argument("--sums", action="store_true", help="with --pivot: each task's sums per config, the "
@@ -307,7 +334,8 @@ def main(argv: list[str] | None = None) -> None:
             claims = export_claims(args.export)
             print(f"{claims.title}\n\n{claims_table(claims)}")
             return
-        print(experiment_table(args.export, args.experiment, tuple(args.methods) if args.methods else None))
+        print(experiment_table(args.export, args.experiment, tuple(args.methods) if args.methods else None,
+                               args.beside))
     except (InputError, ValueError) as exc:  # one line naming the problem, not a traceback
         raise SystemExit(f"error: {exc}") from None
 

@@ -87,6 +87,17 @@ def test_results_record_3_grid_tables_are_the_published_record(experiment: str) 
         f"results/published/paper_converged {experiment}`")
 
 
+@pytest.mark.parametrize("experiment", PAPER_ABLATIONS[:3])
+def test_results_record_3_data_ablation_tables_are_the_published_record_beside_record_2(experiment: str) -> None:
+    from reports.markdown import experiment_table
+
+    published = ROOT / "results" / "published"
+    table = experiment_table(published / "paper_converged", experiment, beside=published / "paper")
+    assert table in RESULTS.read_text(), (
+        f"docs/results.md's record 3 {experiment} table differs from the record: paste `python -m reports.markdown "
+        f"results/published/paper_converged {experiment} --beside results/published/paper`")
+
+
 def test_results_record_3_claims_are_the_published_record_judged_per_test() -> None:
     """Record 3 reuses record 2's GraspCoin and robosuite cells, run before paper.toml declared its claims: the
     tests reading them are marked late, the one over GraspCube's new cells alone is not, and the title says so."""

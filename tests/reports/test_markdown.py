@@ -29,6 +29,17 @@ def test_rows_give_means_per_seed_counts_and_both_tests() -> None:
     assert rows[3].startswith("| 100 | 62% (30, 31, 29) | 63% (30, 28, 33) | +1 pts") and "0 better, 0 worse of 3" in rows[3]
 
 
+def test_another_record_beside_gives_each_methods_mean_at_the_same_size() -> None:
+    """Record 3 beside record 2: each row ends with the earlier record's means (its seeds' number), '-' for a
+    method it lacks at that size; the paper's figures stay last."""
+    earlier = _cells()[lambda c: ~((c[names.P_METHOD] == "ccil") & (c[names.P_NUM_DEMOS] == 100))]
+    earlier = earlier.assign(**{names.M_N_SUCCESS: earlier[names.M_N_SUCCESS] + 6})
+    rows = ablation_table(_cells(), ("bc", "ccil"), {20: "6% -> 17%"}, ("paper", earlier)).splitlines()
+    assert rows[0].endswith("| record `paper`: bc / ccil (seeds) | paper (BC -> CCIL) |")
+    assert rows[2].endswith("| 38% / 65% (3) | 6% -> 17% |"), rows[2]
+    assert rows[3].endswith("| 75% (3) / - |  |"), rows[3]
+
+
 def test_a_single_seed_has_no_method_level_test() -> None:
     one = _cells()[lambda c: c[names.P_SEED] == 0]
     assert "1 seed; 1 better, 0 worse of 1" in ablation_table(one, ("bc", "ccil"))
