@@ -231,3 +231,23 @@ def test_the_published_paper_cells_are_cells_of_the_paper_study_today() -> None:
             assert here, f"{path}: the paper study has no cell at this place any more"
             changed += 1
     assert kept > 0  # not vacuous: the study still gives most settings of the record
+
+
+def test_readme_answer_table_quotes_record_3s_claims() -> None:
+    """The README's hand-made answer table: every CCIL and NoiseBC pooled difference (one decimal, in points)
+    and CCIL's 95% interval on each chopstick task are record 3's claims as the report tests them."""
+    from reports.markdown import export_claims
+
+    claims = export_claims(ROOT / "results" / "published" / "paper_converged")
+    readme = (ROOT / "README.md").read_text()
+    rows = {line.split(" | ")[0].strip("| "): line for line in readme.splitlines()
+            if line.startswith(("| GearInsertion |", "| GraspCube |", "| GraspCoin |"))}
+    assert set(rows) == {"GearInsertion", "GraspCube", "GraspCoin"}, "README.md has no answer table"
+    for test in claims.tests:
+        if test.task not in rows or test.comparison is None:
+            continue
+        c = test.comparison
+        quoted = f"{100 * c.mean_difference:+.1f} pts"
+        if test.method == "ccil":
+            quoted += f" ({100 * c.ci_low:+.1f} to {100 * c.ci_high:+.1f})"
+        assert quoted in rows[test.task], (test.method, test.task, quoted, rows[test.task])
