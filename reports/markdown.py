@@ -30,7 +30,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import numpy as np
 import pandas as pd
 
 from benchmark import names
@@ -126,8 +125,7 @@ def ablation_table(cells: pd.DataFrame, methods: tuple[str, ...], paper: dict[in
         row = [str(size)]
         for m in methods:
             counts = by[m][names.M_N_SUCCESS].astype(int).tolist()
-            trials = int(by[m][names.M_N_TRIALS].iloc[0]) if counts else 0
-            row.append(f"{100 * np.mean(counts) / trials:.0f}% ({', '.join(map(str, counts))})" if counts else "-")
+            row.append(f"{_percent(by[m])} ({', '.join(map(str, counts))})" if counts else "-")
         for m in methods:
             if m != BC:
                 row.append(_versus_bc(by[m], by[BC]))
@@ -139,11 +137,16 @@ def ablation_table(cells: pd.DataFrame, methods: tuple[str, ...], paper: dict[in
     return "\n".join(lines)
 
 
+def _percent(rows: pd.DataFrame) -> str:
+    """The mean success of `rows` (one method's cells at one size, one per seed) in percent of its trials."""
+    return f"{100 * rows[names.M_N_SUCCESS].astype(int).mean() / int(rows[names.M_N_TRIALS].iloc[0]):.0f}%"
+
+
 def _means(at: pd.DataFrame, methods: tuple[str, ...]) -> str:
     """Each method's mean success at one size, '58% / 34% / 58% (5)' with the seeds' number last, or each
     with its own where they differ ('62% (3) / -'; '-': no cells)."""
     rows = [at[at[names.P_METHOD] == m] for m in methods]
-    means = [f"{100 * r[names.M_N_SUCCESS].mean() / r[names.M_N_TRIALS].iloc[0]:.0f}%" if len(r) else "-" for r in rows]
+    means = [_percent(r) if len(r) else "-" for r in rows]
     seeds = [len(r) for r in rows]
     if len(set(seeds)) == 1:
         return f"{' / '.join(means)} ({seeds[0]})"
