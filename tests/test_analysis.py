@@ -15,7 +15,7 @@ from benchmark.stats import statistics as st
 from benchmark.study import analysis as an
 from benchmark.study.design import load_study
 from tasks.errors import InputError
-from tests.runner.conftest import write_study
+from tests.runner.conftest import assert_study_refused, write_study
 
 ABLATION = """
 name = "claims"
@@ -87,12 +87,7 @@ def test_a_bad_analysis_names_the_file_and_the_field(tmp_path, case):
     extra, fragments = BAD[case]
     text = (extra + ABLATION) if not extra.lstrip().startswith(("[", "#")) else (ABLATION + extra)
     path = write_study(tmp_path, text, f"{case}.toml")
-    with pytest.raises(InputError) as info:
-        load_study(path)
-    message = str(info.value)
-    assert str(path) in message
-    for fragment in fragments:
-        assert fragment in message, (fragment, message)
+    assert_study_refused(path, fragments)
 
 
 def test_one_replicate_is_no_claim(tmp_path):

@@ -11,7 +11,9 @@ from pathlib import Path
 import pytest
 
 from benchmark.record.tracking import default_tracking_uri
+from benchmark.study.design import load_study
 from tasks import integrity
+from tasks.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -90,10 +92,29 @@ def _embedded_store_only(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
 
 
+@pytest.fixture(scope="module")
+def ray_session():
+    """One Ray instance for the module (its start-up is the heavy part)."""
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="WARNING")
+    yield ray
+    ray.shutdown()
+
+
 def write_study(directory: Path, text: str, name: str = "study.toml") -> Path:
     path = directory / name
     path.write_text(textwrap.dedent(text))
     return path
+
+
+def assert_study_refused(path: Path, fragments: tuple[str, ...] | list[str]) -> None:
+    """Loading the study at `path` fails before any work with a message naming the file and each fragment."""
+    with pytest.raises(InputError) as info:
+        load_study(path)
+    message = str(info.value)
+    assert str(path) in message
+    for fragment in fragments:
+        assert fragment in message, (fragment, message)
 
 
 @pytest.fixture(scope="session")

@@ -17,15 +17,6 @@ JOBS = list(range(6))
 pytestmark = pytest.mark.xdist_group("ray")  # one Ray user at a time (tests/conftest.py)
 
 
-@pytest.fixture(scope="module")
-def ray_session():
-    """One Ray instance for the module (its start-up is the heavy part)."""
-    ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="WARNING")
-    yield ray
-    ray.shutdown()
-
-
 def executor(name: str, request: pytest.FixtureRequest) -> Executor:
     if name == "ray":
         request.getfixturevalue("ray_session")

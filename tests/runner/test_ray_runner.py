@@ -25,14 +25,6 @@ from tests.runner.conftest import MICRO, results_with_dataset, store_uri, write_
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("ray")]  # one Ray user at a time (tests/conftest.py)
 
 
-@pytest.fixture(scope="module")
-def ray_session():
-    ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="WARNING")
-    yield ray
-    ray.shutdown()
-
-
 def record_of(results: Path, study: str) -> dict[str, tuple]:
     """cell id -> (successes, trial rows) of every finished cell run."""
     record = StudyRecord(store_uri(results), study, create=False)

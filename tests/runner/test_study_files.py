@@ -8,7 +8,7 @@ from baselines import ccil
 from benchmark import names
 from benchmark.study.design import load_study, shipped_studies
 from tasks.errors import InputError
-from tests.runner.conftest import INVALID, MICRO, write_study
+from tests.runner.conftest import INVALID, MICRO, assert_study_refused, write_study
 
 SWEEP = """
 name = "sweep"
@@ -103,12 +103,7 @@ def test_shipped_studies_load_and_quick_is_a_data_ablation():
 def test_invalid_study_names_file_field_and_allowed_values(tmp_path, case):
     text, fragments = INVALID[case]
     path = write_study(tmp_path, text, f"{case}.toml")
-    with pytest.raises(InputError) as info:
-        load_study(path)
-    message = str(info.value)
-    assert str(path) in message
-    for fragment in fragments:
-        assert fragment in message, (fragment, message)
+    assert_study_refused(path, fragments)
 
 
 def test_a_run_of_some_experiments_plans_their_cells_seed_by_seed(tmp_path):
