@@ -234,8 +234,9 @@ def test_the_published_paper_cells_are_cells_of_the_paper_study_today() -> None:
 
 
 def test_readme_answer_table_quotes_record_3s_claims() -> None:
-    """The README's hand-made answer table: every CCIL and NoiseBC pooled difference (one decimal, in points)
-    and CCIL's 95% interval on each chopstick task are record 3's claims as the report tests them."""
+    """The README's hand-made answer table: every CCIL and NoiseBC pooled difference and CCIL's 95% interval on
+    each chopstick task are record 3's claims as the report prints them."""
+    from reports.claims import format_difference
     from reports.markdown import export_claims
 
     claims = export_claims(ROOT / "results" / "published" / "paper_converged")
@@ -247,7 +248,7 @@ def test_readme_answer_table_quotes_record_3s_claims() -> None:
         if test.task not in rows or test.comparison is None:
             continue
         c = test.comparison
-        quoted = f"{100 * c.mean_difference:+.1f} pts"
+        quoted = format_difference(c.mean_difference, test.kind)
         if test.method == "ccil":
             quoted += f" ({100 * c.ci_low:+.1f} to {100 * c.ci_high:+.1f})"
         assert quoted in rows[test.task], (test.method, test.task, quoted, rows[test.task])
