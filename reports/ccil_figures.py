@@ -15,13 +15,12 @@ from matplotlib.ticker import MaxNLocator
 from baselines import ccil
 from benchmark import names
 
-from .estimates import estimate, versus_bc
+from .estimates import estimate, paired_bc_estimate, same_seeds, versus_bc
 from .general_figures import (
     METHOD_COLORS,
     STAR_NOTE,
     ablation_configs,
     adjusted_p,
-    bc_estimate,
     by_success,
     describe,
     errorbar,
@@ -68,7 +67,9 @@ def local_lipschitz(record: Record) -> Figure:
         counts = m.groupby(names.P_NUM_DEMOS)[ccil.P_LIPSCHITZ].nunique()
         if counts.max() >= 2:
             n = int(counts.sort_index().idxmax())
-            panels.append((task, n, m[m[names.P_NUM_DEMOS] == n]))
+            at_n = m[m[names.P_NUM_DEMOS] == n]
+            kept = same_seeds(record, [list(g[names.T_CELL_ID]) for _, g in at_n.groupby(ccil.P_LIPSCHITZ)])
+            panels.append((task, n, at_n[at_n[names.T_CELL_ID].isin({c for ids in kept for c in ids})]))
     if not panels:
         raise Unsupported("no task has dynamics models trained at two or more Lipschitz constraints K "
                           f"with the {ccil.M_LOCAL_L_MEAN} metrics")
@@ -245,17 +246,19 @@ def cluster_ablation(record: Record) -> Figure:
         raise Unsupported("no CCIL agents trained with label_selection low, high or all (the cluster ablation)")
     panels = []
     for (task, n), group in clusters.groupby([names.P_TASK, names.P_NUM_DEMOS], sort=True):
-        bars = []
-        bc = bc_estimate(record, task, n)
-        if bc is not None:
-            bars.append(("BC", bc, None, METHOD_COLORS["bc"]))
+        named = []
         for sel in CLUSTER_SELECTIONS:
             configs = group[group[ccil.P_LABEL_SELECTION] == sel].groupby("config", sort=True)
             for config, cells in configs:
-                ids = sorted(cells[names.T_CELL_ID])
                 color = {"low": CLUSTER_COLORS[0], "high": CLUSTER_COLORS[1], "all": "tab:purple"}[sel]
                 name = SELECTION_NAMES[sel] + (f"\n({config})" if len(configs) > 1 else "")
-                bars.append((name, estimate(record, ids), versus_bc(record, ids), color))
+                named.append((name, sorted(cells[names.T_CELL_ID]), color))
+        groups = same_seeds(record, [ids for _, ids, _ in named])
+        bars = [(name, estimate(record, ids), versus_bc(record, ids), color)
+                for (name, _, color), ids in zip(named, groups, strict=True)]
+        bc = paired_bc_estimate(record, [c for ids in groups for c in ids])
+        if bc is not None:
+            bars.insert(0, ("BC", bc, None, METHOD_COLORS["bc"]))
         panels.append((task, n, bars))
     versus = [b[2] for _, _, bars in panels for b in bars if b[0] != "BC"]
     labels = iter(holm_labels(versus))
@@ -311,11 +314,10 @@ def quantile_ablation(record: Record) -> Figure:
     series = []
     for task, group in panels:
         n = int(group[names.P_NUM_DEMOS].iloc[0])
-        points = []
-        for q, g in group.groupby(ccil.P_QUANTILE, sort=True):
-            ids = sorted(g[names.T_CELL_ID])
-            points.append((float(q), estimate(record, ids), versus_bc(record, ids)))
-        series.append((task, n, group, points, bc_estimate(record, task, n)))
+        by_q = [(float(q), sorted(g[names.T_CELL_ID])) for q, g in group.groupby(ccil.P_QUANTILE, sort=True)]
+        groups = same_seeds(record, [ids for _, ids in by_q])
+        points = [(q, estimate(record, ids), versus_bc(record, ids)) for (q, _), ids in zip(by_q, groups, strict=True)]
+        series.append((task, n, group, points, paired_bc_estimate(record, [c for ids in groups for c in ids])))
     versus = [v for *_, points, _ in series for _, _, v in points]
     labels = iter(holm_labels(versus))
     k_text = "; ".join(f"{t}: {n} demos, K = {_fmt_k(float(g[ccil.P_LIPSCHITZ].iloc[0]))}"
@@ -371,13 +373,14 @@ def lipschitz_quantile_grid(record: Record) -> Figure:
     for task, n, g in panels:
         ks = sorted(g[ccil.P_LIPSCHITZ].unique())
         qs = sorted(g[ccil.P_QUANTILE].unique())
-        entries = {}
+        by_kq = {}
         for (k, q), cell in g.groupby([ccil.P_LIPSCHITZ, ccil.P_QUANTILE], sort=True):
             # Several configs per (K, q) (e.g. other generators) would overwrite: take the first config only.
             config = sorted(cell["config"].unique())[0]
-            ids = sorted(cell.loc[cell["config"] == config, names.T_CELL_ID])
-            entries[(k, q)] = (estimate(record, ids), versus_bc(record, ids))
-        grids.append((task, n, ks, qs, entries, bc_estimate(record, task, n)))
+            by_kq[(k, q)] = sorted(cell.loc[cell["config"] == config, names.T_CELL_ID])
+        groups = same_seeds(record, list(by_kq.values()))
+        entries = {kq: (estimate(record, ids), versus_bc(record, ids)) for kq, ids in zip(by_kq, groups, strict=True)}
+        grids.append((task, n, ks, qs, entries, paired_bc_estimate(record, [c for ids in groups for c in ids])))
     versus = [v for *_, entries, _ in grids for _, v in entries.values()]
     adjusted = iter(adjusted_p(versus))
     m = len([v for v in versus if v is not None])

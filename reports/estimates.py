@@ -152,6 +152,24 @@ def paired_bc(record: Record, cell_id: str) -> str | None:
     return paired if paired and paired in set(record.cells[names.T_CELL_ID]) else None
 
 
+def paired_bc_estimate(record: Record, cell_ids: Sequence[str]) -> Estimate | None:
+    """BC with the same data: the estimate of the BC agents paired with these cells (None if none finished)."""
+    bc = sorted({b for b in (paired_bc(record, c) for c in cell_ids) if b is not None})
+    return estimate(record, bc) if bc else None
+
+
+def same_seeds(record: Record, groups: Sequence[Sequence[str]]) -> list[list[str]]:
+    """Each group of cells cut to the training seeds every group has, so that the points of one figure panel
+    (and the BC they are drawn against) average over the same seeds: a config shared with a longer experiment
+    (the data ablation's 5 seeds beside a sweep's 3) would otherwise mix seed sets. Unchanged if no seed is
+    common to all."""
+    seeds = [{record.seed_of(c) for c in g} for g in groups]
+    common = set.intersection(*seeds) if seeds else set()
+    if not common:
+        return [list(g) for g in groups]
+    return [[c for c in g if record.seed_of(c) in common] for g in groups]
+
+
 def versus_bc(record: Record, cell_ids: Sequence[str]) -> Versus | None:
     """The group against its paired BC agents; None when no paired BC agent finished."""
     pairs = [(c, paired_bc(record, c)) for c in sorted(cell_ids, key=lambda c: (record.seed_of(c), c))]

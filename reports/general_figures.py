@@ -80,12 +80,6 @@ def cells_of(record: Record, task: str, config: str, num_demos: int) -> list[str
     return sorted(a.loc[mask, names.T_CELL_ID])
 
 
-def bc_estimate(record: Record, task: str, num_demos: int) -> Estimate | None:
-    bc = ablation_configs(record, task).get("bc")
-    cells = cells_of(record, task, bc, num_demos) if bc else []
-    return estimate(record, cells) if cells else None
-
-
 def describe(record: Record, cell_id: str) -> str:
     row = record.cell(cell_id)
     return f"{row['config']}, {row[names.P_NUM_DEMOS]} demos, seed {row[names.P_SEED]}"

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from synthetic_study import write_study
+from synthetic_study import paper_like_cells, write_study
 
 
 @pytest.fixture(scope="session")
@@ -30,3 +30,14 @@ def partial_record(tmp_path_factory: pytest.TempPathFactory):
     uri = f"sqlite:///{tmp_path_factory.mktemp('partial') / 'mlflow.db'}"
     import_record(Path(__file__).resolve().parents[2] / "results" / "published" / "locomotion_authors", uri)
     return load_record("locomotion_authors", uri)
+
+
+@pytest.fixture(scope="session")
+def paper_like_record(tmp_path_factory: pytest.TempPathFactory):
+    """A record shaped like the paper's (synthetic_study.paper_like_cells), read back (`reports.record.Record`)."""
+    from reports.record import load_record
+
+    root = tmp_path_factory.mktemp("paper-like")
+    uri = f"sqlite:///{root / 'mlflow.db'}"
+    write_study(uri, root / "artifacts", "paper_like", cells=paper_like_cells())
+    return load_record("paper_like", uri)

@@ -8,22 +8,18 @@ import pytest
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.text import Text
-from synthetic_study import PAPER_SIZES, paper_like_cells, write_study
+from synthetic_study import PAPER_SIZES
 
 from reports.figures import FIGURES, draw_figures, ic_grids
 from reports.pdf import add_footer
-from reports.record import load_record
 
 STUDY = "paper_like"
 GAP = 1.0  # pixels (at the figures' 100 dpi): texts closer than this run together
 
 
 @pytest.fixture(scope="module")
-def figures(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Figure]:
-    root = tmp_path_factory.mktemp("paper-like")
-    uri = f"sqlite:///{root / 'mlflow.db'}"
-    write_study(uri, root / "artifacts", STUDY, cells=paper_like_cells())
-    record = load_record(STUDY, uri)
+def figures(paper_like_record) -> dict[str, Figure]:
+    record = paper_like_record
     drawn = draw_figures(record)
     assert [f.skipped for f in drawn] == [None] * len(FIGURES)  # the record supports every figure
     pages = {f.name: f.figure for f in drawn} | {g.name: g.figure for g in ic_grids(record)}
