@@ -186,7 +186,9 @@ def notes(claims: Claims) -> list[str]:
         "replicates: 2/2^k). It holds its level however a seed's effect persists across the sizes "
         "(tests/test_statistics_simulation.py). Mean differences are in points of success rate (or in return); n: "
         "the replicates with every pair of the test finished.",
-        "p Holm: Holm's step-down adjustment over every test of the family: " + "; ".join(holm) + ".",
+        "p Holm: Holm's step-down adjustment over every test of the family, a test with fewer than 2 complete "
+        "replicates counted at p = 1 (so a part of the record can only overstate p Holm, never understate it): "
+        + "; ".join(holm) + ".",
         "Detects (80%): the smallest mean pooled difference the t-test over this many replicates finds with power 0.8 "
         "at the spread of the per-replicate differences this record shows (noncentral t; benchmark.stats.power; the trials' "
         "binomial noise where every replicate's difference is equal), before the Holm adjustment.",

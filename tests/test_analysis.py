@@ -369,3 +369,15 @@ def test_the_block_spread_is_the_sd_of_simulated_block_correlated_seed_effects()
     assert simulated == pytest.approx(pw.pooled_difference_sd([0.5] * 5, n, sd, rho, blocks), rel=0.02)
     with pytest.raises(ValueError, match="sum to the 5 levels"):
         pw.pooled_difference_sd([0.5] * 5, n, sd, rho, [3, 3])
+
+
+def test_a_declared_test_not_yet_computable_counts_in_its_family_at_p_1():
+    """A part of the record (task B has one replicate so far) cannot understate p Holm: B's test and the overall
+    one enter the family at p = 1, so A's adjusted p is what the whole family can at most give it."""
+    scores = _scores({("A", "ccil"): 0.06}) + _scores({("B", "ccil"): 0.06}, seeds=(0,), seed=2)
+    tests = an.evaluate(an.Analysis((an.Claim("c", ("ccil",), "bc", ("data",), overall=True),)), scores)
+    a, b, overall = tests
+    assert (a.task, b.task, overall.task) == ("A", "B", an.ALL_TASKS)
+    assert b.comparison is None and overall.comparison is None and a.comparison is not None
+    assert a.family_size == 3 and a.p_adjusted == pytest.approx(min(1.0, 3 * a.p))
+    assert a.p_adjusted == pytest.approx(st.holm([a.p, 1.0, 1.0])[0])

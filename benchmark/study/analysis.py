@@ -295,9 +295,13 @@ def _pair_key(c: Any) -> tuple:
 
 
 def evaluate(analysis: Analysis, scores: Sequence[CellScore]) -> list[ClaimTest]:
-    """Every test of every claim, in the analysis's order, Holm-adjusted within each family over its tests that
-    could be computed (the family size is their number, every claim of the family counted)."""
+    """Every test of every claim, in the analysis's order, Holm-adjusted within each family over all its tests
+    (every claim of the family counted). A test not yet computable (fewer than 2 complete replicates) whose
+    method has cells in its scope enters at p = 1: Holm's adjusted p never falls when any p rises, so an interim
+    p Holm bounds the final one whatever the missing tests give, and a claim significant on a part of the record
+    stays so on the whole. A test whose method has no cell in its scope is no test of this record."""
     tests: list[ClaimTest] = []
+    started: set[int] = set()  # the tests whose method has a cell in their scope
     for claim in analysis.claims:
         mine = [s for s in scores if set(s.experiments) & set(claim.experiments)]
         tasks = sorted({s.task for s in mine})
@@ -306,15 +310,22 @@ def evaluate(analysis: Analysis, scores: Sequence[CellScore]) -> list[ClaimTest]
             scopes = [(t, [t]) for t in tasks] if claim.per_task else []
             scopes += [(ALL_TASKS, tasks)] if overall and tasks else []
             for label, scope in scopes:
-                tests.append(_test(claim, method, scope, [s for s in mine if s.task in scope], label))
+                in_scope = [s for s in mine if s.task in scope]
+                if any(s.method == method for s in in_scope):
+                    started.add(len(tests))
+                tests.append(_test(claim, method, scope, in_scope, label))
     by_family: dict[str, list[int]] = {}
     for i, t in enumerate(tests):
-        if t.comparison is not None:
+        # post hoc, the family is what could be computed: nothing was declared that a missing test would keep
+        if t.comparison is not None or (i in started and t.family != EXPLORATORY_FAMILY):
             by_family.setdefault(t.family, []).append(i)
     for members in by_family.values():
-        adjusted = st.holm([tests[i].p for i in members])
+        if all(tests[i].comparison is None for i in members):
+            continue
+        adjusted = st.holm([1.0 if tests[i].comparison is None else tests[i].p for i in members])
         for i, p in zip(members, adjusted, strict=True):
-            tests[i] = dataclasses.replace(tests[i], p_adjusted=p, family_size=len(members))
+            if tests[i].comparison is not None:
+                tests[i] = dataclasses.replace(tests[i], p_adjusted=p, family_size=len(members))
     return tests
 
 

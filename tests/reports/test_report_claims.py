@@ -185,6 +185,6 @@ def test_a_claim_not_testable_yet_is_said_so_not_left_blank(partial_record) -> N
     from reports.claims import notes, record_claims
 
     text = " ".join(notes(record_claims(partial_record)))
-    assert "every test of the family: 'primary' none yet (no test of it has 2 complete replicates)." in text, text
+    assert "never understate it): 'primary' none yet (no test of it has 2 complete replicates)." in text, text
     assert "What each claim covers: nothing tested yet (every test has fewer than 2 complete replicates)." in text
     assert ": ." not in text
