@@ -80,6 +80,7 @@ def text_page(title: str, blocks: list[tuple[str, list[str]]]) -> Figure:
 
 
 TABLE_SIZE = 7.5  # a table's font size
+NOTES_CLEARANCE = 0.06  # page heights kept between a table and the notes under it
 TABLE_LEFT, TABLE_WIDTH = 0.03, 0.94  # where a table page's table sits (page fractions)
 CELL_PAD = 0.12  # a table cell's text starts a tenth of the cell's width in (matplotlib's Cell.PAD), and a margin
 
@@ -98,12 +99,12 @@ def _lines(row: list[str]) -> int:
     return max((cell.count("\n") + 1 for cell in row), default=1)
 
 
-def _chunks(rows: list[list[str]]) -> list[list[list[str]]]:
-    """The rows split into pages of at most TABLE_ROWS lines (a wrapped row counts its lines)."""
+def _chunks(rows: list[list[str]], budget: int = TABLE_ROWS) -> list[list[list[str]]]:
+    """The rows split into pages of at most `budget` lines (a wrapped row counts its lines)."""
     chunks: list[list[list[str]]] = [[]]
     used = 0
     for row in rows:
-        if chunks[-1] and used + _lines(row) > TABLE_ROWS:
+        if chunks[-1] and used + _lines(row) > budget:
             chunks.append([])
             used = 0
         chunks[-1].append(row)
@@ -113,10 +114,34 @@ def _chunks(rows: list[list[str]]) -> list[list[list[str]]]:
 
 def table_pages(title: str, columns: list[str], rows: list[list[str]], notes: list[str],
                 widths: list[float]) -> list[Figure]:
-    """A table split over pages of TABLE_ROWS lines, its cells wrapped to their columns, with its notes under
-    every part."""
+    """A table split over pages of up to TABLE_ROWS lines, its cells wrapped to their columns, with its notes
+    under every part: fewer lines a page where long notes would run into the table (drawn and measured)."""
+    wrapped = [_wrap_cells(row, widths) for row in rows]
+    for budget in range(TABLE_ROWS, 3, -2):
+        pages = _table_pages(title, columns, wrapped, notes, widths, budget)
+        if not any(_notes_overlap(page) for page in pages):
+            break
+    return pages
+
+
+def _notes_overlap(page: Figure) -> bool:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(page)
+    canvas.draw()  # a table places its cells when drawn
+    renderer = canvas.get_renderer()
+    tables = [a for ax in page.axes for a in ax.tables]
+    if not tables:
+        return False
+    # The table's measured extent misses its last wrapped row by up to a row in the PDF: keep two rows clear.
+    bottom = min(table.get_window_extent(renderer).y0 for table in tables) - NOTES_CLEARANCE * page.bbox.height
+    return any(text.get_window_extent(renderer).y1 > bottom for text in page.texts if text.get_va() == "bottom")
+
+
+def _table_pages(title: str, columns: list[str], wrapped: list[list[str]], notes: list[str],
+                 widths: list[float], budget: int) -> list[Figure]:
     columns = _wrap_cells(columns, widths)
-    chunks = _chunks([_wrap_cells(row, widths) for row in rows])
+    chunks = _chunks(wrapped, budget)
     pages = []
     for index, chunk in enumerate(chunks, start=1):
         fig = Figure(figsize=PAGE, dpi=100)
