@@ -116,12 +116,16 @@ def table_pages(title: str, columns: list[str], rows: list[list[str]], notes: li
                 widths: list[float]) -> list[Figure]:
     """A table split over pages of up to TABLE_ROWS lines, its cells wrapped to their columns, with its notes
     under every part: fewer lines a page where long notes would run into the table (drawn and measured)."""
+    header = _wrap_cells(columns, widths)
     wrapped = [_wrap_cells(row, widths) for row in rows]
     for budget in range(TABLE_ROWS, 3, -2):
-        pages = _table_pages(title, columns, wrapped, notes, widths, budget)
-        if not any(_notes_overlap(page) for page in pages):
+        chunks = _chunks(wrapped, budget)
+        # Every page carries the same notes, so only the tallest table can reach them.
+        fullest = max(chunks, key=lambda chunk: sum(_lines(row) for row in chunk))
+        if not _notes_overlap(_table_page(title, header, fullest, notes, widths)):
             break
-    return pages
+    return [_table_page(title + (f" ({i}/{len(chunks)})" if len(chunks) > 1 else ""), header, chunk, notes, widths)
+            for i, chunk in enumerate(chunks, start=1)]
 
 
 def _notes_overlap(page: Figure) -> bool:
@@ -138,36 +142,31 @@ def _notes_overlap(page: Figure) -> bool:
     return any(text.get_window_extent(renderer).y1 > bottom for text in page.texts if text.get_va() == "bottom")
 
 
-def _table_pages(title: str, columns: list[str], wrapped: list[list[str]], notes: list[str],
-                 widths: list[float], budget: int) -> list[Figure]:
-    columns = _wrap_cells(columns, widths)
-    chunks = _chunks(wrapped, budget)
-    pages = []
-    for index, chunk in enumerate(chunks, start=1):
-        fig = Figure(figsize=PAGE, dpi=100)
-        suffix = f" ({index}/{len(chunks)})" if len(chunks) > 1 else ""
-        fig.text(0.05, 0.94, title + suffix, fontsize=14, fontweight="bold", va="top")
-        ax = fig.add_axes((TABLE_LEFT, 0.2, TABLE_WIDTH, 0.68))
-        ax.set_axis_off()
-        if chunk:
-            table = ax.table(cellText=chunk, colLabels=columns, colWidths=widths, loc="upper center",
-                             cellLoc="left", colLoc="left")
-            table.auto_set_font_size(False)
-            table.set_fontsize(TABLE_SIZE)
-            table.scale(1.0, 1.25)
-            lines = [_lines(columns), *(_lines(row) for row in chunk)]
-            for (r, _), cell in table.get_celld().items():
-                cell.set_height(cell.get_height() * (1 + 0.8 * (lines[r] - 1)))  # a wrapped row is taller
-                cell.set_linewidth(0.3)
-                if r == 0:
-                    cell.set_text_props(fontweight="bold")
-                    cell.set_facecolor("0.9")
-        else:
-            ax.text(0.5, 0.5, "no rows", ha="center")
-        text = "\n".join(w for note in notes for w in textwrap.wrap(note, 175))
-        fig.text(0.05, 0.03, text, fontsize=8, va="bottom")
-        pages.append(fig)
-    return pages
+def _table_page(title: str, header: list[str], chunk: list[list[str]], notes: list[str],
+                widths: list[float]) -> Figure:
+    """One page of a table: its (wrapped) header and rows, the notes under them."""
+    fig = Figure(figsize=PAGE, dpi=100)
+    fig.text(0.05, 0.94, title, fontsize=14, fontweight="bold", va="top")
+    ax = fig.add_axes((TABLE_LEFT, 0.2, TABLE_WIDTH, 0.68))
+    ax.set_axis_off()
+    if chunk:
+        table = ax.table(cellText=chunk, colLabels=header, colWidths=widths, loc="upper center",
+                         cellLoc="left", colLoc="left")
+        table.auto_set_font_size(False)
+        table.set_fontsize(TABLE_SIZE)
+        table.scale(1.0, 1.25)
+        lines = [_lines(header), *(_lines(row) for row in chunk)]
+        for (r, _), cell in table.get_celld().items():
+            cell.set_height(cell.get_height() * (1 + 0.8 * (lines[r] - 1)))  # a wrapped row is taller
+            cell.set_linewidth(0.3)
+            if r == 0:
+                cell.set_text_props(fontweight="bold")
+                cell.set_facecolor("0.9")
+    else:
+        ax.text(0.5, 0.5, "no rows", ha="center")
+    text = "\n".join(w for note in notes for w in textwrap.wrap(note, 175))
+    fig.text(0.05, 0.03, text, fontsize=8, va="bottom")
+    return fig
 
 
 def _pct(x: float) -> str:

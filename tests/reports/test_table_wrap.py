@@ -41,11 +41,12 @@ def test_wrapped_rows_take_their_lines_from_the_page() -> None:
 def test_long_notes_push_rows_to_the_next_page_instead_of_under_the_table() -> None:
     """The claims page's notes run to a dozen lines: a full page of rows would reach into them (page 2 of the
     paper record's report did), so such a table takes fewer rows a page."""
-    from reports.pages import _notes_overlap, _table_pages, _wrap_cells
+    from reports.pages import _notes_overlap, _table_page, _wrap_cells
 
     rows = [[LONG, *["x"] * (len(AGENT_COLUMNS) - 1)] for _ in range(TABLE_ROWS // 2)]
     notes = ["a long note that wraps over several lines of the page " * 12] * 6
     wrapped = [_wrap_cells(row, AGENT_WIDTHS) for row in rows]
-    assert any(_notes_overlap(p) for p in _table_pages("t", AGENT_COLUMNS, wrapped, notes, AGENT_WIDTHS, TABLE_ROWS))
+    full_page = _table_page("t", _wrap_cells(AGENT_COLUMNS, AGENT_WIDTHS), wrapped, notes, AGENT_WIDTHS)
+    assert _notes_overlap(full_page)  # all TABLE_ROWS lines on one page reach into the notes
     pages = table_pages("t", AGENT_COLUMNS, rows, notes, AGENT_WIDTHS)
     assert not any(_notes_overlap(p) for p in pages) and len(pages) > 1
