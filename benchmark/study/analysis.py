@@ -301,7 +301,7 @@ def evaluate(analysis: Analysis, scores: Sequence[CellScore]) -> list[ClaimTest]
     p Holm bounds the final one whatever the missing tests give, and a claim significant on a part of the record
     stays so on the whole. A test whose method has no cell in its scope is no test of this record."""
     tests: list[ClaimTest] = []
-    started: set[int] = set()  # the tests whose method has a cell in their scope
+    by_family: dict[str, list[int]] = {}  # the tests each family's adjustment is over
     for claim in analysis.claims:
         mine = [s for s in scores if set(s.experiments) & set(claim.experiments)]
         tasks = sorted({s.task for s in mine})
@@ -311,17 +311,14 @@ def evaluate(analysis: Analysis, scores: Sequence[CellScore]) -> list[ClaimTest]
             scopes += [(ALL_TASKS, tasks)] if overall and tasks else []
             for label, scope in scopes:
                 in_scope = [s for s in mine if s.task in scope]
-                if any(s.method == method for s in in_scope):
-                    started.add(len(tests))
-                tests.append(_test(claim, method, scope, in_scope, label))
-    by_family: dict[str, list[int]] = {}
-    for i, t in enumerate(tests):
-        # post hoc, the family is what could be computed: nothing was declared that a missing test would keep
-        if t.comparison is not None or (i in started and t.family != EXPLORATORY_FAMILY):
-            by_family.setdefault(t.family, []).append(i)
+                test = _test(claim, method, scope, in_scope, label)
+                # post hoc, the family is what could be computed: nothing was declared that a missing test would keep
+                declared_and_started = (claim.family != EXPLORATORY_FAMILY
+                                        and any(s.method == method for s in in_scope))
+                if test.comparison is not None or declared_and_started:
+                    by_family.setdefault(claim.family, []).append(len(tests))
+                tests.append(test)
     for members in by_family.values():
-        if all(tests[i].comparison is None for i in members):
-            continue
         adjusted = st.holm([1.0 if tests[i].comparison is None else tests[i].p for i in members])
         for i, p in zip(members, adjusted, strict=True):
             if tests[i].comparison is not None:
