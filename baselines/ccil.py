@@ -141,6 +141,11 @@ class CCILConfig(PolicyConfig):
 
         return schedule_steps(rows, self.dynamics_batch_size, self.dynamics_steps, self.dynamics_epochs)
 
+    def dynamics_cost_steps(self, rows: int) -> int:
+        """The dynamics model's training as steps of one batch pass (the soft penalty adds a pass of
+        `soft_lipschitz_samples` batches a step)."""
+        return self.dynamics_steps_on(rows) * (1 + (self.soft_lipschitz_samples if self.soft().active else 0))
+
     def dynamics_key(self) -> dict[str, Any]:
         """The hyperparameters the dynamics model depends on (JSON-able; the data and seed come on top; the
         `added` ones only where they differ from their default, see baselines.config)."""
@@ -228,7 +233,7 @@ DYNAMICS = "dynamics"
 DYNAMICS_STAGE = Stage(
     name=DYNAMICS, key=lambda config: config.dynamics_key(), run=train_dynamics,
     save=lambda model, path: model.save(path), load=DynamicsModel.load,
-    cost_steps=lambda config, rows: config.dynamics_steps_on(rows), analyse=analyse_dynamics)
+    cost_steps=lambda config, rows: config.dynamics_cost_steps(rows), analyse=analyse_dynamics)
 LABEL_SECONDS_PER_DEMO = 0.05  # labels, Jacobian bounds, selection (measured on the project's 2-core machine)
 METHOD = Method("ccil", 2, CCILConfig, fit, doc=__doc__.splitlines()[0], stages=(DYNAMICS_STAGE,),
                 seconds_per_demo=LABEL_SECONDS_PER_DEMO, needs_next_obs=True, metrics=METRICS,

@@ -58,18 +58,18 @@ class SoftLipschitz:
 
     def penalty(self, f: Callable[[torch.Tensor], torch.Tensor], z: torch.Tensor, rng: torch.Generator) -> torch.Tensor:
         """weight * mean over rows and draws of relu(||f(z + eps xi) - f(z)|| - bound * ||eps xi||)."""
-        moved, still, step = self.draw(z, rng)
-        return self.of_outputs(f(moved), f(still), step)
+        moved, step = self.draw(z, rng)
+        return self.of_outputs(f(moved), f(z), step)
 
-    def draw(self, z: torch.Tensor, rng: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """The penalty's inputs (z + eps xi, z, each row `samples` times) and its steps eps xi."""
+    def draw(self, z: torch.Tensor, rng: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+        """The penalty's moved inputs z + eps xi (each row of z `samples` times, in order) and its steps eps xi."""
         step = torch.randn((len(z) * self.samples, z.shape[1]), generator=rng) * self.eps
-        z_rep = z.repeat_interleave(self.samples, dim=0)
-        return z_rep + step, z_rep, step
+        return z.repeat_interleave(self.samples, dim=0) + step, step
 
     def of_outputs(self, moved: torch.Tensor, still: torch.Tensor, step: torch.Tensor) -> torch.Tensor:
-        """The penalty from f's outputs on `draw`'s inputs."""
-        rise = torch.linalg.vector_norm(moved - still, dim=-1)
+        """The penalty from f's outputs on `draw`'s moved inputs and on z itself (f(z), one row per row of z:
+        the unmoved outputs are f(z)'s rows repeated, not a pass of their own)."""
+        rise = torch.linalg.vector_norm(moved - still.repeat_interleave(self.samples, dim=0), dim=-1)
         return self.weight * torch.relu(rise - self.bound * torch.linalg.vector_norm(step, dim=-1)).mean()
 
 
@@ -181,21 +181,21 @@ def fit_dynamics(obs: np.ndarray, actions: np.ndarray, next_obs: np.ndarray, obs
 
     if soft is None:
         inputs, loss, extra_passes = (lambda indices: z.index_select(0, indices)), mse, ()
-    else:  # the network's two other passes: on the penalty's perturbed rows and on its rows repeated
+    else:  # the network's other pass: on the penalty's moved rows (its unmoved ones are the batch's outputs)
         steps_drawn: list[torch.Tensor] = []
 
         def inputs(indices: torch.Tensor) -> tuple[torch.Tensor, ...]:
             rows = z.index_select(0, indices)
-            moved, still, step = soft.draw(rows, penalty_rng)
+            moved, step = soft.draw(rows, penalty_rng)
             steps_drawn[:] = [step]
-            return rows, moved, still
+            return rows, moved
 
         def loss(outputs: tuple[torch.Tensor, ...], indices: torch.Tensor) -> torch.Tensor:
-            output, moved, still = outputs
-            return mse(output, indices) + soft.of_outputs(moved * delta_norm.mask, still * delta_norm.mask,
+            output, moved = outputs
+            return mse(output, indices) + soft.of_outputs(moved * delta_norm.mask, output * delta_norm.mask,
                                                           steps_drawn[0])
 
-        extra_passes = (soft.samples, soft.samples)
+        extra_passes = (soft.samples,)
 
     net.train()
     train_network(Problem(net, inputs, loss, len(s), steps=steps, batch_size=batch_size, lr=lr,

@@ -51,7 +51,7 @@ class Stage:
     run: Callable[[Demos, Any, int], Any]  # (demos, config, seed) -> the product
     save: Callable[[Any, Path], None]  # (product, path): written whole (the runner renames it into place)
     load: Callable[[Path], Any]
-    cost_steps: Callable[[Any, int], int]  # (config, training rows) -> gradient steps (the runner's time estimate)
+    cost_steps: Callable[[Any, int], int]  # (config, training rows) -> its work in steps of one batch pass (the time estimate)
     analyse: Callable[[Any, Demos], StageAnalysis] | None = None  # for stage-only cells
     suffix: str = ".pt"
 

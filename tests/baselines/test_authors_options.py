@@ -132,6 +132,15 @@ def test_soft_penalty_lowers_the_dynamics_models_local_slopes():
     assert soft.meta["key"]["soft_lipschitz"] == 0.3 and "soft_lipschitz" not in free.meta["key"]
 
 
+def test_the_time_estimate_counts_the_soft_penalty_s_pass():
+    """The stage's cost is in batch passes: the penalty adds `samples` batches to every step."""
+    stage, rows = ccil.METHOD.stage(ccil.DYNAMICS), 24130
+    plain = ccil.CCILConfig.from_dict({"dynamics_epochs": 200})
+    soft = ccil.CCILConfig.from_dict({"dynamics_epochs": 200, "soft_lipschitz": 2.0, "soft_lipschitz_samples": 5})
+    assert stage.cost_steps(plain, rows) == plain.dynamics_steps_on(rows) == 200 * (rows // 512)
+    assert stage.cost_steps(soft, rows) == 6 * plain.dynamics_steps_on(rows)
+
+
 # --- epochs ------------------------------------------------------------------------------------------
 @pytest.mark.parametrize(("n", "batch", "epochs"), [(103, 10, 3), (7, 10, 2)])
 def test_an_epoch_is_a_shuffled_pass_of_full_batches(n: int, batch: int, epochs: int):

@@ -49,31 +49,33 @@ def test_the_stack_trains_as_autograd_and_torch_adam_do(sizes, lipschitz, weight
 
 
 def _penalised(seed: int, reference: bool, bound: float = 0.5):
-    """A network, and its training on MSE plus the soft Lipschitz penalty (three passes of the network a
-    step): with `reference`, `baselines.training.train` on the penalty as CCIL's soft option computed it
-    before the stack trained it; else the stack's Problem (two extra passes)."""
+    """A network, and its training on MSE plus the soft Lipschitz penalty (two passes of the network a
+    step: the batch, whose outputs are also the penalty's unmoved ones, and the moved rows): with
+    `reference`, `baselines.training.train` by autograd; else the stack's Problem (one extra pass)."""
     x, y = torch.randn(300, 6, generator=generator(seed, 0)), torch.randn(300, 4, generator=generator(seed, 1))
     net = MLP([6, 24, 24, 4], generator(seed, 2), lipschitz=3.0)
     soft, rng = SoftLipschitz(bound=bound, weight=0.5, eps=1e-2, samples=3), generator(seed, 4)
     settings = {"steps": 40, "batch_size": 64, "lr": 1e-2, "weight_decay": 1e-3, "batches": generator(seed, 3)}
     if reference:
         def loss_of_batch(i):
-            return ((net(x[i]) - y[i]) ** 2).mean() + soft.penalty(net, x[i], rng)
+            output = net(x[i])
+            moved, step = soft.draw(x[i], rng)
+            return ((output - y[i]) ** 2).mean() + soft.of_outputs(net(moved), output, step)
         return net, lambda: train(net.parameters(), loss_of_batch, 300, what="reference", after_step=net.project,
                                   **settings)
     drawn = []
 
     def inputs(i):
-        moved, still, step = soft.draw(x[i], rng)
+        moved, step = soft.draw(x[i], rng)
         drawn[:] = [step]
-        return x[i], moved, still
+        return x[i], moved
 
     def loss(outputs, i):
-        output, moved, still = outputs
-        return ((output - y[i]) ** 2).mean() + soft.of_outputs(moved, still, drawn[0])
+        output, moved = outputs
+        return ((output - y[i]) ** 2).mean() + soft.of_outputs(moved, output, drawn[0])
 
     return net, lambda: train_network(Problem(net, inputs, loss, 300, what="stack", project=True,
-                                              extra_passes=(3, 3), **settings))
+                                              extra_passes=(3,), **settings))
 
 
 def test_a_loss_on_several_passes_of_the_network_trains_as_autograd_sums_their_gradients():
