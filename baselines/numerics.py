@@ -4,9 +4,13 @@ on every x86-64 machine with AVX2, whatever its vector units or the number of to
 Why each setting (the libraries' own contracts):
 - torch's matrix products go to Intel oneMKL (the torch CPU wheel links it), which picks its kernels by CPU
   unless its Conditional Numerical Reproducibility mode fixes a code branch. `MKL_CBWR=AVX2,STRICT`: the
-  AVX2 branch gives the same results on every CPU that has AVX2 (Intel and compatible), and *strict* CNR
-  makes ?gemm/?symm/?trsm bitwise reproducible when the number of threads changes (oneMKL developer
-  guide, "Reproducibility Conditions"). Every other MKL routine is reproducible only at a fixed thread
+  AVX2 branch gives the same results on every Intel CPU that has AVX2, and *strict* CNR makes
+  ?gemm/?symm/?trsm bitwise reproducible when the number of threads changes (oneMKL developer guide,
+  "Reproducibility Conditions"). On other vendors' CPUs MKL refuses the AVX2 branch (`mkl_cbwr_set`
+  returns MKL_CBWR_ERR_UNSUPPORTED_BRANCH, seen on an AMD EPYC) and the same setting leaves the AUTO
+  branch, strict: reproducible on that kind of CPU, with other bits than Intel's. Only the COMPATIBLE
+  (SSE2) branch is shared by both vendors, and it would change every recorded number; so the identity
+  contract is keyed by vendor (`platform_fingerprint`). Every other MKL routine is reproducible only at a fixed thread
   count: the few this project calls outside gemm (the power iteration's matrix-vector products, the
   exact spectral norm, the batched eigenvalues of label bounds) run inside `single_threaded()`.
 - torch's own vectorised kernels are chosen by CPU too (DEFAULT / AVX2 / AVX512): `ATEN_CPU_CAPABILITY=avx2`
@@ -79,9 +83,14 @@ def _active_mismatches() -> list[tuple[str, str, str]]:
         if capability != "AVX2":
             found.append(("torch's CPU capability", capability, "AVX2"))
     branch = mkl_branch()
-    if branch not in ("", "AVX2,STRICT") and "avx2" in cpu_flags():
-        found.append(("MKL's CNR branch", branch, "AVX2,STRICT"))
+    if branch not in ("", pinned_mkl_branch()) and "avx2" in cpu_flags():
+        found.append(("MKL's CNR branch", branch, pinned_mkl_branch()))
     return found
+
+
+def pinned_mkl_branch() -> str:
+    """The CNR branch MKL runs under the pinned settings on this CPU (the AVX2 branch exists on Intel only)."""
+    return "AVX2,STRICT" if cpu_vendor() == "intel" else "AUTO,STRICT"
 
 
 @contextlib.contextmanager
@@ -107,6 +116,20 @@ def cpu_flags() -> frozenset[str]:
     except OSError:
         pass
     return frozenset()
+
+
+@cache
+def cpu_vendor() -> str:
+    """'intel', 'amd', another vendor's id in lower case, or 'unknown'."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("vendor_id"):
+                    vendor = line.split(":", 1)[1].strip()
+                    return {"GenuineIntel": "intel", "AuthenticAMD": "amd"}.get(vendor, vendor.lower())
+    except OSError:
+        pass
+    return "unknown"
 
 
 @cache
@@ -136,17 +159,30 @@ def mkl_branch() -> str:
     return name + (",STRICT" if code & _CBWR_STRICT else "")
 
 
+# The platforms the README promises bit-identical numbers on (with the pinned packages), each with its own
+# golden record: Intel's key has no vendor in it, as it had before AMD was seen to differ.
+PROMISED_PLATFORMS = {
+    "linux-x86_64-avx2-pinned": "Intel x86-64 with AVX2 and FMA (MKL's AVX2 branch)",
+    "linux-x86_64-amd-avx2-pinned": "AMD x86-64 with AVX2 and FMA, without AVX-512 (MKL's AUTO branch, strict)",
+}
+
+
 def platform_fingerprint() -> str:
-    """What the identity contract is keyed by: architecture, pinned or not, and whether AVX2 is there."""
-    arch = platform.machine()
-    simd = "avx2" if "avx2" in cpu_flags() and "fma" in cpu_flags() else "no-avx2"
-    return f"{platform.system().lower()}-{arch}-{simd}-{mode()}" if arch in ("x86_64", "AMD64") else \
-        f"{platform.system().lower()}-{arch}-{mode()}"
+    """What the identity contract is keyed by: OS, architecture, whether AVX2 is there, the CPU vendor (MKL's
+    pinned branch depends on it) and, off Intel, AVX-512 (MKL's AUTO branch dispatches by it), pinned or not."""
+    system, arch = platform.system().lower(), platform.machine()
+    if arch not in ("x86_64", "AMD64"):
+        return f"{system}-{arch}-{mode()}"
+    if not ("avx2" in cpu_flags() and "fma" in cpu_flags()):
+        return f"{system}-{arch}-no-avx2-{mode()}"
+    if cpu_vendor() == "intel":
+        return f"{system}-{arch}-avx2-{mode()}"
+    return f"{system}-{arch}-{cpu_vendor()}-{'avx512' if 'avx512f' in cpu_flags() else 'avx2'}-{mode()}"
 
 
 def identity_promised() -> bool:
     """True where the README promises bit-identical numbers with the pinned packages."""
-    return platform_fingerprint() == "linux-x86_64-avx2-pinned"
+    return platform_fingerprint() in PROMISED_PLATFORMS
 
 
 def describe() -> dict[str, str]:

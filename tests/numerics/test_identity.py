@@ -57,7 +57,7 @@ def test_pinned_settings_reach_the_probes(probes):
         assert described["mode"] == "pinned", name
         if "avx2" in numerics.cpu_flags():
             assert described["torch_cpu_capability"] == "AVX2", name
-            assert described["mkl_cbwr"] == "AVX2,STRICT", name
+            assert described["mkl_cbwr"] == numerics.pinned_mkl_branch(), name
     assert probes["native"]["numerics"]["mode"] == "native"
 
 
@@ -66,7 +66,7 @@ def test_pinned_settings_reach_the_probes(probes):
 def test_bit_identical_under_every_code_path_and_thread_count(probes, what):
     if not numerics.identity_promised():
         pytest.skip(f"platform {numerics.platform_fingerprint()}: the README promises identity on "
-                    "linux-x86_64-avx2-pinned only")
+                    f"{', '.join(numerics.PROMISED_PLATFORMS)} only")
     digests = {name: probes[name][what] for name in CONDITIONS}
     assert len(set(digests.values())) == 1, f"{what} differs between conditions: {digests}"
 

@@ -16,5 +16,5 @@ def test_local_pool_workers_are_pinned():
         assert described["mode"] == "pinned"
         if "avx2" in numerics.cpu_flags():
             assert described["torch_cpu_capability"] == "AVX2"
-            assert described["mkl_cbwr"] == "AVX2,STRICT"
+            assert described["mkl_cbwr"] == numerics.pinned_mkl_branch()
         assert described["torch_threads"] == "1"  # 2 cores // 2 workers
