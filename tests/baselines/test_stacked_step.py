@@ -5,10 +5,21 @@ import math
 import pytest
 import torch
 
+from baselines import numerics
 from baselines.dynamics import SoftLipschitz
 from baselines.networks import MLP
 from baselines.stacked import Problem, _Adam, grouped, train_network
 from baselines.training import generator, train
+
+# MKL's AVX2 branch (Intel) computes a product to the same bits whatever its operands' layout, so the stack's
+# own backward gives autograd's bits there; MKL's AUTO branch (off Intel, numerics.pinned_mkl_branch) picks its
+# kernels by layout, so there the two agree to float rounding (seen on an AMD EPYC: 4e-7 relative after 40
+# steps). Grouped against alone is exact on every platform (the same engine).
+EXACT = numerics.pinned_mkl_branch() == "AVX2,STRICT"
+
+
+def _same(a: torch.Tensor, b: torch.Tensor) -> bool:
+    return torch.equal(a, b) if EXACT else torch.allclose(a, b, rtol=1e-5, atol=1e-6)
 
 
 @pytest.mark.parametrize("weight_decay", [0.0, 1e-2])
@@ -44,8 +55,8 @@ def test_the_stack_trains_as_autograd_and_torch_adam_do(sizes, lipschitz, weight
                           batch_size=64, lr=1e-2, weight_decay=weight_decay, batches=generator(0, 3), what="stack",
                           project=math.isfinite(lipschitz)))
     for a, b in zip(reference.parameters(), stacked.parameters(), strict=True):
-        assert torch.equal(a, b)
-    assert not torch.equal(reference.weights[0], MLP(sizes, generator(0, 2), lipschitz=lipschitz).weights[0])
+        assert _same(a, b)
+    assert not _same(reference.weights[0], MLP(sizes, generator(0, 2), lipschitz=lipschitz).weights[0])
 
 
 def _penalised(seed: int, reference: bool, bound: float = 0.5):
@@ -83,11 +94,11 @@ def test_a_loss_on_several_passes_of_the_network_trains_as_autograd_sums_their_g
     run()
     stacked, run = _penalised(0, reference=False)
     run()
-    assert all(torch.equal(a, b) for a, b in zip(reference.parameters(), stacked.parameters(), strict=True))
+    assert all(_same(a, b) for a, b in zip(reference.parameters(), stacked.parameters(), strict=True))
     # the penalty was active: without it (an unreachable bound) the weights differ
     free, run = _penalised(0, reference=True, bound=1e9)
     run()
-    assert not torch.equal(free.weights[0], reference.weights[0])
+    assert not _same(free.weights[0], reference.weights[0])
     # and inside a group (another seed beside it) the same bits again
     nets = {}
     with grouped() as group:
@@ -96,4 +107,4 @@ def test_a_loss_on_several_passes_of_the_network_trains_as_autograd_sums_their_g
             nets[seed] = net
             group.start(run)
     assert group.stacks == [2]
-    assert all(torch.equal(a, b) for a, b in zip(reference.parameters(), nets[0].parameters(), strict=True))
+    assert all(torch.equal(a, b) for a, b in zip(stacked.parameters(), nets[0].parameters(), strict=True))
