@@ -88,7 +88,7 @@ def test_an_export_of_a_study_on_a_file_source_reads_without_the_file(monkeypatc
     monkeypatch.delenv("CCIL_BENCH_HOPPER_DATA", raising=False)
     export = Path(__file__).resolve().parents[2] / "results" / "published" / "locomotion_authors"
     scores = export_scores(export)
-    assert len(scores) == 10 and {s.experiments for s in scores} == {("project",), ("authors",)}
+    assert len(scores) == 30 and {s.experiments for s in scores} == {("project",), ("authors",)}  # the whole study
     with pytest.raises(SystemExit, match="experiment 'authors' is scored by return .Hopper-v5.; allowed"):
         main([str(export), "authors"])  # one line naming the problem: the success table has no returns
 
