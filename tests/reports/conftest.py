@@ -20,7 +20,7 @@ def synthetic_store(tmp_path_factory: pytest.TempPathFactory) -> str:
 
 @pytest.fixture(scope="session")
 def partial_record(tmp_path_factory: pytest.TempPathFactory):
-    """The published locomotion_authors record (10 of its study's 30 cells; no claim has 2 complete
+    """A partial export, tests/reports/data/locomotion_authors_partial (10 of its study's 30 cells; no claim has 2 complete
     replicates yet) imported into a fresh store and read back (`reports.record.Record`)."""
     from pathlib import Path
 
@@ -28,7 +28,7 @@ def partial_record(tmp_path_factory: pytest.TempPathFactory):
     from reports.record import load_record
 
     uri = f"sqlite:///{tmp_path_factory.mktemp('partial') / 'mlflow.db'}"
-    import_record(Path(__file__).resolve().parents[2] / "results" / "published" / "locomotion_authors", uri)
+    import_record(Path(__file__).resolve().parent / "data" / "locomotion_authors_partial", uri)
     return load_record("locomotion_authors", uri)
 
 

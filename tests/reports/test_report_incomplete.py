@@ -33,7 +33,8 @@ def test_incomplete_record_said_on_the_first_page(tmp_path):
     assert "Only 2 of the 5 cells of the study file as last run are finished (1 failed, 2 not run yet" in text, text
 
 
-PARTIAL = Path(__file__).resolve().parents[2] / "results" / "published" / "locomotion_authors"  # 10 of 30 cells
+# a real partial export: locomotion_authors as published after its first 10 of 30 cells (session 5)
+PARTIAL = Path(__file__).resolve().parent / "data" / "locomotion_authors_partial"
 
 
 def test_a_partial_record_expands_without_its_data_file():
