@@ -10,8 +10,8 @@ Why each setting (the libraries' own contracts):
   returns MKL_CBWR_ERR_UNSUPPORTED_BRANCH, seen on an AMD EPYC) and the same setting leaves the AUTO
   branch, strict: reproducible on that kind of CPU, with other bits than Intel's. Only the COMPATIBLE
   (SSE2) branch is shared by both vendors, and it would change every recorded number; so the identity
-  contract is keyed by vendor (`platform_fingerprint`). Every other MKL routine is reproducible only at a fixed thread
-  count: the few this project calls outside gemm (the power iteration's matrix-vector products, the
+  contract is keyed by vendor (`platform_fingerprint`). Every other MKL routine is reproducible only at a
+  fixed thread count: the few this project calls outside gemm (the power iteration's matrix-vector products, the
   exact spectral norm, the batched eigenvalues of label bounds) run inside `single_threaded()`.
 - torch's own vectorised kernels are chosen by CPU too (DEFAULT / AVX2 / AVX512): `ATEN_CPU_CAPABILITY=avx2`
   caps them at AVX2, so an AVX-512 machine runs the same kernels as an AVX2 one.
@@ -106,42 +106,33 @@ def single_threaded() -> Iterator[None]:
         torch.set_num_threads(threads)
 
 
-@cache
-def cpu_flags() -> frozenset[str]:
+def _cpuinfo(*keys: str) -> str | None:
+    """The value of the first /proc/cpuinfo line that starts with one of `keys` (None if none, or no file)."""
     try:
         with open("/proc/cpuinfo") as f:
             for line in f:
-                if line.startswith(("flags", "Features")):
-                    return frozenset(line.split(":", 1)[1].split())
+                if line.startswith(keys):
+                    return line.split(":", 1)[1].strip()
     except OSError:
         pass
-    return frozenset()
+    return None
+
+
+@cache
+def cpu_flags() -> frozenset[str]:
+    return frozenset((_cpuinfo("flags", "Features") or "").split())
 
 
 @cache
 def cpu_vendor() -> str:
     """'intel', 'amd', another vendor's id in lower case, or 'unknown'."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("vendor_id"):
-                    vendor = line.split(":", 1)[1].strip()
-                    return {"GenuineIntel": "intel", "AuthenticAMD": "amd"}.get(vendor, vendor.lower())
-    except OSError:
-        pass
-    return "unknown"
+    vendor = _cpuinfo("vendor_id")
+    return {"GenuineIntel": "intel", "AuthenticAMD": "amd"}.get(vendor, vendor.lower()) if vendor else "unknown"
 
 
 @cache
 def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
+    return _cpuinfo("model name") or platform.processor() or platform.machine()
 
 
 def mkl_branch() -> str:
