@@ -123,6 +123,16 @@ class MethodConfig:
         return frozenset()
 
     @classmethod
+    def summary(cls) -> str:
+        """The first line of the nearest docstring a config class wrote (a plugin's dataclass without one has
+        its signature as `__doc__`, made by `dataclass`: not a summary)."""
+        for klass in cls.__mro__:
+            doc = (klass.__dict__.get("__doc__") or "").strip()
+            if doc and not doc.startswith(f"{klass.__name__}("):
+                return doc.splitlines()[0]
+        return ""
+
+    @classmethod
     def help(cls) -> dict[str, str]:
         """Field name -> (default) help text."""
         out = {}

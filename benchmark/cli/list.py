@@ -31,7 +31,7 @@ def run(args: argparse.Namespace) -> int:
     print("methods:")
     for name in METHODS:
         method = get_method(name)
-        doc = (method.config_cls.__doc__ or "").strip().splitlines()[0]
+        doc = method.config_cls.summary()
         stages = f" (shared stages: {', '.join(s.name for s in method.stages)})" if method.stages else ""
         print(f"  {name:16s} v{method.version}  {doc}{stages}{_origin(METHODS, name)}")
         for field, text in method.config_cls.help().items():

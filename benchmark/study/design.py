@@ -51,8 +51,9 @@ reference method's cell (`reference`, default BC) of the same task, num_demos, s
 eval_seed (the same trial noise: a paired comparison). The `[analysis]` table declares the primary claims;
 it does not enter any cell id.
 
-Everything is validated before any work starts; a bad file raises `InputError` naming the file, the
-field, the bad value and what is allowed.
+Everything is validated before any work starts: the file's form against its declared schema
+(`benchmark.study.schema`, exported by `python -m benchmark schema`), then what needs the registries' objects
+here; a bad file raises `InputError` naming the file, the field, the bad value and what is allowed.
 """
 
 from __future__ import annotations
@@ -63,7 +64,6 @@ import itertools
 import json
 import math
 import os
-import re
 import tomllib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -72,7 +72,9 @@ from typing import TYPE_CHECKING, Any
 
 from benchmark import names
 from benchmark.study import analysis as an
+from benchmark.study import schema
 from benchmark.study.identity import stable_hash, to_jsonable
+from benchmark.study.schema import PER_SEED
 from tasks.errors import InputError
 
 if TYPE_CHECKING:
@@ -84,54 +86,6 @@ MAX_STUDY_BYTES = 1 << 20  # a study file's size (an export's study.toml too)
 MAX_CELLS = 5000  # the cells a study may expand to (every experiment's, the study-level grids' each)
 MAX_CELLS_VARIABLE = "CCIL_BENCH_MAX_CELLS"  # overrides MAX_CELLS
 CELL_ID_SCHEMA = 1  # bump when the meaning of a cell's identity changes
-PER_SEED = "per_seed"  # data_seed / eval_seed: each training seed on its own dataset / evaluation draw
-
-_STUDY_KEYS = {
-    "name": "the study's name (the MLflow experiment), letters, digits, '_', '-'",
-    "description": "free text",
-    "data_seed": f"int >= 0: the dataset every cell cuts its demos from, or {PER_SEED!r}: seed r on dataset r",
-    "reference": "the method the others are paired with and compared to (default 'bc')",
-    "analysis": "table: the primary claims, [[analysis.claim]] (benchmark/study/analysis.py)",
-    "eval_seed": f"int >= 0: the protocol's trial noise, shared by all cells, or {PER_SEED!r}: seed r on "
-                 "evaluation seed r",
-    "protocol": "table: video_trials, eval_noise, eval_noise_size, sequential, eval_episodes",
-    "data": "table: source, path, path_env, where (a fixed data file instead of the expert)",
-    "hyperparameters": "table of method -> table of fixed hyperparameters",
-    "grid": "table of method -> table of hyperparameter -> non-empty list",
-    "experiment": "array of tables [[experiment]]",
-}
-_EXPERIMENT_KEYS = {
-    "name": "the experiment's name (unique in the study)",
-    "kind": "'agent' or the name of a method stage (e.g. 'dynamics')",
-    "tasks": "non-empty list of task names",
-    "methods": "non-empty list of method names (a stage experiment: default every method with that stage)",
-    "num_demos": "non-empty list of ints >= 1",
-    "seeds": "non-empty list of training seeds (ints >= 0)",
-    "policies": "non-empty list of policies from elsewhere, each evaluated on every task beside the trained "
-                "agents: an installed policy's name (entry points ccil_bench.policies) or module:factory of a "
-                "module the command line allows (--allow-policy-module; factory(task) returns a tasks.policy.Policy)",
-    "hyperparameters": "table of method -> table of fixed hyperparameters",
-    "grid": "table of method -> table of hyperparameter -> non-empty list",
-    "eval_episodes": "int >= 1: episodes per agent of this experiment's tasks (tasks whose plan is a list of "
-                     "episodes, the gym family); default [protocol] eval_episodes, else the task's own",
-    "mujoco": "the MuJoCo version X.Y.Z its agents are evaluated in, where not the project's own (its cells run "
-              "only where that version is installed, e.g. `tox -e mujoco2`: 2.3.7)",
-}
-_PROTOCOL_KEYS = {"video_trials": "int in 0..48: trials in each cell's rollout video",
-                  "eval_noise": "the evaluation noise: none (default) or mix (tasks.eval_noise)",
-                  "eval_noise_size": "its size n in (0, 1] (mix: o * (1 - n) + n * a sample of the space)",
-                  "sequential": "table: test, alpha, power, max_pairs, effect, alternative, order_seed: each "
-                                "agent against its reference decided sequentially (docs/sequential.md)",
-                  "eval_episodes": "int >= 1: episodes per agent, for tasks whose plan is a list of episodes (the "
-                                   "gym family: default 10); an experiment's eval_episodes overrides it"}
-_DATA_KEYS = {
-    "source": "the data source: expert (default) or a file source (`python -m benchmark list` names them)",
-    "path": "the data file (a Minari dataset directory or id), relative to the current directory",
-    "path_env": "an environment variable that holds the path (used when `run --data` is not given)",
-    "where": "free text: where to get the file, said when it is missing",
-}
-_VERSION_RE = re.compile(r"[0-9]+\.[0-9]+\.[0-9]+")
-
 
 @dataclass(frozen=True)
 class Protocol:
@@ -309,7 +263,7 @@ def load_study(name_or_path: str | Path, data_path: str | None = None,
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"{path}: not readable text ({type(exc).__name__})") from None
     raw = _parse_toml(text, path)
-    study = _Parser(path, data_path, policy_modules=modules).study(raw, text)
+    study = _Expansion(path, data_path, policy_modules=modules).study(raw, text)
     return dataclasses.replace(study, policy_modules=modules)
 
 
@@ -321,7 +275,7 @@ def recorded_study(text: str, where: str, data: Mapping[str, Any], versions: Map
     hashes it: a record made before a bump keeps its ids; `record_versions` picks them). The file's contents
     are not checked (its size against `num_demos`): the record is read, not planned. `where` names the file
     in errors."""
-    return _Parser(Path(where), recorded=data, versions=versions).study(_parse_toml(text, where), text)
+    return _Expansion(Path(where), recorded=data, versions=versions).study(_parse_toml(text, where), text)
 
 
 def record_versions(cells: Iterable[tuple[str, Any]]) -> dict[str, int]:
@@ -333,8 +287,10 @@ def record_versions(cells: Iterable[tuple[str, Any]]) -> dict[str, int]:
     return versions
 
 
-class _Parser:
-    """Validation with messages that name the file and the field."""
+class _Expansion:
+    """A study file checked against its schema (`benchmark.study.schema`), then what needs the registries'
+    objects (tasks, datasets, each method's values by its config class, policies), and expanded into cells;
+    messages name the file and the field."""
 
     def __init__(self, path: Path, data_path: str | None = None, recorded: Mapping[str, Any] | None = None,
                  policy_modules: Sequence[str] = (), versions: Mapping[str, int] | None = None):
@@ -360,41 +316,6 @@ class _Parser:
         if keep:
             self.expanded = total
 
-    # --- small typed readers ---------------------------------------------------------------------
-    def check_keys(self, table: Mapping[str, Any], allowed: Sequence[str], where: str) -> None:
-        for key in table:
-            if key not in allowed:
-                prefix = f"{where}." if where else ""
-                raise self.error(f"{prefix}{key}", f"unknown field; allowed: {', '.join(allowed)}")
-
-    def table(self, value: Any, where: str) -> dict[str, Any]:
-        if not isinstance(value, dict):
-            raise self.error(where, f"must be a table, got {value!r}")
-        return value
-
-    def integer(self, value: Any, where: str, low: int = 0, high: int | None = None) -> int:
-        if isinstance(value, bool) or not isinstance(value, int) or value < low or (high is not None and value > high):
-            allowed = f"an int in {low}..{high}" if high is not None else f"an int >= {low}"
-            raise self.error(where, f"got {value!r}; allowed: {allowed}")
-        return value
-
-    def nonempty_list(self, value: Any, where: str) -> list[Any]:
-        if not isinstance(value, list):
-            raise self.error(where, f"must be a list, got {value!r}")
-        if not value:
-            raise self.error(where, "empty list; give at least one value")
-        if len({json.dumps(v, sort_keys=True, default=str) for v in value}) != len(value):
-            raise self.error(where, f"repeated values in {value!r}")
-        return value
-
-    def choice_list(self, value: Any, where: str, allowed: Sequence[str]) -> list[str]:
-        values = self.nonempty_list(value, where)
-        for v in values:
-            if v not in allowed:
-                raise self.error(where, f"unknown value {v!r}; allowed: {', '.join(allowed)}")
-        return values
-
-    # --- the study -------------------------------------------------------------------------------
     def study(self, raw: dict[str, Any], text: str) -> Study:
         # Imported here: the registries import torch and mujoco, which `benchmark list --help` need not pay for.
         from baselines.registry import METHODS, get_method
@@ -402,93 +323,53 @@ class _Parser:
         if "robot" in raw:  # benchmark.study.trials: nothing here to train or evaluate
             raise self.error("robot", "a robot study (its trials are run by a person): use `python -m benchmark "
                                       "trials plan|serve|report FILE` (docs/robot.md)")
-        self.check_keys(raw, _STUDY_KEYS, "")
-        if "name" not in raw:
-            raise self.error("name", "missing; every study needs a name (its MLflow experiment)")
-        name = raw["name"]
-        if not names.is_plain_name(name):
-            raise self.error("name", f"got {name!r}; allowed: {names.PLAIN_NAME_RULE}")
-        description = raw.get("description", "")
-        if not isinstance(description, str):
-            raise self.error("description", f"must be a string, got {description!r}")
-        data_seed = raw.get("data_seed", 0)
-        if data_seed != PER_SEED:
-            data_seed = self.integer(data_seed, "data_seed")
-        eval_seed = raw.get("eval_seed", 0)
-        if eval_seed != PER_SEED:
-            eval_seed = self.integer(eval_seed, "eval_seed")
-        protocol_raw = self.table(raw.get("protocol", {}), "protocol")
-        self.check_keys(protocol_raw, _PROTOCOL_KEYS, "protocol")
-        protocol = self.protocol(protocol_raw)
-
-        self.data_table(self.table(raw.get("data", {}), "data"))
+        try:
+            model = schema.study_model().model_validate(raw)
+        except schema.ValidationError as exc:
+            raise self.error(*schema.problem(exc, raw)) from None
+        protocol = self.protocol(model.protocol)
+        self.data_table(model.data)
         methods = {m: get_method(m) for m in METHODS}
         methods |= {m: dataclasses.replace(methods[m], version=v) for m, v in self.versions.items() if m in methods}
-        reference = raw.get("reference", an.DEFAULT_REFERENCE)
-        if reference not in methods:
-            raise self.error("reference", f"unknown method {reference!r}; allowed: {', '.join(methods)}")
-        declared = an.parse(raw.get("analysis"), reference, self.error)
-        study_fixed = self.method_tables(raw.get("hyperparameters", {}), "hyperparameters", methods, grid=False)
-        study_grid = self.method_tables(raw.get("grid", {}), "grid", methods, grid=True)
+        declared = an.parse(model.analysis, model.reference, self.error)
+        study_fixed, study_grid = schema.given(model.hyperparameters), schema.given(model.grid)
         # Every table is checked, used or not: a bad value is an error even in a method no experiment runs.
         for method in sorted(set(study_fixed) | set(study_grid)):
             self.configs(method, methods[method], (study_fixed, study_grid), ({}, {}),
                          f"[hyperparameters.{method}] / [grid.{method}]")
 
-        experiments = raw.get("experiment")
-        if not isinstance(experiments, list) or not experiments:
-            raise self.error("experiment", "missing; give at least one [[experiment]] block")
         cells: dict[str, Cell] = {}
-        seen_names: set[str] = set()
-        for i, exp in enumerate(experiments):
-            where = f"experiment[{i}]"
-            exp = self.table(exp, where)
-            self.check_keys(exp, _EXPERIMENT_KEYS, where)
-            exp_name = exp.get("name")
-            if not names.is_plain_name(exp_name):
-                raise self.error(f"{where}.name", f"got {exp_name!r}; allowed: {names.PLAIN_NAME_RULE}")
-            if exp_name in seen_names:
-                raise self.error(f"{where}.name", f"experiment {exp_name!r} appears twice")
-            seen_names.add(exp_name)
-            where = f"experiment {exp_name!r}"
-            for cell in self.experiment(exp, where, methods, study_fixed, study_grid, data_seed, eval_seed,
-                                        protocol.noise, protocol.eval_episodes):
+        for i, exp in enumerate(model.experiment):
+            if exp.name in {e.name for e in model.experiment[:i]}:
+                raise self.error(f"experiment[{i}].name", f"experiment {exp.name!r} appears twice")
+            for cell in self.experiment(exp, f"experiment {exp.name!r}", methods, study_fixed,
+                                        study_grid, model.data_seed, model.eval_seed, protocol.noise,
+                                        protocol.eval_episodes):
                 known = cells.get(cell.cell_id)
                 if known is None:
-                    cells[cell.cell_id] = dataclasses.replace(cell, experiments=(exp_name,))
-                elif exp_name not in known.experiments:
-                    cells[cell.cell_id] = dataclasses.replace(known, experiments=(*known.experiments, exp_name))
-        paired = tuple(pair_with_reference(list(cells.values()), reference))
+                    cells[cell.cell_id] = dataclasses.replace(cell, experiments=(exp.name,))
+                elif exp.name not in known.experiments:
+                    cells[cell.cell_id] = dataclasses.replace(known, experiments=(*known.experiments, exp.name))
+        paired = tuple(pair_with_reference(list(cells.values()), model.reference))
         declared = an.check(declared, paired, lambda task: self.task(task, "analysis").score_kind, self.error)
-        return Study(name=name, path=self.path, description=description, data_seed=data_seed,
-                     eval_seed=eval_seed, protocol=protocol, cells=paired, text=text, reference=reference,
-                     analysis=declared)
+        return Study(name=model.name, path=self.path, description=model.description, data_seed=model.data_seed,
+                     eval_seed=model.eval_seed, protocol=protocol, cells=paired, text=text,
+                     reference=model.reference, analysis=declared)
 
-    def protocol(self, table: dict[str, Any]) -> Protocol:
+    def protocol(self, table: schema.ProtocolTable) -> Protocol:
         """`[protocol]`: video trials and the evaluation noise (checked by `tasks.eval_noise`)."""
         from tasks.eval_noise import check_eval_noise
 
-        video = self.integer(table.get("video_trials", Protocol.video_trials), "protocol.video_trials", 0, 48)
-        kind = table.get("eval_noise", "none")
-        size = table.get("eval_noise_size", 0.0)
-        if isinstance(size, bool) or not isinstance(size, int | float):
-            raise self.error("protocol.eval_noise_size", f"got {size!r}; allowed: {_PROTOCOL_KEYS['eval_noise_size']}")
-        if not isinstance(kind, str):
-            raise self.error("protocol.eval_noise", f"got {kind!r}; allowed: {_PROTOCOL_KEYS['eval_noise']}")
         try:
-            check_eval_noise(kind, float(size))
+            check_eval_noise(table.eval_noise, table.eval_noise_size)
         except InputError as exc:
             raise self.error("protocol", str(exc)) from None
         sequential = None
-        if "sequential" in table:
+        if table.sequential is not None:
             from benchmark.study.comparison import sequential_design
 
-            sequential = sequential_design(self.table(table["sequential"], "protocol.sequential"),
-                                           f"{self.path}: protocol.sequential")
-        episodes = table.get("eval_episodes")
-        if episodes is not None:
-            episodes = self.integer(episodes, "protocol.eval_episodes", 1)
-        return Protocol(video, kind, float(size), sequential, episodes)
+            sequential = sequential_design(table.sequential, f"{self.path}: protocol.sequential")
+        return Protocol(table.video_trials, table.eval_noise, table.eval_noise_size, sequential, table.eval_episodes)
 
     def episodes(self, task: Any, episodes: int | None, where: str) -> int:
         """A cell's `eval_episodes` on `task`: 0 for the task's own plan (also when `episodes` is its default)."""
@@ -499,24 +380,16 @@ class _Parser:
         except InputError as exc:
             raise self.error(where, str(exc)) from None
 
-    def data_table(self, table: dict[str, Any]) -> None:
+    def data_table(self, table: Any) -> None:
         """`[data]`: the source and where its path comes from (`--data`, then $path_env, then path)."""
-        from tasks.sources import source_names
-
-        self.check_keys(table, _DATA_KEYS, "data")
-        for key, value in table.items():
-            if not isinstance(value, str):
-                raise self.error(f"data.{key}", f"must be a string, got {value!r}")
-        self.source = table.get("source", "expert")
-        if self.source not in source_names():
-            raise self.error("data.source", f"got {self.source!r}; allowed: {', '.join(source_names())}")
+        self.source = table.source
         if self.recorded is not None:
             return  # the record's refs stand in for the file (recorded_study)
-        env = table.get("path_env", "")
-        path = self.data_path or (os.environ.get(env, "") if env else "") or table.get("path", "")
+        env = table.path_env
+        path = self.data_path or (os.environ.get(env, "") if env else "") or table.path
         if self.source != "expert" and not path:
             how = " or ".join(filter(None, ("--data PATH", f"${env}" if env else "", "data.path in the file")))
-            where = f" ({table['where']})" if table.get("where") else ""
+            where = f" ({table.where})" if table.where else ""
             raise self.error("data", f"no {self.source} file given{where}; give {how}")
         if self.source == "expert" and self.data_path:
             raise self.error("data", f"--data {self.data_path}: this study trains on the expert; set "
@@ -550,46 +423,30 @@ class _Parser:
                 raise self.error("data", str(exc)) from None
         return self.refs[task.name]
 
-    def method_tables(self, value: Any, where: str, methods: Mapping[str, Any], grid: bool) -> dict[str, dict]:
-        """`hyperparameters` or `grid`: method -> {field: value | list of values}, fields checked by name."""
-        out: dict[str, dict] = {}
-        for method, table in self.table(value, where).items():
-            if method not in methods:
-                raise self.error(f"{where}.{method}", f"unknown method; allowed: {', '.join(methods)}")
-            table = self.table(table, f"{where}.{method}")
-            allowed = [f.name for f in dataclasses.fields(methods[method].config_cls)]
-            self.check_keys(table, allowed, f"{where}.{method}")
-            if grid:
-                table = {k: self.nonempty_list(v, f"{where}.{method}.{k}") for k, v in table.items()}
-            out[method] = table
-        return out
-
-    def experiment(self, exp: dict[str, Any], where: str, methods: Mapping[str, Any],
+    def experiment(self, table: Any, where: str, methods: Mapping[str, Any],
                    study_fixed: dict, study_grid: dict, data_seed: int | str, eval_seed: int | str,
                    eval_noise: tuple[str, float] = ("none", 0.0), eval_episodes: int | None = None) -> list[Cell]:
-        kind = exp.get("kind", names.CELL_KIND_AGENT)
-        with_stage = {m: spec for m, spec in methods.items() if kind in {s.name for s in spec.stages}}
-        kinds = [names.CELL_KIND_AGENT, *sorted({s.name for spec in methods.values() for s in spec.stages})]
-        if kind not in kinds:
-            raise self.error(f"{where}.kind", f"got {kind!r}; allowed: {', '.join(map(str, kinds))}")
-        if "tasks" not in exp:
-            raise self.error(f"{where}.tasks", f"missing; {_EXPERIMENT_KEYS['tasks']}")
-        task_list = self.nonempty_list(exp["tasks"], f"{where}.tasks")
+        """One `[[experiment]]` (its schema's model, `table`): its cells, policies' last."""
+        exp = schema.given(table)
+
+        def missing(key: str) -> InputError:
+            return self.error(f"{where}.{key}", f"missing; {type(table).model_fields[key].description}")
+
+        kind = table.kind
+        with_stage = [m for m, spec in methods.items() if kind in {s.name for s in spec.stages}]
+        task_list = table.tasks
         tasks = {name: self.task(name, f"{where}.tasks") for name in task_list}
-        if "eval_episodes" in exp:
-            if kind != names.CELL_KIND_AGENT:
-                raise self.error(f"{where}.eval_episodes", f"a {kind} experiment evaluates nothing; allowed in agent "
+        for key in ("eval_episodes", "mujoco"):
+            if key in exp and kind != names.CELL_KIND_AGENT:
+                raise self.error(f"{where}.{key}", f"a {kind} experiment evaluates nothing; allowed in agent "
                                  "experiments")
-            eval_episodes = self.integer(exp["eval_episodes"], f"{where}.eval_episodes", 1)
+        if "eval_episodes" in exp:
+            eval_episodes = table.eval_episodes
         episodes = {name: self.episodes(spec, eval_episodes, f"{where}.eval_episodes" if "eval_episodes" in exp
                                         else "protocol.eval_episodes") if kind == names.CELL_KIND_AGENT else 0
                     for name, spec in tasks.items()}
-        mujoco = exp.get("mujoco", "")
-        if "mujoco" in exp and (kind != names.CELL_KIND_AGENT or not isinstance(mujoco, str)
-                                or not _VERSION_RE.fullmatch(mujoco)):
-            raise self.error(f"{where}.mujoco", f"got {mujoco!r}; allowed: {_EXPERIMENT_KEYS['mujoco']}, in agent "
-                             "experiments")
-        policies = self.policies(exp, where, kind)
+        mujoco = table.mujoco or ""
+        policies = self.policies(table.policies or [], where, kind)
         if policies and eval_seed == PER_SEED:  # a policy has no training seed to take its evaluation seed from
             raise self.error(f"{where}.policies", f"eval_seed = {PER_SEED!r} evaluates each training seed on its own "
                              "draw; a policy from elsewhere has none: give the study an int eval_seed")
@@ -602,18 +459,15 @@ class _Parser:
                     raise self.error(f"{where}.{key}", "an experiment of policies alone trains nothing; give "
                                      "methods too, or leave this out")
             return policy_cells
-        for key in ("num_demos", "seeds"):
+        for key in ("num_demos", "seeds") if kind != names.CELL_KIND_AGENT else ("num_demos", "seeds", "methods"):
             if key not in exp:
-                raise self.error(f"{where}.{key}", f"missing; {_EXPERIMENT_KEYS[key]}")
-        if kind != names.CELL_KIND_AGENT:  # a stage alone: the methods that have it
-            method_list = self.choice_list(exp.get("methods", list(with_stage)), f"{where}.methods",
-                                           list(with_stage))
-        else:
-            if "methods" not in exp:
-                raise self.error(f"{where}.methods", f"missing; {_EXPERIMENT_KEYS['methods']}")
-            method_list = self.choice_list(exp["methods"], f"{where}.methods", list(methods))
-        demos_list = [self.integer(n, f"{where}.num_demos", 1) for n in self.nonempty_list(exp["num_demos"], f"{where}.num_demos")]
-        seed_list = [self.integer(s, f"{where}.seeds") for s in self.nonempty_list(exp["seeds"], f"{where}.seeds")]
+                raise missing(key)
+        method_list = table.methods or with_stage  # a stage alone: by default the methods that have it
+        if kind != names.CELL_KIND_AGENT:
+            for m in method_list:
+                if m not in with_stage:
+                    raise self.error(f"{where}.methods", f"unknown value {m!r}; allowed: {', '.join(with_stage)}")
+        demos_list, seed_list = table.num_demos, table.seeds
         for task in task_list:
             ref = self.data_ref(tasks[task])
             available = ref.num_demos if not ref.is_expert else tasks[task].default_num_demos
@@ -621,10 +475,9 @@ class _Parser:
                 if n > available and self.recorded is None:
                     raise self.error(f"{where}.num_demos", f"{n} demos of {task}: its dataset holds "
                                      f"{available}; allowed: 1..{available}")
-        fixed = self.method_tables(exp.get("hyperparameters", {}), f"{where}.hyperparameters", methods, grid=False)
-        grid = self.method_tables(exp.get("grid", {}), f"{where}.grid", methods, grid=True)
-        for table, label in ((fixed, "hyperparameters"), (grid, "grid")):
-            for method in table:
+        fixed, grid = schema.given(table.hyperparameters), schema.given(table.grid)
+        for tables, label in ((fixed, "hyperparameters"), (grid, "grid")):
+            for method in tables:
                 if method not in method_list:
                     raise self.error(f"{where}.{label}.{method}", f"{method} is not one of this experiment's "
                                      f"methods ({', '.join(method_list)})")
@@ -640,18 +493,17 @@ class _Parser:
                                            self.refs[task], eval_noise, episodes[task], mujoco))
         return cells + policy_cells
 
-    def policies(self, exp: dict[str, Any], where: str, kind: str) -> list[str]:
+    def policies(self, specs: list[str], where: str, kind: str) -> list[str]:
         """`policies`: installed policies' names, or factories of modules the command line allows (imported and
         checked before any work); nothing else is imported (`policy_factory.check`). A record's study file
         (`recorded_study`) is read, never run: its policies are checked by their form alone."""
         from benchmark.study.policy_factory import check, check_form
 
-        if "policies" not in exp:
+        if not specs:
             return []
         if kind != names.CELL_KIND_AGENT:
             raise self.error(f"{where}.policies", f"a {kind} experiment evaluates no policies; allowed in agent "
                              "experiments")
-        specs = self.nonempty_list(exp["policies"], f"{where}.policies")
         for spec in specs:
             try:
                 if self.recorded is not None:
