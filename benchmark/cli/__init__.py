@@ -31,6 +31,7 @@ COMMANDS: dict[str, str] = {
     "import": "import_record",
     "sign": "sign",
     "trials": "trials",
+    "schema": "schema",
 }
 
 

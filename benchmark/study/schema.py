@@ -59,7 +59,7 @@ def _distinct(values: list[Any]) -> list[Any]:
 
 def _values(item: Any) -> Any:
     """A non-empty list of distinct values."""
-    return Annotated[list[item], Field(min_length=1), AfterValidator(_distinct)]
+    return Annotated[list[item], Field(min_length=1, json_schema_extra={"uniqueItems": True}), AfterValidator(_distinct)]
 
 
 def _matching(pattern: re.Pattern[str], rule: str) -> Any:
@@ -172,8 +172,9 @@ def _method_table(method: _MethodEntry, grid: bool) -> Any:
     defaults = method.config_cls.from_dict({}).to_dict()
     properties = {f.name: _hyperparameter(f, hints[f.name], defaults[f.name]) for f in fields}
     if grid:
-        properties = {k: {"type": "array", "items": {"type": p["type"]}, "minItems": 1, "uniqueItems": True,
-                          "description": p["description"]} for k, p in properties.items()}
+        properties = {k: {"type": "array", "minItems": 1, "uniqueItems": True, "description": p["description"],
+                          "items": {key: v for key, v in p.items() if key not in ("description", "default")}}
+                      for k, p in properties.items()}
     schema = {"type": "object", "properties": properties, "additionalProperties": False}
     return Annotated[dict[str, Any], PlainValidator(check), WithJsonSchema(schema)]
 
@@ -265,7 +266,14 @@ def study_model() -> type[_Table]:
 
 
 class _TomlSchema(GenerateJsonSchema):
-    """TOML has no null: a field the file may leave out is just not required."""
+    """TOML has no null: a field the file may leave out is just not required. A single literal is an `enum`,
+    not a `const`: taplo (Even Better TOML) reads JSON Schema draft 4."""
+
+    def literal_schema(self, schema: Any) -> dict[str, Any]:
+        out = super().literal_schema(schema)
+        if "const" in out:
+            out["enum"] = [out.pop("const")]
+        return out
 
     def nullable_schema(self, schema: Any) -> dict[str, Any]:
         return self.generate_inner(schema["schema"])
