@@ -356,7 +356,7 @@ class _Expansion:
                      eval_seed=model.eval_seed, protocol=protocol, cells=paired, text=text,
                      reference=model.reference, analysis=declared)
 
-    def protocol(self, table: schema.ProtocolTable) -> Protocol:
+    def protocol(self, table: Any) -> Protocol:
         """`[protocol]`: video trials and the evaluation noise (checked by `tasks.eval_noise`)."""
         from tasks.eval_noise import check_eval_noise
 

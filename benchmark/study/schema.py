@@ -48,11 +48,16 @@ _FIRST = ("extra_forbidden", "unknown_field")  # an unknown field is said first:
 
 
 def _error(kind: str, template: str, value: Any, **ctx: str) -> PydanticCustomError:
+    """An error of this module's (`_OURS`), in its final words; `field`: a key inside a table left to its method."""
     return PydanticCustomError(kind, template, {"value": repr(value), **ctx})
 
 
+def _repeats(values: list[Any]) -> bool:
+    return len({json.dumps(v, sort_keys=True, default=str) for v in values}) != len(values)
+
+
 def _distinct(values: list[Any]) -> list[Any]:
-    if len({json.dumps(v, sort_keys=True, default=str) for v in values}) != len(values):
+    if _repeats(values):
         raise _error("repeated", REPEATED, values)
     return values
 
@@ -99,36 +104,6 @@ def given(table: BaseModel) -> dict[str, Any]:
     return {k: getattr(table, k) for k in type(table).model_fields if k in table.model_fields_set}
 
 
-_DATA_SOURCE = "the data source: expert (default) or a file source (`python -m benchmark list` names them)"
-
-
-class DataTable(_Table):
-    """`[data]`: a fixed data file instead of the expert (its path from `--data`, then $path_env, then path)."""
-
-    source: str = Field("expert", description=_DATA_SOURCE)
-    path: str = Field("", description="the data file (a Minari dataset directory or id), relative to the "
-                                      "current directory")
-    path_env: str = Field("", description="an environment variable that holds the path (used when `run --data` "
-                                          "is not given)")
-    where: str = Field("", description="free text: where to get the file, said when it is missing")
-
-
-class ProtocolTable(_Table):
-    """`[protocol]`: how every cell is evaluated."""
-
-    video_trials: int = Field(2, ge=0, le=48, description="int in 0..48: trials in each cell's rollout video")
-    eval_noise: _choice(("none", "mix")) = Field("none", description="the evaluation noise: none (default) or mix "
-                                                                     "(tasks.eval_noise)")
-    eval_noise_size: float = Field(0.0, description="its size n in (0, 1] (mix: o * (1 - n) + n * a sample of the "
-                                                    "space)")
-    sequential: dict[str, Any] | None = Field(None, description="table: test, alpha, power, max_pairs, effect, "
-                                              "alternative, order_seed: each agent against its reference decided "
-                                              "sequentially (docs/sequential.md)")
-    eval_episodes: int | None = Field(None, ge=1, description="int >= 1: episodes per agent, for tasks whose plan "
-                                      "is a list of episodes (the gym family: default 10); an experiment's "
-                                      "eval_episodes overrides it")
-
-
 @dataclasses.dataclass(frozen=True)
 class _MethodEntry:
     name: str
@@ -164,7 +139,7 @@ def _method_table(method: _MethodEntry, grid: bool) -> Any:
                 raise _error("list", NOT_A_LIST, values, field=key)
             if grid and not values:
                 raise _error("list", EMPTY_LIST, values, field=key)
-            if grid and len({json.dumps(v, sort_keys=True, default=str) for v in values}) != len(values):
+            if grid and _repeats(values):
                 raise _error("repeated", REPEATED, values, field=key)
         return value
 
@@ -190,14 +165,37 @@ def _method_tables(methods: Sequence[_MethodEntry], grid: bool) -> type[_Table]:
 
 
 @functools.cache
-def _models(methods: tuple[_MethodEntry, ...], sources: tuple[str, ...]) -> type[_Table]:
+def _models(methods: tuple[_MethodEntry, ...], sources: tuple[str, ...], noises: tuple[str, ...]) -> type[_Table]:
     method_names = [m.name for m in methods]
     kinds = [names.CELL_KIND_AGENT, *sorted({s for m in methods for s in m.stages})]
     Hyperparameters, Grid = _method_tables(methods, grid=False), _method_tables(methods, grid=True)
     Method = _choice(method_names)
 
-    class Data(DataTable):
-        source: _choice(sources) = Field("expert", description=_DATA_SOURCE)
+    class Data(_Table):
+        """`[data]`: a fixed data file instead of the expert (its path from `--data`, then $path_env, then path)."""
+
+        source: _choice(sources) = Field("expert", description="the data source: expert (default) or a file "
+                                         "source (`python -m benchmark list` names them)")
+        path: str = Field("", description="the data file (a Minari dataset directory or id), relative to the "
+                                          "current directory")
+        path_env: str = Field("", description="an environment variable that holds the path (used when `run "
+                                              "--data` is not given)")
+        where: str = Field("", description="free text: where to get the file, said when it is missing")
+
+    class Protocol(_Table):
+        """`[protocol]`: how every cell is evaluated."""
+
+        video_trials: int = Field(2, ge=0, le=48, description="int in 0..48: trials in each cell's rollout video")
+        eval_noise: _choice(noises) = Field("none", description="the evaluation noise: none (default) or mix "
+                                                                "(tasks.eval_noise)")
+        eval_noise_size: float = Field(0.0, description="its size n in (0, 1] (mix: o * (1 - n) + n * a sample of "
+                                                        "the space)")
+        sequential: dict[str, Any] | None = Field(None, description="table: test, alpha, power, max_pairs, effect, "
+                                                  "alternative, order_seed: each agent against its reference decided "
+                                                  "sequentially (docs/sequential.md)")
+        eval_episodes: int | None = Field(None, ge=1, description="int >= 1: episodes per agent, for tasks whose "
+                                          "plan is a list of episodes (the gym family: default 10); an "
+                                          "experiment's eval_episodes overrides it")
 
     class Experiment(_Table):
         """`[[experiment]]`: one block; it expands to a product of cells."""
@@ -241,7 +239,7 @@ def _models(methods: tuple[_MethodEntry, ...], sources: tuple[str, ...]) -> type
                                                 "(benchmark/study/analysis.py)")
         eval_seed: Seed = Field(0, description=f"int >= 0: the protocol's trial noise, shared by all cells, or "
                                                f"{PER_SEED!r}: seed r on evaluation seed r")
-        protocol: ProtocolTable = Field(default_factory=ProtocolTable, description="table: video_trials, "
+        protocol: Protocol = Field(default_factory=Protocol, description="table: video_trials, "
                                         "eval_noise, eval_noise_size, sequential, eval_episodes")
         data: Data = Field(default_factory=Data, description="table: source, path, path_env, where (a fixed data "
                                                              "file instead of the expert)")
@@ -258,11 +256,12 @@ def study_model() -> type[_Table]:
     """The study file's model, from the installed methods and data sources."""
     # Imported here: the registries import torch and mujoco, which `benchmark list --help` need not pay for.
     from baselines.registry import METHODS, get_method
+    from tasks.eval_noise import EVAL_NOISES
     from tasks.sources import source_names
 
     entries = tuple(_MethodEntry(name, get_method(name).config_cls, tuple(s.name for s in get_method(name).stages))
                     for name in METHODS)
-    return _models(entries, tuple(source_names()))
+    return _models(entries, tuple(source_names()), EVAL_NOISES)
 
 
 class _TomlSchema(GenerateJsonSchema):
