@@ -80,15 +80,20 @@ PLUGIN_STUDY = MICRO.replace('methods = ["bc", "ccil"]', 'methods = ["bc", "bc_e
 @pytest.mark.parametrize(("table", "fragments"), [
     ("[hyperparameters.bc_ensemble]\nmember = 2\n",
      ["hyperparameters.bc_ensemble.member: unknown field; allowed: ", "members"]),
-    ("[hyperparameters.bc_ensemble]\nmembers = 0\n",
-     ["hyperparameters of bc_ensemble {'members': 0}", "an integer in 1..64"]),  # the config class's rule
-    ("[[experiment.grid.bc_ensemble]]\n", ["experiment 'local_lipschitz'.grid.bc_ensemble: must be a table"]),
+    ("[hyperparameters.bc_ensemble]\nmembers = 0\n",  # the config class's rule, named by the field's path
+     ["hyperparameters.bc_ensemble.members: method 'bc_ensemble': hyperparameter 'members' = 0 is invalid; "
+      "allowed: an integer in 1..64 (of bc_ensemble {'members': 0})"]),
+    ("[experiment.grid.bc_ensemble]\nmembers = [2, 65]\n",
+     ["experiment 'agents'.grid.bc_ensemble.members: method 'bc_ensemble': hyperparameter 'members' = 65"]),
+    ("[[experiment.grid.bc_ensemble]]\n", ["experiment 'agents'.grid.bc_ensemble: must be a table"]),
     ("[experiment.grid.bc_ensemble]\nmembers = [2, 2]\n",
-     ["experiment 'local_lipschitz'.grid.bc_ensemble.members: repeated values in [2, 2]"]),
+     ["experiment 'agents'.grid.bc_ensemble.members: repeated values in [2, 2]"]),
 ])
 def test_a_plugin_methods_tables_are_checked_with_no_edit(tmp_path: Path, table: str, fragments: list) -> None:
     assert len(load_study(write_study(tmp_path, PLUGIN_STUDY, "good.toml")).cells) == 3
-    assert_study_refused(write_study(tmp_path, PLUGIN_STUDY + table), fragments)
+    # after the agents' block: an [experiment.*] table is that experiment's, a [hyperparameters.*] the study's
+    assert_study_refused(write_study(tmp_path, PLUGIN_STUDY.replace("seeds = [0]\n", "seeds = [0]\n" + table, 1)),
+                         fragments)
 
 
 @pytest.mark.parametrize(("old", "new", "message"), [

@@ -518,23 +518,26 @@ class _Expansion:
                 where: str, cells_each: int = 0) -> list[Any]:
         """Every resolved config of a method's grid; the experiment's tables override the study's by key.
         `cells_each`: the cells each config makes (counted against the bound first; 0: a table checked alone,
-        its grid bounded too but not counted)."""
+        its grid bounded too but not counted). A value its config class refuses is named by its field's path."""
         axes: dict[str, list[Any]] = {}
-        for fixed, grid in (study_level, exp_level):
+        origin: dict[str, str] = {}  # hyperparameter -> the path of the table it comes from
+        for (fixed, grid), prefix in ((study_level, ""), (exp_level, f"{where}.")):
             for key, value in fixed.get(method, {}).items():
-                axes[key] = [value]
+                axes[key], origin[key] = [value], f"{prefix}hyperparameters.{method}.{key}"
             for key, values in grid.get(method, {}).items():
                 if key in fixed.get(method, {}):
                     raise self.error(f"{where}: {method}.{key}", "given both as a fixed hyperparameter and a grid")
-                axes[key] = values
+                axes[key], origin[key] = values, f"{prefix}grid.{method}.{key}"
         self.expand(math.prod(map(len, axes.values())) * max(cells_each, 1), where, keep=cells_each > 0)
         configs = []
         for combo in itertools.product(*axes.values()):
             values = dict(zip(axes, combo, strict=True))
             try:
                 configs.append(spec.config_cls.from_dict(values))
-            except InputError as exc:
-                raise self.error(f"{where}: hyperparameters of {method} {values}", str(exc)) from None
+            except InputError as exc:  # MethodConfig's words name the hyperparameter: "hyperparameter 'q' = ..."
+                field = next((origin[k] for k in values if f"hyperparameter {k!r} =" in str(exc)), None)
+                raise self.error(field or f"{where}: hyperparameters of {method}",
+                                 f"{exc} (of {method} {values})") from None
         return configs
 
 
