@@ -80,7 +80,7 @@ CURVE_METRICS = (M_FINAL_TRAIN_LOSS, M_FINAL_HELDOUT_LOSS, M_LOSS_TAIL_IMPROVEME
 # tasks scored by return (tasks.family score_kind "return")
 M_MEAN_RETURN = "mean_return"  # mean episode return over the evaluation plan
 M_RETURN_STD = "return_std"  # standard deviation over episodes
-M_RETURN_CI_LOW = "return_ci_low"  # bootstrap 95% over episodes (benchmark.stats.returns.agent_interval)
+M_RETURN_CI_LOW = "return_ci_low"  # bootstrap 95% over episodes (benchmark.stats.statistics.agent_interval)
 M_RETURN_CI_HIGH = "return_ci_high"
 M_D4RL_SCORE = "d4rl_score"  # 100 (R - random) / (expert - random), the task's reference returns (if it has any)
 RETURN_METRICS = (M_MEAN_RETURN, M_RETURN_STD, M_RETURN_CI_LOW, M_RETURN_CI_HIGH, M_D4RL_SCORE)

@@ -28,6 +28,7 @@ from types import SimpleNamespace
 from matplotlib.figure import Figure
 
 from benchmark import names
+from benchmark.stats.scores import get_score_kind
 from benchmark.study import analysis as an
 from tasks.errors import InputError
 
@@ -171,13 +172,14 @@ def mixed_cell(t: an.ClaimTest) -> str:
     if t.within is None:
         return f"seed{'s' if len(t.mixed) > 1 else ''} {seeds}; without them fewer than 2 replicates"
     w = t.within
-    unit = (lambda v: f"{v:+.0f}") if t.kind == "return" else (lambda v: f"{100 * v:+.1f}")
+    unit = get_score_kind(t.kind).bound_text
     return (f"seed{'s' if len(t.mixed) > 1 else ''} {seeds}; without: {format_difference(w.mean_difference, t.kind)} "
             f"({unit(w.ci_low)} to {unit(w.ci_high)}), p {format_p(w.p_value)}, n {w.n_replicates}")
 
 
 def format_difference(value: float, kind: str) -> str:
-    return f"{value:+.0f}" if kind == "return" else f"{100 * value:+.2f} pts"
+    """A difference of scores of the kind named `kind`, as the claims' tables print it."""
+    return get_score_kind(kind).difference_text(value)
 
 
 def format_p(p: float) -> str:
@@ -193,7 +195,7 @@ def test_row(t: an.ClaimTest) -> list[str]:
     m = t.comparison
     if m is None:
         return [*lead, str(len(t.replicates)), "fewer than 2 complete replicates", "", "", "", "", ""]
-    unit = (lambda v: f"{v:+.0f}") if t.kind == "return" else (lambda v: f"{100 * v:+.1f}")
+    unit = get_score_kind(t.kind).bound_text
     detects = "none possible" if t.detectable is None else format_difference(t.detectable, t.kind).lstrip("+")
     return [*lead, str(m.n_replicates), format_difference(m.mean_difference, t.kind),
             f"{unit(m.ci_low)} to {unit(m.ci_high)}", f"{format_p(t.p)} ({t.test})", format_p(m.p_sign_flip),

@@ -7,9 +7,10 @@ comparison is the seed t-test on per-seed paired differences, with the sign-flip
 (benchmark.stats.statistics says why). Beside every method comparison, the smallest gain the design could
 detect with power 0.8 at the seed variance the record shows (benchmark.stats.power).
 
-A task scored by episode return (`Record.score_kind`) gets the same structure from benchmark.stats.returns:
-mean return with a bootstrap interval over episodes (one seed) or seeds and episodes (several), Welch's
-t-test per agent, the paired t-test over seeds (sign-flip beside it) per method.
+The task's score kind (`Record.scores`, benchmark.stats.scores) supplies the estimate and the tests: a task
+scored by episode return gets the same structure, mean return with a bootstrap interval over episodes (one
+seed) or seeds and episodes (several), Welch's t-test per agent, the paired t-test over seeds (sign-flip
+beside it) per method.
 """
 
 from __future__ import annotations
@@ -21,8 +22,8 @@ import numpy as np
 
 from benchmark import names
 from benchmark.stats import power as pw
-from benchmark.stats import returns as rs
 from benchmark.stats import statistics as st
+from benchmark.stats.scores import ScoreKind, get_score_kind, kind_of_comparison, stack
 
 from .record import Record
 
@@ -39,7 +40,7 @@ class Estimate:
     low: float
     high: float
     seed_rates: tuple[float, ...]  # per seed: success rate, or mean return
-    kind: str = "success"
+    kind: str = "success"  # the score kind's name (benchmark.stats.scores)
 
     @property
     def n_seeds(self) -> int:
@@ -47,9 +48,7 @@ class Estimate:
 
     @property
     def interval(self) -> str:
-        if self.kind == "return":
-            return "bootstrap 95% (episodes)" if self.n_seeds == 1 else "bootstrap 95% (seeds x episodes)"
-        return "Wilson 95%" if self.n_seeds == 1 else "bootstrap 95% (seeds x ICs)"
+        return get_score_kind(self.kind).interval_name(self.n_seeds)
 
 
 BELOW = "\u2212"  # the minus sign marking a star where the group is below BC
@@ -59,44 +58,43 @@ BELOW = "\u2212"  # the minus sign marking a star where the group is below BC
 class Versus:
     """A group against the BC agents paired with it (the same seeds, data and trial noise)."""
 
-    agent: st.AgentComparison | rs.AgentReturnComparison | None  # one seed
+    agent: st.AgentComparison | st.AgentReturnComparison | None  # one seed
     method: st.MethodComparison | None  # several seeds
-    per_seed: tuple[st.AgentComparison | rs.AgentReturnComparison, ...] = ()  # each seed's agent against its BC
+    per_seed: tuple[st.AgentComparison | st.AgentReturnComparison, ...] = ()  # each seed's agent against its BC
 
     @property
-    def by_return(self) -> bool:
-        first = self.agent if self.agent is not None else (self.per_seed[0] if self.per_seed else None)
-        return isinstance(first, rs.AgentReturnComparison)
+    def kind(self) -> ScoreKind:
+        """The score kind of the agents' comparisons (success where there is none)."""
+        return kind_of_comparison(self.agent if self.agent is not None else (self.per_seed[0] if self.per_seed
+                                                                              else None))
 
     @property
     def p(self) -> float:
         """The p-value used to decide significance: the exact test (one seed; Welch's t for returns) or the
         seed t-test (seeds)."""
         if self.agent is not None:
-            return self.agent.p if self.by_return else self.agent.p_exact
+            return self.kind.agent_p(self.agent)
         return self.method.p_value
 
     @property
     def test(self) -> str:
         if self.agent is not None:
-            return rs.WELCH_TEST if self.by_return else st.EXACT_TEST
+            return self.kind.agent_test
         return st.SEED_T_TEST
 
     def seed_counts(self) -> str:
         """How many seeds' agents their own test (z-test; Welch's t for returns) finds better and worse than
         their BC agent at p < 0.05: 'z/seed 2+ 0- of 5' (docs/results.md's "better / worse" counts)."""
-        better, worse = st.better_worse((c.difference, c.p) if isinstance(c, rs.AgentReturnComparison) else (c.z, c.p_z)
-                                        for c in self.per_seed)
-        return f"{'W' if self.by_return else 'z'}/seed {better}+ {worse}- of {len(self.per_seed)}"
+        kind = self.kind
+        better, worse = st.better_worse(kind.agent_signed(c) for c in self.per_seed)
+        return f"{kind.agent_letter}/seed {better}+ {worse}- of {len(self.per_seed)}"
 
     @property
     def difference(self) -> float:
         """The group's score minus its BC agents' (success rate or mean return): a star's direction."""
         if self.agent is None:
             return self.method.mean_difference
-        if self.by_return:
-            return self.agent.difference
-        return self.agent.success_a / self.agent.trials_a - self.agent.success_b / self.agent.trials_b
+        return self.kind.agent_difference(self.agent)
 
     def stars(self, p: float) -> str:
         """The stars of p with the direction of the difference: '+**' above BC, '−**' below (a star alone
@@ -111,39 +109,20 @@ class Versus:
         for returns); 't ns' (the seed t-test) over the per-seed counts, 'z/seed 2+ 0- of 5' (several seeds)."""
         p = self.p if p_adjusted is None else p_adjusted
         if self.agent is not None:
-            return f"W {self.stars(p)}" if self.by_return else f"z {self.stars(self.agent.p_z)} / B {self.stars(p)}"
+            return self.kind.agent_label(self.agent, self.stars, p)
         return f"t {self.stars(p)}\n{self.seed_counts()}"
 
 
-def _by_return(record: Record, cell_ids: Sequence[str]) -> bool:
-    return bool(cell_ids) and record.score_kind(record.cell(cell_ids[0])[names.P_TASK]) == "return"
+def _kind(record: Record, cell_ids: Sequence[str]) -> ScoreKind:
+    """The score kind of the cells' task (success for none)."""
+    return record.scores(record.cell(cell_ids[0])[names.P_TASK]) if cell_ids else get_score_kind("success")
 
 
 def estimate(record: Record, cell_ids: Sequence[str]) -> Estimate:
     """The success (or return) estimate of agents that differ only by training seed."""
     cell_ids = tuple(sorted(cell_ids, key=lambda c: (record.seed_of(c), c)))
-    if _by_return(record, cell_ids):
-        returns = _stack([record.returns(c) for c in cell_ids]).reshape(len(cell_ids), -1)  # [seeds, episodes]
-        mean, low, high = rs.agent_interval(returns[0]) if len(cell_ids) == 1 else rs.seed_interval(returns)
-        return Estimate(cell_ids, 0, int(returns.size), mean, low, high, tuple(float(r) for r in returns.mean(1)),
-                        kind="return")
-    outcomes = [record.outcomes(c) for c in cell_ids]
-    n_success = int(sum(o.sum() for o in outcomes))
-    n_trials = int(sum(o.size for o in outcomes))
-    if len(outcomes) == 1:
-        low, high = st.wilson_interval(n_success, n_trials)
-        rate = n_success / n_trials
-    else:
-        rate, low, high = st.seed_bootstrap_interval(_stack(outcomes))
-    rates = tuple(float(o.mean()) for o in outcomes)
-    return Estimate(cell_ids, n_success, n_trials, rate, low, high, rates)
-
-
-def _stack(outcomes: list[np.ndarray]) -> np.ndarray:
-    shapes = {o.shape for o in outcomes}
-    if len(shapes) != 1:
-        raise ValueError(f"agents of one group were evaluated on different protocols: {sorted(shapes)}")
-    return np.stack(outcomes)
+    kind = _kind(record, cell_ids)
+    return Estimate(cell_ids, *kind.estimate([record.trial_scores(c, kind) for c in cell_ids]), kind=kind.name)
 
 
 def paired_bc(record: Record, cell_id: str) -> str | None:
@@ -176,20 +155,14 @@ def versus_bc(record: Record, cell_ids: Sequence[str]) -> Versus | None:
     pairs = [(c, b) for c, b in pairs if b is not None]
     if not pairs:
         return None
-    if _by_return(record, [c for c, _ in pairs]):
-        a = _stack([record.returns(c) for c, _ in pairs]).reshape(len(pairs), -1)  # [seeds, episodes]
-        b = _stack([record.returns(b) for _, b in pairs]).reshape(len(pairs), -1)
-        per_seed = tuple(rs.compare_agents(x, y) for x, y in zip(a, b, strict=True))
-        if len(pairs) == 1:
-            return Versus(per_seed[0], None)
-        return Versus(None, rs.compare_methods(a, b), per_seed)
+    kind = _kind(record, [c for c, _ in pairs])
     if len(pairs) == 1:
-        a, b = (record.outcomes(c) for c in pairs[0])
-        return Versus(st.compare_agents(int(a.sum()), a.size, int(b.sum()), b.size), None)
-    a = _stack([record.outcomes(c) for c, _ in pairs])
-    b = _stack([record.outcomes(b) for _, b in pairs])
-    per_seed = tuple(st.compare_agents(int(x.sum()), x.size, int(y.sum()), y.size) for x, y in zip(a, b, strict=True))
-    return Versus(None, st.compare_methods(a, b), per_seed)
+        a, b = (record.trial_scores(c, kind) for c in pairs[0])
+        return Versus(kind.compare_agents(a, b), None)
+    a = stack([record.trial_scores(c, kind) for c, _ in pairs])
+    b = stack([record.trial_scores(b, kind) for _, b in pairs])
+    per_seed = tuple(kind.compare_agents(x, y) for x, y in zip(a, b, strict=True))
+    return Versus(None, kind.compare_methods(a, b), per_seed)
 
 
 @dataclass(frozen=True)

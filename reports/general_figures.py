@@ -68,7 +68,7 @@ def tasks_of(frame: pd.DataFrame) -> list[str]:
 def by_success(record: Record, frame: pd.DataFrame) -> pd.DataFrame:
     """The rows of tasks scored by success: the ablation figures and success grids plot success rates only
     (a task scored by return appears in figure 1 and in its tables)."""
-    return frame[frame[names.P_TASK].map(record.score_kind) == "success"]
+    return frame[frame[names.P_TASK].map(lambda task: record.scores(task).binary).astype(bool)]
 
 
 def holm_labels(versus: list[Versus | None]) -> list[str]:
@@ -124,7 +124,7 @@ def _closest(x: np.ndarray) -> float:
 def data_ablation(record: Record) -> Figure:
     tasks = [t for t in tasks_of(record.agents)
              if record.agents.loc[record.agents[names.P_TASK] == t, names.P_NUM_DEMOS].nunique() >= 2]
-    tasks.sort(key=lambda t: record.score_kind(t) == "return")  # success panels side by side, one y label
+    tasks.sort(key=lambda t: not record.scores(t).binary)  # success panels side by side, one y label
     if not tasks:
         raise Unsupported("every task was run at a single data size; a data ablation needs two or more")
     panels = []
@@ -164,7 +164,7 @@ def data_ablation(record: Record) -> Figure:
                      below=key_room(key_lines), wspace=0.6 if len(kinds) > 1 else 0.25)
     previous_kind = None
     for ax, (task, curves, stars_for) in zip(axes[0], panels, strict=True):
-        by_return = record.score_kind(task) == "return"
+        kind = record.scores(task)
         all_sizes = sorted({n for _, sizes, _ in curves.values() for n in sizes})
         if _closest(np.log(all_sizes)) > _closest(np.asarray(all_sizes, dtype=float)):
             log_axis(ax, "x")  # sizes such as 3, 5, 10, 25, 50: a log axis keeps their labels apart
@@ -179,14 +179,13 @@ def data_ablation(record: Record) -> Figure:
         star_key(ax, ["CCIL vs BC, per size:", *key] if key else [])
         ax.set_xticks(all_sizes, [str(n) for n in all_sizes], fontsize=8)
         ax.set(title=task, xlabel="demonstrations")
-        kind = "return" if by_return else "success"
-        if kind != previous_kind:  # the y quantity is named where it changes, not beside every panel
-            ax.set_ylabel("mean episode return" if by_return else "success rate")
-        previous_kind = kind
-        if by_return:
+        if kind.name != previous_kind:  # the y quantity is named where it changes, not beside every panel
+            ax.set_ylabel(kind.label)
+        previous_kind = kind.name
+        if kind.ylim is None:
             ax.margins(y=0.1)
         else:
-            ax.set_ylim(-0.02, 1.02)
+            ax.set_ylim(*kind.ylim)
         ax.grid(alpha=0.3)
     figure_legend(fig, axes)
     return fig

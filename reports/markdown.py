@@ -251,14 +251,16 @@ def experiment_table(export: Path, experiment: str, methods: tuple[str, ...] | N
     of the experiment, e.g. the previous record), or, for an experiment whose grid sweeps hyperparameters, one
     row per config (`grid_table`)."""
     from baselines.registry import method_names
+    from benchmark.stats.scores import get_score_kind
     from tasks.registry import get_task
 
     study = export_study(export)
     cells = complete_seeds(experiment_cells(export, experiment, study))
-    by_return = sorted(t for t in set(cells[names.P_TASK]) if get_task(t).score_kind == "return")
-    if by_return:  # the table counts successes; a return's table is the report's (`benchmark report`)
-        raise InputError(f"{export}: experiment {experiment!r} is scored by return ({', '.join(by_return)}); allowed: "
-                         "experiments of tasks scored by success")
+    uncounted = sorted(t for t in set(cells[names.P_TASK]) if not get_score_kind(get_task(t).score_kind).binary)
+    if uncounted:  # the table counts successes; another kind's table is the report's (`benchmark report`)
+        kinds = ", ".join(sorted({get_task(t).score_kind for t in uncounted}))
+        raise InputError(f"{export}: experiment {experiment!r} is scored by {kinds} ({', '.join(uncounted)}); "
+                         "allowed: experiments of tasks scored by success")
     methods = methods or tuple(m for m in method_names() if m in set(cells[names.P_METHOD]))
     if any(study.swept(experiment).values()):
         if beside is not None:

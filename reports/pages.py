@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import importlib
 import math
 import textwrap
-from collections.abc import Callable
 from datetime import datetime
+from types import ModuleType
 
 from matplotlib.figure import Figure
 
@@ -14,7 +15,7 @@ from benchmark.stats import power as pw
 from benchmark.stats import statistics as st
 from tasks.errors import InputError
 
-from . import return_tables, tables
+from . import tables
 from .estimates import detectable_gain, seed_spread, versus_bc
 from .layout import PAGE, FigureOut
 from .record import Record
@@ -242,22 +243,15 @@ def protocol_pages(record: Record) -> list[Figure]:
         a = record.agents[record.agents[names.P_TASK] == task]
         shapes = sorted({record.outcomes(c).shape for c in a[names.T_CELL_ID]})
         versions = sorted({int(v) for v in a[names.P_TASK_VERSION]})
-        if record.score_kind(task) == "return":
-            protocol = ", ".join(f"{ics * trials} episodes per agent, one per fixed reset seed, scored by episode "
-                                 "return" for ics, trials in shapes)
-        else:
-            protocol = ", ".join(f"{ics} initial conditions x {trials} trials = {ics * trials} per agent"
-                                 for ics, trials in shapes)
+        protocol = ", ".join(record.scores(task).protocol(ics, trials) for ics, trials in shapes)
         seeds = {k: sorted({int(v) for v in a[k] if not math.isnan(v)})
                  for k in (names.P_DATA_SEED, names.P_EVAL_SEED, names.P_SEED)}
         lines.append(f"{task} (version {', '.join(map(str, versions))}): {protocol}; data seeds {seeds['data_seed']}, "
                      f"evaluation seeds {seeds['eval_seed']}, training seeds {seeds['seed']}; "
                      f"demonstrations {sorted({int(n) for n in a[names.P_NUM_DEMOS]})}.")
         lines += _task_notes(task, versions[-1])
-    returns_note = [] if all(record.score_kind(t) == "success" for t in record.agents[names.P_TASK].unique()) else [
-        "A task scored by return (an external gymnasium env) is evaluated on a fixed list of reset seeds derived from "
-        "the task and the evaluation seed, the same for every agent, and scored by the sum of the env's rewards per "
-        "episode."]
+    kinds = dict.fromkeys(record.scores(t) for t in sorted(record.agents[names.P_TASK].unique()))
+    kind_notes = [k.protocol_note for k in kinds if k.protocol_note]  # how a kind other than success is evaluated
     methods = []
     for method, g in record.agents.groupby(names.P_METHOD, sort=True):
         versions = sorted({int(v) for v in g[names.P_METHOD_VERSION] if not math.isnan(v)})
@@ -268,7 +262,7 @@ def protocol_pages(record: Record) -> list[Figure]:
                         "the workspace), several trials each; a trial is a binary success by the task's success "
                         "predicate. The trial noise (actuation and sensing) is drawn from seeds derived from the "
                         "task, the initial condition, the trial and the evaluation seed, so two agents with the "
-                        "same evaluation seed meet the same noise: a paired comparison.", *returns_note, *lines]),
+                        "same evaluation seed meet the same noise: a paired comparison.", *kind_notes, *lines]),
         ("Methods", methods),
         ("Pairing", ["Every non-BC agent is compared with the BC agent of the same task, number of demonstrations, "
                      "training seed, data seed and evaluation seed (the runner's paired_bc_cell_id tag)."]),
@@ -398,35 +392,34 @@ def skipped_page(figures: list[FigureOut]) -> Figure | None:
 
 def findings(record: Record) -> list[str]:
     """Per task: how many agents, and how many multi-seed configs, differ from BC at p < 0.05 (and which way)."""
-    lines = []
-    for task in sorted(record.agents[names.P_TASK].unique()):
-        if record.score_kind(task) == "return":
-            lines.append(return_tables.findings(record, task))
-            continue
-        a = tables.non_bc_agents(record, task)
-        agent_v = [(c, versus_bc(record, [c])) for c in a[names.T_CELL_ID]]
-        agent_v = [(c, v) for c, v in agent_v if v is not None]
-        adjusted = st.holm([v.agent.p_exact for _, v in agent_v])
-        up, down = st.better_worse((v.agent.z, p) for (_, v), p in zip(agent_v, adjusted, strict=True))
-        z_up, z_down = st.better_worse((v.agent.z, v.agent.p_z) for _, v in agent_v)
-        line = (f"{task}: of {len(agent_v)} agents compared with their paired BC agent, {up} succeed more often and "
-                f"{down} less often at p < 0.05 by the exact test (Holm over the task's table); by the paper's "
-                f"unadjusted z-test {z_up} more often and {z_down} less often.")
-        method_v = tables.method_comparisons(record, a)
-        if method_v:
-            line += tables.seed_test_sentence(method_v)
-            spread = seed_spread(record, task)
-            null = [v for v in method_v if v.method.p_value >= 0.05]
-            gains = [detectable_gain(v, spread, v.per_seed[0].trials_a) for v in null]
-            if null:
-                found = [g for g in gains if g is not None]
-                none = sum(g is None for g in gains)
-                reach = (f"the smallest gain their designs detect with power 0.8 is {100 * min(found):.0f} to "
-                         f"{100 * max(found):.0f} points" + (f" ({none} could detect none)" if none else "")
-                         if found else "their designs could detect no gain at all with power 0.8")
-                line += f" Of the {len(null)} method-level null results, {reach} ({spread.text})."
-        lines.append(line)
-    return lines
+    return [_tables(record, task).task_findings(record, task) for task in sorted(record.agents[names.P_TASK].unique())]
+
+
+def task_findings(record: Record, task: str) -> str:
+    """A task scored by success: how many of its agents, and of its multi-seed configs, differ from BC."""
+    a = tables.non_bc_agents(record, task)
+    agent_v = [(c, versus_bc(record, [c])) for c in a[names.T_CELL_ID]]
+    agent_v = [(c, v) for c, v in agent_v if v is not None]
+    adjusted = st.holm([v.agent.p_exact for _, v in agent_v])
+    up, down = st.better_worse((v.agent.z, p) for (_, v), p in zip(agent_v, adjusted, strict=True))
+    z_up, z_down = st.better_worse((v.agent.z, v.agent.p_z) for _, v in agent_v)
+    line = (f"{task}: of {len(agent_v)} agents compared with their paired BC agent, {up} succeed more often and "
+            f"{down} less often at p < 0.05 by the exact test (Holm over the task's table); by the paper's "
+            f"unadjusted z-test {z_up} more often and {z_down} less often.")
+    method_v = tables.method_comparisons(record, a)
+    if method_v:
+        line += tables.seed_test_sentence(method_v)
+        spread = seed_spread(record, task)
+        null = [v for v in method_v if v.method.p_value >= 0.05]
+        gains = [detectable_gain(v, spread, v.per_seed[0].trials_a) for v in null]
+        if null:
+            found = [g for g in gains if g is not None]
+            none = sum(g is None for g in gains)
+            reach = (f"the smallest gain their designs detect with power 0.8 is {100 * min(found):.0f} to "
+                     f"{100 * max(found):.0f} points" + (f" ({none} could detect none)" if none else "")
+                     if found else "their designs could detect no gain at all with power 0.8")
+            line += f" Of the {len(null)} method-level null results, {reach} ({spread.text})."
+    return line
 
 
 def closing_pages(record: Record) -> list[Figure]:
@@ -462,23 +455,20 @@ def closing_pages(record: Record) -> list[Figure]:
     return text_pages("What these statistics can and cannot claim", blocks)
 
 
-def _per_task(record: Record, by_success: Callable[[Record, str], list[Figure]],
-              by_return: Callable[[Record, str], list[Figure]]) -> list[Figure]:
-    """Every task's pages of one table: `by_return` for a task scored by return, `by_success` otherwise."""
-    pages = []
-    for task in record.evaluated_tasks():
-        pages += (by_return if record.score_kind(task) == "return" else by_success)(record, task)
-    return pages
+def _tables(record: Record, task: str) -> ModuleType:
+    """The module drawing the tables of the task's score kind (its `tables`: this one for success; for a return
+    `reports.return_tables`), with agent_table, method_table and task_findings of (record, task)."""
+    return importlib.import_module(record.scores(task).tables)
 
 
 def method_tables(record: Record) -> list[Figure]:
     """Per task, the configs run with several training seeds: the claims about methods."""
-    return _per_task(record, method_table, return_tables.method_table)
+    return [page for task in record.evaluated_tasks() for page in _tables(record, task).method_table(record, task)]
 
 
 def agent_tables(record: Record) -> list[Figure]:
     """Per task, one row per trained agent: the claims about single agents (the report's appendix)."""
-    return _per_task(record, agent_table, return_tables.agent_table)
+    return [page for task in record.evaluated_tasks() for page in _tables(record, task).agent_table(record, task)]
 
 
 def appendix_page(parts: list[tuple[str, str]]) -> Figure:

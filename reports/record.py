@@ -27,6 +27,7 @@ from benchmark.record.tracking import (
     search_runs,
     study_file_cells,
 )
+from benchmark.stats.scores import SCORE_KINDS, SUCCESS, ScoreKind, get_score_kind
 from tasks.errors import InputError
 
 # Params that are integers or floats in the record (MLflow stores every param as a string).
@@ -92,6 +93,7 @@ class Record:
     incomplete: tuple[str, ...] = ()  # why the record may not hold the whole study (empty: it does)
     _client: object = field(repr=False, default=None)
     _diagnostics: dict[str, dict[str, np.ndarray] | None] = field(repr=False, default_factory=dict)
+    _pivots: dict[str, dict[str, np.ndarray]] = field(repr=False, default_factory=dict)  # trial column -> per cell
 
     @cached_property
     def reference(self) -> str:
@@ -139,34 +141,48 @@ class Record:
                 .sort_index(axis=1).to_numpy(dtype=float)
                 for cell_id, rows in self.trials.groupby(names.T_CELL_ID, sort=True)}
 
-    @cached_property
-    def _outcomes(self) -> dict[str, np.ndarray]:
-        return self._pivot("success")
-
-    @cached_property
-    def _returns(self) -> dict[str, np.ndarray]:
-        return self._pivot("return")
+    def _column(self, column: str) -> dict[str, np.ndarray]:
+        if column not in self._pivots:
+            self._pivots[column] = self._pivot(column)
+        return self._pivots[column]
 
     def outcomes(self, cell_id: str) -> np.ndarray:
         """The cell's trial outcomes as [initial conditions, trials] of 0/1, by ic then trial (NaN where the
         task's env reports no success)."""
-        return self._outcomes[cell_id]
+        return self._column("success")[cell_id]
 
     def returns(self, cell_id: str) -> np.ndarray:
         """The cell's episode returns as [initial conditions (episodes), trials] (NaN where not recorded)."""
-        return self._returns[cell_id]
+        return self._column("return")[cell_id]
+
+    def trial_scores(self, cell_id: str, kind: ScoreKind) -> np.ndarray:
+        """The cell's trial scores of `kind` (its trial column) as [initial conditions, trials]."""
+        return self._column(kind.column)[cell_id]
 
     @cached_property
     def _score_kinds(self) -> dict[str, str]:
-        scored = self.trials.groupby(names.T_CELL_ID)["return"].apply(lambda r: bool(r.notna().any()))
+        # A task's kind is the one whose own trial column its rows fill; success's column (the default kind) is
+        # there for every task whose env reports success, so it decides only where no other kind's is filled.
+        default = SCORE_KINDS.load(SUCCESS.name)
         tasks = self.cells.set_index(names.T_CELL_ID)[names.P_TASK]
-        by_return = {tasks[c] for c, has in scored.items() if has}
-        return {t: "return" if t in by_return else "success" for t in self.cells[names.P_TASK].unique()}
+        kinds: dict[str, str] = {}
+        for kind in SCORE_KINDS.values():
+            if kind.column == default.column or kind.column not in self.trials:
+                continue
+            filled = self.trials.groupby(names.T_CELL_ID)[kind.column].apply(lambda r: bool(r.notna().any()))
+            for cell_id, has in filled.items():
+                if has:
+                    kinds.setdefault(tasks[cell_id], kind.name)
+        return {t: kinds.get(t, default.name) for t in self.cells[names.P_TASK].unique()}
 
     def score_kind(self, task: str) -> str:
-        """"return" if the task's agents were scored by episode return (trial rows with a return), else
-        "success"."""
-        return self._score_kinds.get(task, "success")
+        """The name of the kind the task's agents were scored by (benchmark.stats.scores): "return" where their
+        trial rows have a return, else "success"."""
+        return self._score_kinds.get(task, SUCCESS.name)
+
+    def scores(self, task: str) -> ScoreKind:
+        """The score kind of the task's agents (`score_kind`'s object)."""
+        return get_score_kind(self.score_kind(task))
 
 
 def _method_metrics() -> list[str]:

@@ -84,7 +84,7 @@ def method_table(record: Record, task: str) -> list[Figure]:
                        notes, METHOD_WIDTHS)
 
 
-def findings(record: Record, task: str) -> str:
+def task_findings(record: Record, task: str) -> str:
     """How many agents and multi-seed configs of the task differ from BC in mean return, and which way."""
     a = tables.non_bc_agents(record, task)
     agent_v = [v for c in a[names.T_CELL_ID] if (v := versus_bc(record, [c])) is not None]

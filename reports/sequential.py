@@ -111,7 +111,7 @@ def sequential_pages(record: Record) -> list[Figure]:
     pages = []
     agents = record.agents.set_index(names.T_CELL_ID)
     for task in record.evaluated_tasks():
-        if record.score_kind(task) != "success":
+        if not record.scores(task).binary:
             continue
         rows = []
         for r in sequential_rows(record, design, task):

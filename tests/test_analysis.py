@@ -1,5 +1,5 @@
 """Declared claims: the study file's [analysis] and `reference`, `data_seed = "per_seed"`, and the pooled
-test the claims are evaluated by (benchmark.study.analysis, benchmark.stats.statistics.compare_pooled)."""
+test the claims are evaluated by (benchmark.study.analysis, benchmark.stats.statistics.compare_pooled_rates)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,6 @@ import pytest
 from scipy.stats import ttest_1samp, ttest_rel
 
 from benchmark import names
-from benchmark.stats import returns as rs
 from benchmark.stats import statistics as st
 from benchmark.study import analysis as an
 from benchmark.study.design import load_study
@@ -152,7 +151,7 @@ def test_per_seed_eval_evaluates_each_replicate_on_its_own_draw(tmp_path):
 def test_pooled_test_is_the_paired_t_over_replicate_means():
     rng = np.random.default_rng(3)
     a, b = rng.random((6, 5)), rng.random((6, 5))
-    m = st.compare_pooled(a, b, 48)
+    m = st.compare_pooled_rates(a, b, 48)
     want = ttest_rel(a.mean(axis=1), b.mean(axis=1))
     assert m.p_value == pytest.approx(want.pvalue, rel=1e-12)
     assert m.mean_difference == pytest.approx((a - b).mean())
@@ -162,7 +161,7 @@ def test_pooled_test_is_the_paired_t_over_replicate_means():
     # batch-friendly: a stack of designs gives each its own p
     batch = st.pooled_t_test(np.stack([a, b]), np.stack([b, a]), 48)
     assert batch.shape == (2,) and batch[0] == pytest.approx(m.p_value) and batch[1] == pytest.approx(m.p_value)
-    r = rs.compare_pooled(100 * a, 100 * b)
+    r = st.compare_pooled_means(100 * a, 100 * b)
     assert r.p_value == pytest.approx(want.pvalue, rel=1e-12) and r.mean_difference == pytest.approx(
         100 * m.mean_difference)
 
@@ -175,9 +174,9 @@ def test_pooled_test_keeps_the_replicate_pairing():
     replicate = rng.normal(0, 0.2, (5, 1))  # each replicate's own level, at every size, for both methods
     b = 0.5 + replicate + rng.normal(0, 0.02, (5, 4))
     a = b + 0.03 + rng.normal(0, 0.02, (5, 4))
-    paired = st.compare_pooled(a, b, 48).p_value
+    paired = st.compare_pooled_rates(a, b, 48).p_value
     assert paired < 0.01
-    unpaired = st.compare_pooled(a, b[[1, 2, 3, 4, 0]], 48).p_value
+    unpaired = st.compare_pooled_rates(a, b[[1, 2, 3, 4, 0]], 48).p_value
     assert unpaired > 0.2
     assert ttest_1samp((a - b).ravel(), 0).pvalue != pytest.approx(paired, rel=0.05)
 
@@ -186,7 +185,7 @@ def test_pooled_p_is_not_an_average_of_per_size_p_values():
     rng = np.random.default_rng(5)
     a = 0.55 + rng.normal(0, 0.05, (5, 5))
     b = 0.50 + rng.normal(0, 0.05, (5, 5))
-    pooled = st.compare_pooled(a, b, 48).p_value
+    pooled = st.compare_pooled_rates(a, b, 48).p_value
     per_size = [ttest_rel(a[:, s], b[:, s]).pvalue for s in range(5)]
     assert pooled == pytest.approx(ttest_rel(a.mean(axis=1), b.mean(axis=1)).pvalue, rel=1e-12)
     assert pooled < 0.5 * min(np.mean(per_size), np.median(per_size))

@@ -142,7 +142,7 @@ def test_the_quantile_keeps_floor_q_n_where_q_n_is_a_whole_number_in_floats_just
 # --- the pooled claim test, part by part ------------------------------------------------------------------
 RNG = np.random.default_rng(11)
 A, B = RNG.random((6, 4)), RNG.random((6, 4))  # 6 replicates x 4 levels
-POOLED = st.compare_pooled(A, B, 48)
+POOLED = st.compare_pooled_rates(A, B, 48)
 
 
 def test_pooled_differences_are_per_replicate_means_over_the_levels() -> None:
@@ -173,7 +173,7 @@ def test_pooled_equal_differences_use_the_binomial_floor_of_all_the_levels_trial
     """Every replicate's difference the same: the variance floor is binomial over n_trials x levels trials."""
     b = np.full((4, 3), 0.5)
     a = b + 0.125
-    pooled = st.compare_pooled(a, b, 48)
+    pooled = st.compare_pooled_rates(a, b, 48)
     assert pooled.p_value == pytest.approx(st.seed_t_test(a.mean(axis=1), b.mean(axis=1), 48 * 3), rel=1e-12)
     assert pooled.p_value != pytest.approx(st.seed_t_test(a.mean(axis=1), b.mean(axis=1), 48), rel=1e-3)
 

@@ -62,15 +62,15 @@ def test_degenerate_tables_are_ns_with_p_one(a: int, b: int) -> None:
     z, p = st.two_proportion_ztest(a, N, b, N)
     assert (z, p) == (0.0, 1.0)
     assert st.stars(p) == "ns"
-    comparison = st.compare_agents(a, N, b, N)
+    comparison = st.compare_proportions(a, N, b, N)
     assert comparison.p_exact == pytest.approx(1.0)
     assert comparison.stars_z == comparison.stars_exact == "ns"
 
 
 def test_paper_headline_pairs() -> None:
-    cube = st.compare_agents(40, N, 11, N)  # GraspCube 83% vs 23%
-    coin = st.compare_agents(23, N, 8, N)  # GraspCoin 48% vs 17%
-    gear = st.compare_agents(8, N, 3, N)  # GearInsertion 17% vs 6%
+    cube = st.compare_proportions(40, N, 11, N)  # GraspCube 83% vs 23%
+    coin = st.compare_proportions(23, N, 8, N)  # GraspCoin 48% vs 17%
+    gear = st.compare_proportions(8, N, 3, N)  # GearInsertion 17% vs 6%
     assert cube.stars_z == "****" and cube.z == pytest.approx(5.93, abs=0.005)
     assert coin.stars_z == "***" and coin.p_z == pytest.approx(0.00106, abs=5e-6)
     assert gear.stars_z == "ns" and gear.p_z == pytest.approx(0.109, abs=5e-4)
@@ -94,7 +94,7 @@ def test_exact_test_is_boschloo(a: int, b: int) -> None:
 
 def test_exact_test_is_more_cautious_than_z_near_zero() -> None:
     """The reason it is there: 3 of 48 against 0 of 48 is 'significant' for z (p < 0.1) only."""
-    comparison = st.compare_agents(3, N, 0, N)
+    comparison = st.compare_proportions(3, N, 0, N)
     assert comparison.stars_z != "ns"
     assert comparison.stars_exact == "ns"
 
@@ -147,7 +147,7 @@ def test_compare_methods_pairs_by_seed() -> None:
     rng = np.random.default_rng(2)
     a = _outcomes([0.9] * 6, rng)
     b = _outcomes([0.2] * 6, rng)
-    result = st.compare_methods(a, b)
+    result = st.compare_paired_rates(a, b)
     assert result.n_seeds == 6
     assert result.mean_difference == pytest.approx(a.mean() - b.mean())
     assert result.ci_low < result.mean_difference < result.ci_high
@@ -155,18 +155,18 @@ def test_compare_methods_pairs_by_seed() -> None:
     assert result.p_value < 0.001 and result.stars == "****"
     assert result.p_sign_flip == pytest.approx(2 / 64)
     # Two seeds: the sign-flip test can never go below 1/2, the t-test can when the seeds agree.
-    two = st.compare_methods(a[:2], b[:2])
+    two = st.compare_paired_rates(a[:2], b[:2])
     assert two.p_sign_flip == 1.0 / 2
     assert st.seed_t_test([0.9, 0.85], [0.1, 0.12], 48) < 0.05
-    assert math.isclose(st.compare_methods(a, a).mean_difference, 0.0)
-    assert st.compare_methods(a, a).p_value == 1.0
+    assert math.isclose(st.compare_paired_rates(a, a).mean_difference, 0.0)
+    assert st.compare_paired_rates(a, a).p_value == 1.0
 
 
 def test_compare_methods_rejects_unpaired_shapes() -> None:
     with pytest.raises(ValueError):
-        st.compare_methods(np.ones((3, 16, 3)), np.ones((2, 16, 3)))
+        st.compare_paired_rates(np.ones((3, 16, 3)), np.ones((2, 16, 3)))
     with pytest.raises(ValueError):
-        st.compare_methods(np.ones((1, 16, 3)), np.ones((1, 16, 3)))
+        st.compare_paired_rates(np.ones((1, 16, 3)), np.ones((1, 16, 3)))
 
 
 # --- the seed t-test and its interval ----------------------------------------------------------------
@@ -213,7 +213,7 @@ def test_comparison_bootstrap_is_paired() -> None:
     for s in range(5):  # one success fewer per seed
         ic, trial = np.argwhere(b[s] == 1)[0]
         b[s, ic, trial] = 0
-    m = st.compare_methods(a, b)
+    m = st.compare_paired_rates(a, b)
     assert m.mean_difference == pytest.approx(1 / 48)
     assert 0 < m.boot_high - m.boot_low < 0.06  # unpaired resampling: about 0.4 wide
     assert m.boot_low > 0
@@ -224,7 +224,7 @@ def test_comparison_bootstrap_is_95_percent() -> None:
     generator, same order), so their 95% intervals are equal."""
     rng = np.random.default_rng(4)
     a = _outcomes([0.2, 0.5, 0.7], rng)
-    m = st.compare_methods(a, np.zeros_like(a))
+    m = st.compare_paired_rates(a, np.zeros_like(a))
     _, low, high = st.seed_bootstrap_interval(a, level=0.95)
     assert (m.boot_low, m.boot_high) == pytest.approx((low, high), abs=1e-12)
 

@@ -64,10 +64,10 @@ def test_paired_bootstrap_and_one_agent_z_test_are_not_evidence() -> None:
     rng = np.random.default_rng(0)
     a, b = _outcomes(rng, 400, 2), _outcomes(rng, 400, 2)
     excludes = np.mean([not (m.boot_low <= 0 <= m.boot_high)
-                        for m in (st.compare_methods(x, y, n_boot=1000) for x, y in zip(a, b, strict=True))])
+                        for m in (st.compare_paired_rates(x, y, n_boot=1000) for x, y in zip(a, b, strict=True))])
     z_rejects = np.mean([st.two_proportion_ztest(int(x[0].sum()), N_TRIALS, int(y[0].sum()), N_TRIALS)[1] < 0.05
                          for x, y in zip(a, b, strict=True)])
-    t_rejects = np.mean([st.compare_methods(x, y, n_boot=10).p_value < 0.05 for x, y in zip(a, b, strict=True)])
+    t_rejects = np.mean([st.compare_paired_rates(x, y, n_boot=10).p_value < 0.05 for x, y in zip(a, b, strict=True)])
     print(f"\nequal methods, 2 seeds, 400 replications: paired bootstrap excludes 0 in {excludes:.3f}, "
           f"one agent's z-test rejects in {z_rejects:.3f}, the seed t-test in {t_rejects:.3f}")
     assert excludes > 0.08

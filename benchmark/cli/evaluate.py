@@ -93,8 +93,11 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(f"{task.name} v{task.version} policy={args.policy} seed={seed}: "
               f"{result.n_success}/{result.n_trials} = {result.success_rate:.1%}")
-        if result.score_kind == "return":
-            print(f"mean return {result.to_dict()['mean_return']:.1f} over {result.n_trials} episodes")
+        from benchmark.stats.scores import get_score_kind
+
+        summary = get_score_kind(result.score_kind).summary(result.returns)
+        if summary:
+            print(summary)
         print("per initial condition:", " ".join(str(r["n_success"]) for r in result.per_ic))
     if args.video is not None:
         record_rollout(policy, task.name, seed, video_trials(task.name, seed, VIDEO_TRIALS, episodes), args.video,
@@ -115,7 +118,7 @@ def eval_info(result: Evaluation, task: TaskSpec, policy: str, meta: dict, secon
     """The eval file: LeRobot's eval_info.json keys, and what this benchmark's record needs beside them.
     `external`: a factory's identity (benchmark.study.policy_factory.identity), recorded as the policy."""
     from benchmark.record.tracking import environment_tags
-    from benchmark.stats.returns import agent_interval
+    from benchmark.stats.scores import get_score_kind
     from benchmark.stats.statistics import wilson_interval
 
     low, high = wilson_interval(result.n_success, result.n_trials)
@@ -124,12 +127,10 @@ def eval_info(result: Evaluation, task: TaskSpec, policy: str, meta: dict, secon
                  "seed": trial.reset_seed} for i, (t, trial) in enumerate(zip(result.trials, plan, strict=True))]
     aggregated = {"pc_success": 100.0 * result.success_rate, "n_success": result.n_success,
                   "n_episodes": result.n_trials, "success_ci_low": low, "success_ci_high": high, "ci": "Wilson 95%"}
-    if result.score_kind == "return":  # LeRobot's names for the return, the interval of `cell_metrics` beside it
-        for row, t in zip(episodes, result.trials, strict=True):
-            row["sum_reward"] = t.ret
-        mean, return_low, return_high = agent_interval(result.returns)
-        aggregated |= {"avg_sum_reward": mean, "sum_reward_ci_low": return_low, "sum_reward_ci_high": return_high,
-                       "sum_reward_ci": "percentile bootstrap 95% over episodes"}
+    kind = get_score_kind(result.score_kind)  # its fields beside the success ones (LeRobot's names for a return)
+    for row, t in zip(episodes, result.trials, strict=True):
+        row |= kind.episode_fields(t.ret)
+    aggregated |= kind.aggregated_fields(result.returns)
     made = {"method": meta.get("method"), "method_version": meta.get("method_version")}
     if external is not None:
         described = {"kind": "factory", **external, **made}

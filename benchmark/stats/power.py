@@ -309,7 +309,7 @@ def format_effect(effect: float | None, base_rate: float) -> str:
 
 
 def return_detectable_difference(seeds: int, seed_sd: float, alpha: float = ALPHA, power: float = POWER) -> float:
-    """The smallest difference of mean returns the paired seed t-test (`benchmark.stats.returns.seed_t`) finds
+    """The smallest difference of mean returns the paired seed t-test (`benchmark.stats.statistics.seed_t`) finds
     with `power` over `seeds` paired seeds, when each method's per-seed mean return varies with SD
     `seed_sd` independently (paired differences: SD sqrt(2) seed_sd). Exact, by the noncentral t."""
     from statsmodels.stats.power import TTestPower

@@ -1,31 +1,45 @@
-"""Statistics for binary success outcomes: intervals, two-agent tests and method comparisons.
+"""The statistics of the benchmark as plain functions over arrays (rliable's model): intervals, two-agent tests
+and method comparisons, for 0/1 outcomes (a success rate: proportions) and for continuous scores (an episode
+return: means). Nothing here knows what a task is scored by; `benchmark.stats.scores` picks, per score kind, which
+of these its comparisons are.
 
 Two kinds of claim, kept apart on purpose:
 
-- About one trained agent (one training seed): its 48 trials (16 initial conditions x 3) are the
-  sample. `compare_agents` gives the paper's pooled two-proportion z-test and, beside it, Boschloo's
-  exact test, because the z-test's normal approximation is unreliable near 0 and 1 at n = 48.
-- About a method (several training seeds): the training seed is the unit of replication, so the 48
-  trials of different seeds are not pooled as if independent. `compare_methods` tests the per-seed
-  paired differences with `seed_t_test` (a paired t-test on per-seed success rates; the trials stand
-  in for the variance where the seeds' differences happen to be equal) and gives the matching t
-  interval; beside it the exact sign-flip test (distribution-free, but with k seeds its smallest
-  p-value is 2 / 2**k: 5 seeds cannot reach p < 0.05). Measured by simulation
-  (tests/test_statistics_simulation.py, through benchmark.stats.power): the seed t-test holds its 5% level
-  from 2 to 10 seeds; the paired seed bootstrap (`MethodComparison.boot_low/high`) excludes 0 too
-  often with few seeds, and like `seed_bootstrap_interval` (seeds, then initial conditions) it is
-  descriptive only.
+- About one trained agent (one training seed): its trials (16 initial conditions x 3 for a chopstick task; one
+  episode per reset seed of a gym task's plan) are the sample. 0/1 outcomes: `compare_proportions` gives the
+  paper's pooled two-proportion z-test and, beside it, Boschloo's exact test, because the z-test's normal
+  approximation is unreliable near 0 and 1 at n = 48. Continuous scores: `compare_means`, Welch's t-test (unequal
+  variances; returns are continuous and their spread differs a lot between agents; with 10 episodes and returns
+  that are often bimodal, the robot falls or it does not, the t-test is approximate), and a percentile bootstrap
+  over episodes for the interval (`agent_interval`).
+- About a method (several training seeds): the training seed is the unit of replication, so the trials of
+  different seeds are not pooled as if independent. `compare_paired_rates` tests the per-seed paired differences
+  of success rates with `seed_t_test` (a paired t-test; the trials stand in for the variance where the seeds'
+  differences happen to be equal) and gives the matching t interval; `compare_paired_means` does the same on
+  per-seed mean returns with `seed_t` (no binomial floor, which means nothing for returns). Beside both the exact
+  sign-flip test (distribution-free, but with k seeds its smallest p-value is 2 / 2**k: 5 seeds cannot reach
+  p < 0.05). Measured by simulation (tests/test_statistics_simulation.py, through benchmark.stats.power): the seed
+  t-test holds its 5% level from 2 to 10 seeds; the paired seed bootstrap (`MethodComparison.boot_low/high`)
+  excludes 0 too often with few seeds, and like `seed_bootstrap_interval` (seeds, then initial conditions) it is
+  descriptive only. For returns the bootstrap and the sign-flip test are the same functions run on arrays
+  [seeds, episodes, 1] (an episode plays the part of an initial condition, its return the part of the outcome).
+- Pooled over a factor (the data sizes of an ablation: the declared claims): `compare_pooled_rates`,
+  `compare_pooled_means`.
+
+D4RL-normalised return: 100 * (R - random) / (expert - random) with the task's reference returns
+(`spec.reference_returns`, e.g. the gym family's D4RL constants): `normalized`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import boschloo_exact, norm
+from scipy.stats import boschloo_exact, norm, ttest_ind
 from scipy.stats import t as student_t
 from statsmodels.stats.proportion import proportion_confint
 
@@ -127,7 +141,7 @@ class AgentComparison:
         return stars(self.p_exact)
 
 
-def compare_agents(success_a: int, trials_a: int, success_b: int, trials_b: int) -> AgentComparison:
+def compare_proportions(success_a: int, trials_a: int, success_b: int, trials_b: int) -> AgentComparison:
     """The z-test (the paper's) and the exact test (Boschloo) of agent a against agent b."""
     z, p_z = two_proportion_ztest(success_a, trials_a, success_b, trials_b)
     p_exact = exact_test(success_a, trials_a, success_b, trials_b)
@@ -194,7 +208,7 @@ def sign_flip_test(differences: np.ndarray | Sequence[float]) -> float | np.ndar
     return float(p) if p.ndim == 0 else p
 
 
-def _seed_t(rates_a: np.ndarray, rates_b: np.ndarray, n_trials: int) -> tuple[np.ndarray, np.ndarray, int]:
+def _rate_t(rates_a: np.ndarray, rates_b: np.ndarray, n_trials: int) -> tuple[np.ndarray, np.ndarray, int]:
     """(mean difference, its standard error, degrees of freedom) of the seed t-test, over the last axis.
 
     The variance is the sample variance of the k differences, as in any paired t-test. Where it is 0
@@ -222,9 +236,9 @@ def seed_t_test(rates_a: np.ndarray | Sequence[float], rates_b: np.ndarray | Seq
 
     `rates_a[s]`, `rates_b[s]`: the success rates of seed s's agents, each from `n_trials` trials;
     [k] or [..., k] (a batch). A paired t-test on the k differences with k - 1 degrees of freedom (see
-    `_seed_t` for equal differences); unlike the sign-flip test it can reject at 0.05 from 2 seeds on.
+    `_rate_t` for equal differences); unlike the sign-flip test it can reject at 0.05 from 2 seeds on.
     """
-    mean, se, df = _seed_t(np.asarray(rates_a, dtype=float), np.asarray(rates_b, dtype=float), n_trials)
+    mean, se, df = _rate_t(np.asarray(rates_a, dtype=float), np.asarray(rates_b, dtype=float), n_trials)
     p = 2.0 * student_t.sf(np.abs(mean) / se, df)
     return float(p) if np.ndim(p) == 0 else p
 
@@ -232,7 +246,7 @@ def seed_t_test(rates_a: np.ndarray | Sequence[float], rates_b: np.ndarray | Seq
 def seed_t_interval(rates_a: Sequence[float], rates_b: Sequence[float], n_trials: int,
                     level: float = 0.95) -> tuple[float, float]:
     """The interval of the mean paired difference that inverts `seed_t_test` (excludes 0 iff p < 1 - level)."""
-    mean, se, df = _seed_t(np.asarray(rates_a, dtype=float), np.asarray(rates_b, dtype=float), n_trials)
+    mean, se, df = _rate_t(np.asarray(rates_a, dtype=float), np.asarray(rates_b, dtype=float), n_trials)
     half = float(student_t.ppf(0.5 + level / 2.0, df) * se)
     return float(mean) - half, float(mean) + half
 
@@ -257,7 +271,7 @@ class MethodComparison:
         return stars(self.p_value)
 
 
-def compare_methods(outcomes_a: np.ndarray | Sequence, outcomes_b: np.ndarray | Sequence,
+def compare_paired_rates(outcomes_a: np.ndarray | Sequence, outcomes_b: np.ndarray | Sequence,
                     n_boot: int = 4000, seed: int = BOOTSTRAP_SEED) -> MethodComparison:
     """Method a against method b; row s of both is training seed s (a paired design).
 
@@ -269,7 +283,7 @@ def compare_methods(outcomes_a: np.ndarray | Sequence, outcomes_b: np.ndarray | 
     if a.shape != b.shape:
         raise ValueError(f"paired outcomes need equal seeds, initial conditions and trials: {a.shape} vs {b.shape}")
     if a.shape[0] < 2:
-        raise ValueError("a method comparison needs at least 2 paired seeds (one seed: compare_agents)")
+        raise ValueError("a method comparison needs at least 2 paired seeds (one seed: compare_proportions)")
     rng = np.random.default_rng(seed)
     n_seeds, n_ics, n_trials = a.shape
     seed_idx = rng.integers(0, n_seeds, size=(n_boot, n_seeds))
@@ -341,7 +355,7 @@ class PooledComparison:
         return float(np.std(self.differences, ddof=1))
 
 
-def compare_pooled(rates_a: np.ndarray | Sequence, rates_b: np.ndarray | Sequence, n_trials: int,
+def compare_pooled_rates(rates_a: np.ndarray | Sequence, rates_b: np.ndarray | Sequence, n_trials: int,
                    level: float = 0.95) -> PooledComparison:
     """The pooled test on success rates [replicates, levels] of a and of its reference b (see
     `pooled_differences`), its interval and its sign-flip companion."""
@@ -353,3 +367,128 @@ def compare_pooled(rates_a: np.ndarray | Sequence, rates_b: np.ndarray | Sequenc
     low, high = seed_t_interval(mean_a, mean_b, n, level)
     return PooledComparison(int(d.size), int(a.shape[-1]), tuple(float(x) for x in d), float(d.mean()), low, high,
                             float(seed_t_test(mean_a, mean_b, n)), float(sign_flip_test(d)))
+
+
+# --- continuous scores (episode returns): means ------------------------------------------------------
+
+WELCH_TEST = "Welch"  # two-sided Welch's t-test on two agents' episode returns
+
+
+def _returns(values: np.ndarray | Sequence[float]) -> np.ndarray:
+    array = np.asarray(values, dtype=float)
+    if array.ndim != 1 or array.size == 0 or not np.isfinite(array).all():
+        raise ValueError(f"need a non-empty 1-d array of finite returns, got shape {array.shape}")
+    return array
+
+
+def _per_seed(returns: np.ndarray | Sequence) -> np.ndarray:
+    """[seeds, episodes] -> [seeds, episodes, 1], the shape of 0/1 outcomes the bootstrap works on."""
+    array = np.asarray(returns, dtype=float)
+    if array.ndim != 2 or array.size == 0 or not np.isfinite(array).all():
+        raise ValueError(f"need finite returns [seeds, episodes], got shape {array.shape}")
+    return array[:, :, None]
+
+
+def normalized(returns: np.ndarray | float, reference: tuple[float, float]) -> np.ndarray | float:
+    """D4RL's normalised score: 100 * (R - random) / (expert - random)."""
+    low, high = reference
+    if not high > low:
+        raise ValueError(f"reference returns need expert > random, got {reference}")
+    scaled = 100.0 * (np.asarray(returns, dtype=float) - low) / (high - low)
+    return float(scaled) if np.ndim(scaled) == 0 else scaled
+
+
+def agent_interval(returns: Sequence[float], level: float = 0.95, n_boot: int = 4000,
+                   seed: int = BOOTSTRAP_SEED) -> tuple[float, float, float]:
+    """(mean return, low, high): percentile bootstrap over one agent's episodes."""
+    return seed_bootstrap_interval(_per_seed([_returns(returns)]), level, n_boot, seed)
+
+
+def seed_interval(returns: np.ndarray | Sequence, level: float = 0.95, n_boot: int = 4000,
+                  seed: int = BOOTSTRAP_SEED) -> tuple[float, float, float]:
+    """(mean over seeds of the mean return, low, high): bootstrap over seeds, then episodes."""
+    return seed_bootstrap_interval(_per_seed(returns), level, n_boot, seed)
+
+
+def welch_test(a: Sequence[float], b: Sequence[float]) -> tuple[float, float]:
+    """Welch's two-sided t-test: (t, p), t > 0 when a's mean return is higher.
+
+    Two agents whose returns do not vary at all (a deterministic env and policy repeat one episode) have
+    no sampling spread: equal means give t = 0, p = 1, different ones t = +-inf, p = 0.
+    """
+    x, y = _returns(a), _returns(b)
+    if x.size < 2 or y.size < 2:
+        raise ValueError("Welch's test needs at least 2 episodes per agent")
+    if x.var() == 0.0 and y.var() == 0.0:
+        if x.mean() == y.mean():
+            return 0.0, 1.0
+        return math.copysign(math.inf, x.mean() - y.mean()), 0.0
+    result = ttest_ind(x, y, equal_var=False)
+    return float(result.statistic), float(result.pvalue)
+
+
+@dataclass(frozen=True)
+class AgentReturnComparison:
+    """One agent (a) against its paired reference (b, BC), by Welch's t-test on episode returns."""
+
+    mean_a: float
+    mean_b: float
+    n_a: int
+    n_b: int
+    t: float
+    p: float
+
+    @property
+    def difference(self) -> float:
+        return self.mean_a - self.mean_b
+
+    @property
+    def stars(self) -> str:
+        return stars(self.p)
+
+
+def compare_means(a: Sequence[float], b: Sequence[float]) -> AgentReturnComparison:
+    """Agent a against agent b (episode returns of each)."""
+    x, y = _returns(a), _returns(b)
+    t, p = welch_test(x, y)
+    return AgentReturnComparison(float(x.mean()), float(y.mean()), x.size, y.size, t, p)
+
+
+def seed_t(means_a: Sequence[float], means_b: Sequence[float], level: float = 0.95) -> tuple[float, float, float]:
+    """Paired t-test on per-seed mean returns: (p, low, high), two-sided, with the interval of the mean
+    difference that inverts it. All differences equal (no spread to estimate): p = 1 and a point interval
+    if they are 0, else p = 0."""
+    d = np.asarray(means_a, dtype=float) - np.asarray(means_b, dtype=float)
+    if d.ndim != 1 or d.size < 2:
+        raise ValueError("a method comparison needs at least 2 paired seeds (one seed: compare_means)")
+    mean, se = float(d.mean()), float(d.std(ddof=1) / math.sqrt(d.size))
+    if se == 0.0:
+        return (1.0 if mean == 0.0 else 0.0), mean, mean
+    p = float(2.0 * student_t.sf(abs(mean) / se, d.size - 1))
+    half = float(student_t.ppf(0.5 + level / 2.0, d.size - 1) * se)
+    return p, mean - half, mean + half
+
+
+def compare_paired_means(a: np.ndarray | Sequence, b: np.ndarray | Sequence, n_boot: int = 4000,
+                         seed: int = BOOTSTRAP_SEED) -> MethodComparison:
+    """Method a against method b, returns [seeds, episodes] each, row s = training seed s of both (paired:
+    the same data and reset seeds). As for success, the seed is the unit: `rates_*` are the per-seed mean
+    returns, `p_value` and `ci_*` the paired t-test over seeds (`seed_t`), `p_sign_flip` the exact sign-flip
+    test, `boot_*` the paired bootstrap over seeds and episodes (descriptive)."""
+    x, y = _per_seed(a), _per_seed(b)
+    comparison = compare_paired_rates(x, y, n_boot, seed)  # the sign-flip test and the paired bootstrap
+    p, low, high = seed_t(comparison.rates_a, comparison.rates_b)
+    return dataclasses.replace(comparison, p_value=p, ci_low=low, ci_high=high)
+
+
+def compare_pooled_means(a: np.ndarray | Sequence, b: np.ndarray | Sequence, level: float = 0.95) -> PooledComparison:
+    """The pooled test on mean returns [replicates, levels] of a and of its reference b: per replicate the mean
+    over the levels of the paired differences (`pooled_differences`), then the paired t over
+    replicates (`seed_t`, no binomial floor) with its interval, and the exact sign-flip test beside it."""
+    d = pooled_differences(a, b)
+    if d.ndim != 1 or d.size < 2:
+        raise ValueError(f"a pooled comparison needs at least 2 replicates, got {d.size}")
+    x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    p, low, high = seed_t(x.mean(axis=-1), y.mean(axis=-1), level)
+    return PooledComparison(int(d.size), int(x.shape[-1]), tuple(float(v) for v in d), float(d.mean()), low, high,
+                            p, float(sign_flip_test(d)))

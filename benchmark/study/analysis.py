@@ -20,9 +20,9 @@
 
 A replicate is one training seed on its data seed (`data_seed = "per_seed"`: seed r on data seed r, so a
 claim covers which demonstrations were drawn as well), evaluated on one evaluation seed shared by its cells
-(`eval_seed = "per_seed"`: seed r on evaluation seed r, so it covers the trial noise drawn too). The test (`statistics.compare_pooled`, for returns
-`returns.compare_pooled`): per replicate, the mean over the pooled levels (a task's sizes; for `overall`,
-every task's sizes) of the paired differences method - reference, then the paired t over replicates, which
+(`eval_seed = "per_seed"`: seed r on evaluation seed r, so it covers the trial noise drawn too). The test (the
+task's score kind's `compare_pooled`: `statistics.compare_pooled_rates`, for returns `compare_pooled_means`): per
+replicate, the mean over the pooled levels (a task's sizes; for `overall`, every task's sizes) of the paired differences method - reference, then the paired t over replicates, which
 holds its level however a seed's effect persists across the sizes (tests/test_statistics_simulation.py).
 Only replicates with every pair finished count. A claim's cells are recorded with the analysis's identity
 (`identity`, the cell runs' `ccil_bench.analysis` tag), so a report can tell a claim declared before the
@@ -50,8 +50,8 @@ import numpy as np
 
 from benchmark import names
 from benchmark.stats import power as pw
-from benchmark.stats import returns as rs
 from benchmark.stats import statistics as st
+from benchmark.stats.scores import get_score_kind
 from benchmark.study.identity import stable_hash, to_jsonable
 
 DEFAULT_REFERENCE = "bc"
@@ -211,7 +211,7 @@ def check(analysis: Analysis, cells: Sequence[Any], score_kind: Callable[[str], 
         tasks = sorted({c.task for c in mine})
         overall = claim.overall if claim.overall is not None else len(tasks) > 1
         kinds = {score_kind(t) for t in tasks}
-        if claim.against and kinds != {"return"}:
+        if claim.against and not all(get_score_kind(k).differences_of_differences for k in kinds):
             raise error(f"{where}.against", "a difference of differences is tested on tasks scored by return only "
                         "(the success test's binomial floor is for one difference of rates)")
         if overall and len(kinds) > 1:
@@ -260,14 +260,7 @@ def cell_score(cell: Any, experiments: Sequence[str], metrics: Mapping[str, floa
                platform: str = "") -> CellScore:
     """A cell's score from its metrics (n_success / n_trials, or mean_return); `cell` has the cell's fields
     (a study Cell, or a record row as a namespace); `platform`: where it ran (names.T_PLATFORM)."""
-    from benchmark import names
-
-    if kind == "return":
-        episodes = float(metrics.get(names.M_N_TRIALS, math.nan))
-        score, n = float(metrics[names.M_MEAN_RETURN]), int(episodes) if math.isfinite(episodes) else 0
-    else:
-        n = int(metrics[names.M_N_TRIALS])
-        score = float(metrics[names.M_N_SUCCESS]) / n
+    score, n = get_score_kind(kind).cell_score(metrics)
     return CellScore(str(cell.cell_id), str(cell.task), str(cell.method), int(cell.num_demos), int(cell.seed),
                      int(cell.data_seed), int(cell.eval_seed), tuple(experiments), score, n, kind, str(platform or ""))
 
@@ -415,13 +408,10 @@ def _test(claim: Claim, method: str, scope: list[str], scores: list[CellScore], 
     # Pairs across platforms: a replicate one of whose levels' differences reads cells of two platforms
     mixed = tuple(r for r in replicates if any(len(platforms(r, t, n)) > 1 for t, n in levels))
     a, b = pair(replicates)
-    if kind == "return":
-        comparison = rs.compare_pooled(a, b)
-        floor = 0.0
-    else:
-        n_trials = min(s.n_trials for s in by_key.values())
-        comparison = st.compare_pooled(a, b, n_trials)
-        floor = pw.pooled_difference_sd(b.mean(axis=0), n_trials, 0.0)  # binomial noise alone
+    scored = get_score_kind(kind)
+    n_trials = min(s.n_trials for s in by_key.values())
+    comparison = scored.compare_pooled(a, b, n_trials)
+    floor = scored.pooled_floor(b, n_trials)
     # The observed spread, which shared trial noise makes smaller than two independent agents' binomial noise;
     # only where every replicate's difference is the same (no spread seen) does the binomial noise stand in.
     sd = comparison.sd if comparison.sd > 1e-12 else floor
@@ -431,9 +421,9 @@ def _test(claim: Claim, method: str, scope: list[str], scores: list[CellScore], 
     within = None
     rest = [r for r in replicates if r not in mixed]
     if mixed and len(rest) >= 2:
-        within = rs.compare_pooled(*pair(rest)) if kind == "return" else st.compare_pooled(*pair(rest), n_trials)
+        within = scored.compare_pooled(*pair(rest), n_trials)
     seed_means: tuple[tuple[str, float, float], ...] = ()
-    if kind == "return":  # the CCIL authors' statistic: mean over episodes (a cell's score), then over seeds
+    if scored.seed_means:  # the CCIL authors' statistic: mean over episodes (a cell's score), then over seeds
         seed_means = tuple((m, float(g.mean()), float(np.std(g, ddof=0)))
                            for m in (method, claim.reference) for g in [grid(by_key, m, replicates).mean(axis=1)])
     return dataclasses.replace(base, comparison=comparison, detectable=detectable, cells=pooled, mixed=mixed,

@@ -284,7 +284,7 @@ def _evaluated(job: CellJob, policy: Any, train_seconds: float | None, fit_metri
                tags: dict[str, str]) -> CellResult:
     """Evaluate `policy` on the cell's protocol: its trial rows, scores and video, beside what training
     recorded (None and {}: a policy trained elsewhere)."""
-    from benchmark.stats.returns import cell_metrics
+    from benchmark.stats.scores import get_score_kind
     from benchmark.stats.statistics import wilson_interval
     from benchmark.study.protocol import evaluate
     from tasks.registry import get_task
@@ -301,8 +301,8 @@ def _evaluated(job: CellJob, policy: Any, train_seconds: float | None, fit_metri
         low, high = wilson_interval(evaluation.n_success, evaluation.n_trials)
         metrics |= {names.M_SUCCESS_RATE: evaluation.success_rate, names.M_N_SUCCESS: evaluation.n_success,
                     names.M_CI_LOW: low, names.M_CI_HIGH: high}
-    if evaluation.score_kind == "return":
-        metrics |= cell_metrics(evaluation.returns, getattr(get_task(cell.task), "reference_returns", None))
+    metrics |= get_score_kind(evaluation.score_kind).cell_metrics(evaluation.returns,
+                                                                  getattr(get_task(cell.task), "reference_returns", None))
     video_error = _record_video(policy, cell, job.video_trials, out / names.A_VIDEO)
     if video_error:
         tags = {**tags, names.T_VIDEO_ERROR: video_error}

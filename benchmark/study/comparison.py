@@ -81,8 +81,10 @@ def sequential_design(fields: Mapping[str, Any], where: str = "sequential") -> S
 
 def check_task(task: str) -> TaskSpec:
     """The task's spec, if its trials report success (a sequential comparison needs binary outcomes)."""
+    from benchmark.stats.scores import get_score_kind
+
     spec = get_task(task)
-    if spec.score_kind != "success":
+    if not get_score_kind(spec.score_kind).binary:
         raise InputError(f"task {spec.name}: scored by {spec.score_kind}; a sequential comparison needs binary "
                          "success (allowed: a task that reports success)")
     return spec

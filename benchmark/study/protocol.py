@@ -94,9 +94,9 @@ class Evaluation:
                "score_kind": self.score_kind, "n_trials": self.n_trials,
                "n_success": self.n_success, "success_rate": self.success_rate, "per_ic": self.per_ic,
                "trials": [t.row() for t in self.trials]}
-        if self.score_kind == "return":
-            out["mean_return"] = float(self.returns.mean()) if self.trials else 0.0
-        return out
+        from benchmark.stats.scores import get_score_kind
+
+        return out | get_score_kind(self.score_kind).evaluation_fields(self.returns)
 
 
 MAX_EPISODES = 10_000
@@ -261,8 +261,10 @@ def evaluate(policy: Policy, task: str, eval_seed: int, policy_name: str = "",
                    for batch in work]
         results = [pair for future in futures for pair in future.result()]
     ran = [episode for _, episode in sorted(results, key=lambda pair: pair[0])]
-    by_return = spec.score_kind == "return"
-    trials = tuple(Trial(t.ic, t.trial, e.success, e.steps, e.ret if by_return else None)
+    from benchmark.stats.scores import get_score_kind
+
+    kind = get_score_kind(spec.score_kind)
+    trials = tuple(Trial(t.ic, t.trial, e.success, e.steps, kind.trial_return(e.ret))
                    for t, e in zip(plan, ran, strict=True))
     return Evaluation(spec.name, spec.version, int(eval_seed), trials, policy_name, spec.score_kind, noise, episodes)
 
@@ -285,7 +287,10 @@ def evaluate_slots(policy: Policy, task: str, eval_seed: int, slots: Sequence[tu
     spec = get_task(task)
     noise = (str(noise[0]), float(noise[1]))
     check_eval_noise(*noise)
+    from benchmark.stats.scores import get_score_kind
+
     _, n_trials = plan_shape(spec)
+    kind = get_score_kind(spec.score_kind)
     by_seed: dict[int, list[int]] = {}
     for i, (_, trial) in enumerate(slots):
         by_seed.setdefault(eval_seed + trial // n_trials, []).append(i)
@@ -301,8 +306,7 @@ def evaluate_slots(policy: Policy, task: str, eval_seed: int, slots: Sequence[tu
         envs = _environments(spec, len(rows), noise)
         episodes = _run(spec, policy, [plan[r] for r in rows], seed, envs=envs, env_ids=rows, num_envs=len(plan))
         for i, e in zip(members, episodes, strict=True):
-            out[i] = Trial(slots[i][0], slots[i][1], e.success, e.steps,
-                           e.ret if spec.score_kind == "return" else None)
+            out[i] = Trial(slots[i][0], slots[i][1], e.success, e.steps, kind.trial_return(e.ret))
     return [t for t in out if t is not None]
 
 

@@ -15,7 +15,8 @@ import pytest
 
 from benchmark import names
 from benchmark.record.tracking import StudyRecord
-from benchmark.stats import returns as rs
+from benchmark.stats import statistics as st
+from benchmark.stats.scores import RETURN
 from benchmark.study.cell import CellResult
 from benchmark.study.design import load_study
 from reports import claims as rc
@@ -94,7 +95,7 @@ def record(tmp_path_factory: pytest.TempPathFactory):
         pd.DataFrame({"ic": range(10), "trial": 0, "steps": 100, "return": episodes}).to_csv(
             out / names.A_TRIALS_CSV, index=False)
         store.log_cell(cell, CellResult(cell.cell_id, names.STATUS_FINISHED,
-                                        metrics={names.M_N_TRIALS: 10, **rs.cell_metrics(episodes, None)},
+                                        metrics={names.M_N_TRIALS: 10, **RETURN.cell_metrics(episodes, None)},
                                         tags={names.T_PLATFORM: _platform(cell)}, artifact_dir=out,
                                         started_at=1.7e9, ended_at=1.7e9 + 1))
     store.end_invocation(len(study.cells), 0, 1.0)
@@ -134,7 +135,7 @@ def test_pairs_across_platforms_are_marked_with_the_test_without_them(record) ->
     for test in tests.values():  # both read the arm's CCIL, whose seeds 0 and 1 ran on AMD against an Intel BC
         assert [r for r, _ in test.mixed] == [0, 1]
     ccil_arm, bc, base = _means(study, "arm", "ccil"), _means(study, "arm", "bc"), _means(study, "base", "ccil")
-    want = rs.compare_pooled(ccil_arm[2:, None], bc[2:, None])
+    want = st.compare_pooled_means(ccil_arm[2:, None], bc[2:, None])
     assert tests["arm_ccil"].within == want
     assert tests["arm_vs_base"].within.differences == pytest.approx(tuple(ccil_arm[2:] - base[2:]))
     cell = rc.mixed_cell(tests["arm_ccil"])

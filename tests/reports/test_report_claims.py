@@ -83,7 +83,7 @@ def test_claims_declared_before_the_run_are_primary_and_tested_as_declared(decla
     rates = {(row.method, row.num_demos, row.seed): row.n_success / row.n_trials for row in record.agents.itertuples()}
     a = np.array([[rates[("ccil", n, s)] for n in (10, 20)] for s in range(4)])
     b = np.array([[rates[("bc", n, s)] for n in (10, 20)] for s in range(4)])
-    want = st.compare_pooled(a, b, 48)
+    want = st.compare_pooled_rates(a, b, 48)
     assert test.comparison == want and test.p_adjusted == want.p_value
     row = rc.test_row(test)
     assert row[4] == "4" and row[5] == f"{100 * want.mean_difference:+.2f} pts"

@@ -1,5 +1,5 @@
 """A report on a task scored by episode return (the gym family): tables, figure 1 and findings read the
-score kind, and their numbers are benchmark.stats.returns' on the record's trial rows."""
+score kind, and their numbers are benchmark.stats.statistics' (for means) on the record's trial rows."""
 
 from __future__ import annotations
 

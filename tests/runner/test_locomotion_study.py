@@ -70,7 +70,7 @@ def test_the_return_planner_matches_a_simulation_of_the_seed_t_test() -> None:
     """The noncentral-t answer against the test the report runs (`returns.seed_t`) on simulated seeds:
     at the planned difference the rejection rate is the planned power, at no difference the level."""
     from benchmark.stats.power import return_detectable_difference, return_seeds_needed
-    from benchmark.stats.returns import seed_t
+    from benchmark.stats.statistics import seed_t
 
     rng = np.random.default_rng(0)
     k, sd = 5, 300.0
