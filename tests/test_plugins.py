@@ -10,6 +10,7 @@ import sys
 import textwrap
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tasks import plugins
@@ -36,6 +37,7 @@ def install(site: Path, package: str, entry_points: dict[str, dict[str, str]], m
 def site(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
     """A site directory on sys.path; the registries forget what they had read before and after."""
     from baselines.registry import METHODS
+    from benchmark.stats.scores import SCORE_KINDS
     from tasks.sources import SOURCES
 
     path = tmp_path / "site"
@@ -44,7 +46,7 @@ def site(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
 
     def forget():
         plugins._group.cache_clear()
-        for registry in (METHODS, SOURCES):
+        for registry in (METHODS, SOURCES, SCORE_KINDS):
             registry._loaded.clear()
 
     forget()
@@ -142,3 +144,51 @@ def test_a_checkout_without_installed_metadata_says_how_to_install():
     with pytest.raises(plugins.PluginError, match="group ccil_bench.no_such_group has no entry of package "
                                                   "ccil-bench: .*run `pip install -e .`"):
         plugins.Registry("no_such_group", "thing").entry_points()
+
+
+STEPS_KIND = """
+    import dataclasses
+
+    import numpy as np
+
+    from benchmark.stats import statistics as st
+    from benchmark.stats.scores import Return
+
+
+    @dataclasses.dataclass(frozen=True)
+    class StepsComparison(st.AgentReturnComparison):
+        pass
+
+
+    class Steps(Return):
+        # scored by how few steps an episode takes: the statistics of a return, on minus the steps
+        name = "steps"
+        label = "steps to success"
+        agent_type = StepsComparison
+
+        def compare_agents(self, a, b):
+            return StepsComparison(**dataclasses.asdict(st.compare_means(-np.ravel(a), -np.ravel(b))))
+
+
+    STEPS = Steps()
+"""
+
+
+def test_a_third_score_kind_is_one_object_of_a_plugin(site: Path):
+    """A plugin task family scored some third way declares one ScoreKind; the harness finds it by name and the
+    reports' comparisons read it, with no edit of the harness."""
+    from benchmark.stats import statistics as st
+    from benchmark.stats.scores import SCORE_KINDS, get_score_kind
+    from reports.estimates import Versus
+
+    install(site, "my-kind", {"ccil_bench.score_kinds": {"steps": "steps_kind:STEPS",
+                                                         "wrong": "steps_kind:Steps"}}, {"steps_kind": STEPS_KIND})
+    steps = get_score_kind("steps")
+    assert type(steps).__module__ == "steps_kind" and list(SCORE_KINDS)[:2] == ["return", "success"]
+    assert "steps" in SCORE_KINDS and SCORE_KINDS.shipped() == ["return", "success"]
+    fast, slow = np.full((10, 1), 40.0) + np.arange(10)[:, None], np.full((10, 1), 90.0) + np.arange(10)[:, None]
+    versus = Versus(steps.compare_agents(fast, slow), None)
+    assert versus.kind is steps and versus.test == st.WELCH_TEST and versus.label() == "W +****"
+    assert Versus(st.compare_means(fast.ravel(), slow.ravel()), None).kind is get_score_kind("return")
+    with pytest.raises(plugins.PluginError, match="entry point wrong = steps_kind:Steps.*not a benchmark.stats.scores"):
+        get_score_kind("wrong")

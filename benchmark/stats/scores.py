@@ -61,6 +61,9 @@ class ScoreKind:
     protocol_note: str = ""  # the report's protocol page, once where a task is scored so ("": nothing)
     seed_means: bool = False  # a claim carries the per-seed means of its pair (the CCIL authors' statistic)
     differences_of_differences: bool = False  # a claim may be `against` another experiment
+    scale: float = 1.0  # a difference of scores in the claims' tables: times this (success: in points)
+    difference_format: str = "{:+.0f}"
+    bound_format: str = "{:+.0f}"  # an end of its interval
 
     # --- what the protocol records -----------------------------------------------------------------------
     def __repr__(self) -> str:
@@ -140,11 +143,11 @@ class ScoreKind:
 
     def difference_text(self, value: float) -> str:
         """A difference of two scores as the claims' tables print it."""
-        raise NotImplementedError
+        return self.difference_format.format(self.scale * value)
 
     def bound_text(self, value: float) -> str:
         """An end of a difference's interval as the claims' tables print it."""
-        raise NotImplementedError
+        return self.bound_format.format(self.scale * value)
 
 
 class Success(ScoreKind):
@@ -160,6 +163,9 @@ class Success(ScoreKind):
     agent_type = st.AgentComparison
     agent_test = st.EXACT_TEST
     agent_letter = "z"
+    scale = 100.0
+    difference_format = "{:+.2f} pts"
+    bound_format = "{:+.1f}"
 
     def cell_score(self, metrics: Mapping[str, float]) -> tuple[float, int]:
         n = int(metrics[names.M_N_TRIALS])
@@ -206,12 +212,6 @@ class Success(ScoreKind):
 
     def protocol(self, n_ics: int, n_trials: int) -> str:
         return f"{n_ics} initial conditions x {n_trials} trials = {n_ics * n_trials} per agent"
-
-    def difference_text(self, value: float) -> str:
-        return f"{100 * value:+.2f} pts"
-
-    def bound_text(self, value: float) -> str:
-        return f"{100 * value:+.1f}"
 
 
 class Return(ScoreKind):
@@ -296,12 +296,6 @@ class Return(ScoreKind):
     def protocol(self, n_ics: int, n_trials: int) -> str:
         return f"{n_ics * n_trials} episodes per agent, one per fixed reset seed, scored by episode return"
 
-    def difference_text(self, value: float) -> str:
-        return f"{value:+.0f}"
-
-    def bound_text(self, value: float) -> str:
-        return f"{value:+.0f}"
-
 
 SUCCESS = Success()
 RETURN = Return()
@@ -315,9 +309,10 @@ def get_score_kind(name: str) -> ScoreKind:
 
 
 def kind_of_comparison(comparison: object | None) -> ScoreKind:
-    """The kind whose `compare_agents` gives `comparison` (None: success, the default kind)."""
+    """The kind whose `compare_agents` gives `comparison` (None: success, the default kind). The type must be
+    the kind's own, not a subclass of another's: a plugin kind may extend a shipped kind's comparison."""
     if comparison is not None:
         for kind in SCORE_KINDS.values():
-            if isinstance(comparison, kind.agent_type):
+            if type(comparison) is kind.agent_type:
                 return kind
     return get_score_kind(SUCCESS.name)
