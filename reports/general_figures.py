@@ -144,19 +144,8 @@ def data_ablation(record: Record) -> Figure:
     labels = iter(holm_labels(all_versus))
     shown = "; ".join(f"{t}: " + ", ".join(f"{c[0]}" for c in curves.values()) for t, curves, _ in panels)
     seeds = sorted({int(s) for s in record.agents[names.P_SEED]})
-    kinds = {record.score_kind(t) for t in tasks}
-    caption = ""
-    if "success" in kinds:
-        caption += (f"Success rate against the number of demonstrations, one panel per task. Agents: {shown}. "
-                    f"Lines: success rate (mean over training seeds {seeds} where several); bands: Wilson 95% "
-                    "interval for one seed, percentile bootstrap over seeds and initial conditions for several "
-                    "(faint dots: single seeds). ")
-    if "return" in kinds:
-        caption += (("Panels of tasks scored by return: " if "success" in kinds else
-                     f"Mean episode return against the number of demonstrations, one panel per task. Agents: {shown}. ")
-                    + f"Lines: mean return (over training seeds {seeds} where several); bands: percentile bootstrap "
-                    "over episodes for one seed, over seeds and episodes for several (faint dots: single seeds); stars "
-                    "by Welch's t-test (W) for one seed, the seed t-test over seeds for several. ")
+    kinds = list(dict.fromkeys(record.scores(t) for t in tasks))  # in the panels' order
+    caption = "".join(kind.curve_caption(shown, seeds, first=i == 0) for i, kind in enumerate(kinds))
     caption += ("Under each panel, per number of demonstrations: CCIL against its paired BC agent. "
                 + STAR_NOTE.format(m=len([v for v in all_versus if v is not None])))
     key_lines = max(len(s) for _, _, s in panels) + 1

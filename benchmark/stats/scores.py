@@ -61,6 +61,8 @@ class ScoreKind:
     protocol_note: str = ""  # the report's protocol page, once where a task is scored so ("": nothing)
     seed_means: bool = False  # a claim carries the per-seed means of its pair (the CCIL authors' statistic)
     differences_of_differences: bool = False  # a claim may be `against` another experiment
+    curve_lead: str  # figure 1's caption where its first panels are of this kind ({shown}: the agents shown)
+    curve_lines: str  # and what its lines and bands are ({seeds}: the training seeds)
     scale: float = 1.0  # a difference of scores in the claims' tables: times this (success: in points)
     difference_format: str = "{:+.0f}"
     bound_format: str = "{:+.0f}"  # an end of its interval
@@ -141,6 +143,12 @@ class ScoreKind:
         """The protocol page's words for a plan of this shape."""
         raise NotImplementedError
 
+    def curve_caption(self, shown: str, seeds: Sequence[int], first: bool) -> str:
+        """Figure 1's caption of this kind's panels (score against the number of demonstrations); `first`: they
+        come first, else after another kind's."""
+        lead = self.curve_lead.format(shown=shown) if first else f"Panels of tasks scored by {self.name}: "
+        return lead + self.curve_lines.format(seeds=seeds)
+
     def difference_text(self, value: float) -> str:
         """A difference of two scores as the claims' tables print it."""
         return self.difference_format.format(self.scale * value)
@@ -163,6 +171,10 @@ class Success(ScoreKind):
     agent_type = st.AgentComparison
     agent_test = st.EXACT_TEST
     agent_letter = "z"
+    curve_lead = "Success rate against the number of demonstrations, one panel per task. Agents: {shown}. "
+    curve_lines = ("Lines: success rate (mean over training seeds {seeds} where several); bands: Wilson 95% interval "
+                   "for one seed, percentile bootstrap over seeds and initial conditions for several (faint dots: "
+                   "single seeds). ")
     scale = 100.0
     difference_format = "{:+.2f} pts"
     bound_format = "{:+.1f}"
@@ -230,6 +242,10 @@ class Return(ScoreKind):
     protocol_note = ("A task scored by return (an external gymnasium env) is evaluated on a fixed list of reset seeds "
                      "derived from the task and the evaluation seed, the same for every agent, and scored by the sum "
                      "of the env's rewards per episode.")
+    curve_lead = "Mean episode return against the number of demonstrations, one panel per task. Agents: {shown}. "
+    curve_lines = ("Lines: mean return (over training seeds {seeds} where several); bands: percentile bootstrap over "
+                   "episodes for one seed, over seeds and episodes for several (faint dots: single seeds); stars by "
+                   "Welch's t-test (W) for one seed, the seed t-test over seeds for several. ")
     seed_means = True
     differences_of_differences = True  # the success test's binomial floor is for one difference of rates
 
