@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from baselines.method import FitResult
-    from benchmark.runner import Summary
+    from benchmark.running.journal import Summary
     from benchmark.stats.sequential import SequentialDesign
     from benchmark.study.comparison import Comparison
     from benchmark.study.design import Study
@@ -140,7 +140,7 @@ def run_study(study: str | Path | Study, *, results_dir: str | Path = "results",
     True
     """
     from benchmark.execution.executor import make_executor
-    from benchmark.runner import run_study as run
+    from benchmark.running.invocation import run_study as run
     from benchmark.study.design import Study, load_study
 
     loaded = study if isinstance(study, Study) else load_study(study, data_path=data,

@@ -99,7 +99,7 @@ def compute_quick(scratch: Path) -> dict[str, dict[str, list[int]]]:
 
     from benchmark import names
     from benchmark.record.tracking import StudyRecord, default_tracking_uri
-    from benchmark.runner import run_study
+    from benchmark.running.invocation import run_study
     from benchmark.study.design import load_study
 
     study = load_study(QUICK)

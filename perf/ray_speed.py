@@ -28,7 +28,9 @@ import time
 from pathlib import Path
 
 from benchmark.execution.executor import make_executor
-from benchmark.runner import Summary, plan_study, run_study
+from benchmark.planning.plan import plan_study
+from benchmark.running.invocation import run_study
+from benchmark.running.journal import Summary
 from benchmark.study.design import load_study
 
 

@@ -17,7 +17,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from benchmark.runner import Summary, run_study
+from benchmark.running.invocation import run_study
+from benchmark.running.journal import Summary
 from benchmark.study.design import load_study
 
 

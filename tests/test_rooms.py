@@ -1,6 +1,6 @@
-"""benchmark/'s rooms import one way (ARCHITECTURE.md, "Rooms"): names, execution, stats, study, record, then
-what sits on top (runner, golden, then api, and the command line on the api; the speed scripts are outside the
-package, in perf/). No module imports itself back through others (no circle, also inside a room). An import
+"""benchmark/'s rooms import one way (ARCHITECTURE.md, "Rooms"): names, execution, stats, study, record, planning,
+running, then what sits on top (golden, then api, and the command line on the api; the speed scripts are outside
+the package, in perf/). No module imports itself back through others (no circle, also inside a room). An import
 at run time, also one inside a function, counts; one under `if TYPE_CHECKING:` is an annotation's and does not."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import ast
 from pathlib import Path
 
 BENCHMARK = Path(__file__).resolve().parents[1] / "benchmark"
-ORDER = ["names", "execution", "stats", "study", "record"]  # each imports only those before it (and itself)
+ORDER = ["names", "execution", "stats", "study", "record", "planning", "running"]  # each imports only those before it (and itself)
 
 
 def _runtime_imports(tree: ast.AST, names: bool = False) -> list[str]:
@@ -40,7 +40,7 @@ def _room(module: str) -> str | None:
 
 
 def test_every_module_of_benchmark_is_in_a_room_or_on_top() -> None:
-    on_top = {"__init__", "__main__", "api", "golden", "runner", "cli", "reference", "studies", "names"}
+    on_top = {"__init__", "__main__", "api", "golden", "cli", "reference", "studies", "names"}
     loose = {p.stem for p in BENCHMARK.glob("*.py")} | {p.name for p in BENCHMARK.iterdir() if p.is_dir()}
     assert loose - {"__pycache__"} <= on_top | set(ORDER), "a module outside the rooms: place it and say where"
 
@@ -112,5 +112,5 @@ def test_the_circle_check_sees_a_circle() -> None:
 
 def test_the_check_sees_a_lazy_import_against_the_order() -> None:
     tree = ast.parse("def f():\n    from benchmark.record.tracking import StudyRecord\n"
-                     "if TYPE_CHECKING:\n    from benchmark.runner import run_study\n")
+                     "if TYPE_CHECKING:\n    from benchmark.running.invocation import run_study\n")
     assert _runtime_imports(tree) == ["benchmark.record.tracking"]

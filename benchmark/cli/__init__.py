@@ -92,7 +92,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:
-        # Ctrl-C, or SIGTERM / SIGHUP as the runner handles them (benchmark.runner.Interrupted).
+        # Ctrl-C, or SIGTERM / SIGHUP as the runner handles them (benchmark.running.signals.Interrupted).
         signum = getattr(exc, "signum", signal.SIGINT)
         print("interrupted" if signum == signal.SIGINT else f"terminated ({signal.Signals(signum).name})",
               file=sys.stderr)

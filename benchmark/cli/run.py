@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--address {args.address}: only --executor ray connects to a cluster")
     workers = args.workers or (1 if args.executor == "serial" else available_cores())
     if args.dry_run:
-        from benchmark.runner import dry_run
+        from benchmark.planning.plan import dry_run
         from benchmark.study.analysis import describe_power
         from benchmark.study.plan import describe_study_power
 

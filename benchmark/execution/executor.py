@@ -52,23 +52,24 @@ def scratch_dir() -> Path:
     Under $CCIL_BENCH_SCRATCH if set (e.g. a node-local disk), else the system's temporary directory.
     Removed when the process exits normally (`remove_scratch`); a killed process cannot clean up, so
     the next process to make one on this host removes those of processes that no longer run."""
-    key = (os.getpid(), os.environ.get(SCRATCH_ENV) or tempfile.gettempdir())
+    pid, where = os.getpid(), os.environ.get(SCRATCH_ENV) or tempfile.gettempdir()
+    key = (pid, where)
     if key not in _SCRATCH:
-        root = Path(key[1])
+        root = Path(where)
         root.mkdir(parents=True, exist_ok=True)
         _remove_orphans(root)
         if not _SCRATCH:
             atexit.register(remove_scratch)
-        _SCRATCH[key] = Path(tempfile.mkdtemp(prefix=f"{_scratch_prefix()}{key[0]}-", dir=root))
+        _SCRATCH[key] = Path(tempfile.mkdtemp(prefix=f"{_scratch_prefix()}{pid}-", dir=root))
     return _SCRATCH[key]
 
 
 def remove_scratch() -> None:
     """Remove this process's scratch directories (at exit; a worker's files were returned by value)."""
-    for key, path in list(_SCRATCH.items()):
-        if key[0] == os.getpid():
+    for (pid, where), path in list(_SCRATCH.items()):
+        if pid == os.getpid():
             shutil.rmtree(path, ignore_errors=True)
-            del _SCRATCH[key]
+            del _SCRATCH[(pid, where)]
 
 
 def _scratch_prefix() -> str:

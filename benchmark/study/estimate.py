@@ -73,7 +73,8 @@ def _calibration(history: Sequence[Any]) -> tuple[dict[tuple[str, str], float], 
         params, metrics = run.data.params, run.data.metrics
         if params.get(names.P_CELL_KIND) != names.CELL_KIND_AGENT:
             continue
-        key = (params.get(names.P_TASK, ""), params.get(names.P_METHOD, ""))
+        task = params.get(names.P_TASK, "")
+        key = (task, params.get(names.P_METHOD, ""))
         steps = float(params.get("train_steps", DEFAULT_TRAIN_STEPS))
         # an epochs schedule (train_epochs, expert_epochs): its steps are not in the params
         epochs = float(params.get("train_epochs", 0)) + float(params.get("expert_epochs", 0))
@@ -83,7 +84,7 @@ def _calibration(history: Sequence[Any]) -> tuple[dict[tuple[str, str], float], 
             factor = GROUPED_TRAIN_FACTOR if group > 1 else 1.0
             per_step.setdefault(key, []).append(metrics[names.M_TRAIN_SECONDS] / steps / group / factor)
         if names.M_EVAL_SECONDS in metrics and metrics.get(names.M_N_TRIALS, 0) > 0:
-            evals.setdefault(key[0], []).append(metrics[names.M_EVAL_SECONDS] / metrics[names.M_N_TRIALS])
+            evals.setdefault(task, []).append(metrics[names.M_EVAL_SECONDS] / metrics[names.M_N_TRIALS])
     return ({k: statistics.median(v) for k, v in per_step.items()},
             {k: statistics.median(v) for k, v in evals.items()})
 

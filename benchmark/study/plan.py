@@ -76,7 +76,7 @@ def study_power(study: Study, finished: Mapping[str, Any], n_trials: int = 48) -
     spread: dict[str, tuple[float, int]] = {}
     for task in sorted({c.task for c in agents}):
         rates = [[_rate(finished[c.cell_id]) for c in cells if c.cell_id in finished]
-                 for key, cells in groups.items() if key[0] == task]
+                 for cells in groups.values() if cells[0].task == task]
         spread[task] = seed_sd_estimate(rates, n_trials) or (DEFAULT_SEED_SD, 0)
     varying = {m: sorted(k for k in {k for c in agents if c.method == m for k in c.config}
                          if len({json.dumps(c.config.get(k), default=str) for c in agents if c.method == m}) > 1)
@@ -105,8 +105,8 @@ def _return_lines(study: Study, finished: Mapping[str, Any]) -> list[str]:
     by_config = _seed_groups(study, "return")
     lines = [f"power of the method-level test on returns (paired seed t-test on per-seed mean returns, p < {ALPHA}, "
              f"power {POWER}, exact by the noncentral t; benchmark.stats.power):"] if by_config else []
-    for task in sorted({key[0] for key in by_config}):
-        groups = {key: cells for key, cells in by_config.items() if key[0] == task}
+    for task in sorted({cells[0].task for cells in by_config.values()}):
+        groups = {key: cells for key, cells in by_config.items() if cells[0].task == task}
         spread = return_seed_sd([[float(finished[c.cell_id].data.metrics[names.M_MEAN_RETURN])
                                   for c in cells if c.cell_id in finished] for cells in groups.values()])
         head = (f"seed SD of the mean return {spread[0]:.0f} (from the record, {spread[1]} df)" if spread else

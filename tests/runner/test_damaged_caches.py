@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from benchmark.cli import main
-from benchmark.runner import stage_path
+from benchmark.planning.work import stage_path
 from benchmark.study.design import load_study
 from tasks import integrity
 from tasks.datasets import dataset_path, load_demos

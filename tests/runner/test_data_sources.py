@@ -81,7 +81,7 @@ def test_a_study_on_a_file_records_its_source_and_a_swapped_file_reruns(tmp_path
     assert tags[names.T_DATASET_SHA256] == digest(path) and tags[names.T_DATA_PATH] == str(path)
     assert not (results / "datasets").exists()  # nothing collected: the file is the data
     reference_pickle(path, load_demos(small_dataset), scale=1.01)
-    from benchmark.runner import dry_run
+    from benchmark.planning.plan import dry_run
 
     plan = dry_run(load_study(study), workers=1, results_dir=results)
     assert len(plan.todo) == 1 and plan.todo[0].cell_id != run.data.tags[names.T_CELL_ID]

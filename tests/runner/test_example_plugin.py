@@ -138,7 +138,7 @@ def test_a_bad_npz_is_one_line(tmp_path: Path):
 def test_ray_workers_resolve_the_plugin_by_name(tmp_path: Path, small_dataset: Path):
     ray = pytest.importorskip("ray")
     from benchmark.execution.executor import make_executor
-    from benchmark.runner import run_study
+    from benchmark.running.invocation import run_study
 
     data = npz_demos(small_dataset, tmp_path / "demos.npz")
     study = load_study(write_study(tmp_path, STUDY.format(path=data), "plugin.toml"))

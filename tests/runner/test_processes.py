@@ -171,7 +171,7 @@ def test_a_dead_worker_of_a_training_group_fails_only_its_own_cell(tmp_path, sma
     of the first of those: that cell fails, the other finishes, with the very numbers it gets grouped (a
     clean run in this process)."""
     from benchmark.execution.executor import SerialExecutor
-    from benchmark.runner import run_study
+    from benchmark.running.invocation import run_study
     from benchmark.study.design import load_study
 
     study = write_study(tmp_path, GROUP, "grouped.toml")  # bc at 2 and 3 demos: one group on one worker

@@ -18,7 +18,7 @@ from baselines import ccil
 from benchmark import names
 from benchmark.execution.executor import make_executor
 from benchmark.record.tracking import StudyRecord
-from benchmark.runner import run_study
+from benchmark.running.invocation import run_study
 from benchmark.study.design import load_study
 from tests.runner.conftest import MICRO, results_with_dataset, store_uri, write_study
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from benchmark.record.transfer import _config_cell_id
-from benchmark.runner import run_study
+from benchmark.running.invocation import run_study
 from benchmark.study.design import load_study
 from benchmark.study.protocol import simulator_problem
 from tasks.errors import InputError

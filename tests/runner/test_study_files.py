@@ -109,7 +109,7 @@ def test_invalid_study_names_file_field_and_allowed_values(tmp_path, case):
 
 
 def test_a_run_of_some_experiments_plans_their_cells_seed_by_seed(tmp_path):
-    from benchmark.runner import plan_study
+    from benchmark.planning.plan import plan_study
 
     study = load_study(write_study(tmp_path, SWEEP))
     part = study.select(["quantiles"])

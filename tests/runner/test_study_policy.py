@@ -14,7 +14,7 @@ import pytest
 
 from benchmark import names
 from benchmark.record.tracking import StudyRecord
-from benchmark.runner import run_study
+from benchmark.running.invocation import run_study
 from benchmark.study.design import load_study
 from benchmark.study.protocol import evaluate
 from tasks.errors import InputError

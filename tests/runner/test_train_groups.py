@@ -11,9 +11,10 @@ import pytest
 
 from benchmark import names
 from benchmark.cli import main
+from benchmark.planning.jobs import job_graph
+from benchmark.planning.plan import plan_study
 from benchmark.record.timing import PER_AGENT, phase_seconds
 from benchmark.record.tracking import StudyRecord
-from benchmark.runner import job_graph, plan_study
 from benchmark.study.design import load_study
 from benchmark.study.estimate import _calibration
 from benchmark.study.groups import GROUP_VARIABLE, GROUPED_TRAIN_FACTOR, train_groups

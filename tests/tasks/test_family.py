@@ -53,7 +53,9 @@ def _imports(path: Path) -> set[str]:
 
 # Generic code: it sees tasks only through TaskSpec and methods only through their declaration.
 GENERIC = [ROOT / "tasks" / f for f in ("rollout.py", "registry.py", "family.py", "datasets.py", "plugins.py")]
-GENERIC += [ROOT / "benchmark" / f for f in ("study/protocol.py", "study/design.py", "study/cell.py", "runner.py",
+GENERIC += [ROOT / "benchmark" / f for f in ("study/protocol.py", "study/design.py", "study/cell.py",
+                                             "planning/plan.py", "planning/jobs.py", "planning/work.py",
+                                             "running/invocation.py", "running/journal.py",
                                              "study/estimate.py", "record/tracking.py", "names.py",
                                              "execution/executor.py", "execution/scheduler.py",
                                              "record/transfer.py", "study/policy_factory.py")]
