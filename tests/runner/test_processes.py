@@ -123,9 +123,9 @@ def test_sigterm_is_ctrl_c(micro):
 
 @pytest.mark.slow
 def test_killing_one_worker_fails_only_its_cell(tmp_path, small_dataset):
-    """Two jobs in flight on two workers; SIGKILL one: only what depends on its job fails, the job beside
-    it finishes. Wave 2 runs the dynamics model (made long here) on the first worker and the BC cell on
-    the second; the first is killed."""
+    """Two jobs in flight on two workers, the dynamics model (made long here) and the BC cell; SIGKILL the
+    first-spawned worker: only what depends on its job fails, the job beside it finishes. Which of the two
+    jobs the first worker took depends on start-up order (under load either), so both outcomes are checked."""
     study = write_study(tmp_path, NOVIDEO.replace("dynamics_steps = 30", "dynamics_steps = 3000"), "micro.toml")
     results = results_with_dataset(tmp_path / "results", small_dataset)
     proc = start_run(study, results, workers=2)
@@ -136,9 +136,12 @@ def test_killing_one_worker_fails_only_its_cell(tmp_path, small_dataset):
     out, err = proc.communicate(timeout=600)
     assert proc.returncode == 1, out + err
     failed = [line for line in out.splitlines() if line.startswith("  FAILED")]
-    assert len(failed) == 2 and all("WorkerLost" in f and "killed by signal 9" in f for f in failed), out
+    assert failed and all("WorkerLost" in f and "killed by signal 9" in f for f in failed), out
     assert "BrokenProcessPool" not in out
-    assert "done   GraspCube bc demos=3 seed=0" in out, out
+    if any("FAILED GraspCube bc demos=3 seed=0" in f for f in failed):  # the BC cell's worker: it alone fails
+        assert len(failed) == 1 and "done   GraspCube ccil demos=3 seed=0" in out, out
+    else:  # the dynamics model's worker: it and the CCIL cell that needs it fail, BC finishes
+        assert len(failed) == 2 and "done   GraspCube bc demos=3 seed=0" in out, out
     runs = runs_by_status(results)
     finished = [r for r in runs["FINISHED"] if r.data.tags.get(names.T_STATUS) == names.STATUS_FINISHED]
     assert len(finished) == 1 and "RUNNING" not in runs
