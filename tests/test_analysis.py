@@ -402,6 +402,19 @@ def test_the_assumed_spread_of_a_test_over_tasks_treats_the_tasks_seeds_as_indep
     assert f"{100 * pw.pooled_difference_sd([0.5] * 2, 48, pw.DEFAULT_SEED_SD, 0.5):.2f} pts" in one
 
 
+def test_a_given_pooled_sd_replaces_the_assumed_spread_of_a_success_claim(tmp_path):
+    """`plan --pooled-sd`: an earlier record's spread in place of the assumed one, where this record has none."""
+    from benchmark.stats import power as pw
+
+    study = load_study(write_study(tmp_path, ABLATION + CLAIM, "claims.toml"))
+    (line,) = [x for x in an.describe_power(study, {}, effect=0.1, pooled_sd=0.04).splitlines()
+               if x.startswith("  over_sizes: ccil - bc on all tasks")]
+    assert "SD of the pooled difference 4.00 pts (no spread in the record yet: the SD given)" in line, line
+    assert line.endswith(f"+10 pts needs {pw.t_replicates_needed(0.1, 0.04)} replicates"), line
+    assert pw.t_replicates_needed(0.1, 0.04) != pw.t_replicates_needed(0.1, pw.pooled_difference_sd(
+        [0.5] * 4, 48, pw.DEFAULT_SEED_SD, an.ASSUMED_RHO, blocks=[2, 2]))  # the SD given changed the answer
+
+
 def test_the_block_spread_is_the_sd_of_simulated_block_correlated_seed_effects():
     from benchmark.stats import power as pw
 

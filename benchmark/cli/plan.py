@@ -35,6 +35,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--return-sd", type=float, default=None,
                         help="for claims on tasks scored by return without a record: the SD of the per-replicate "
                              "pooled difference to plan with (e.g. an earlier record's)")
+    parser.add_argument("--pooled-sd", type=float, default=None,
+                        help="for claims on tasks scored by success without a record: the SD of the per-replicate "
+                             "pooled difference to plan with, as a rate (e.g. an earlier record's: `plan` of it "
+                             "prints it in points); default: an assumed spread")
     parser.add_argument("--tracking-uri", default=None,
                         help="MLflow tracking URI of the study's record (default: $MLFLOW_TRACKING_URI, else sqlite "
                              "under --results-dir)")
@@ -58,6 +62,8 @@ def run(args: argparse.Namespace) -> int:
         value = getattr(args, name)
         if value is not None and not 0 < value < float("inf"):
             raise InputError(f"--{name.replace('_', '-')}: got {value}; allowed: a finite number > 0")
+    if args.pooled_sd is not None and not 0 < args.pooled_sd <= 1:
+        raise InputError(f"--pooled-sd: got {args.pooled_sd}; allowed: a rate in (0, 1] (0.05 = 5 points)")
     if args.study is None:
         print(pw.describe_design(args.trials, args.base_rate, args.seed_sd, args.effect))
         return 0
@@ -73,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
     print(describe_study_power(study, finished, args.trials, args.effect))
     from benchmark.study.analysis import describe_power
 
-    print(describe_power(study, finished, args.trials, args.effect, args.return_effect, args.return_sd))
+    print(describe_power(study, finished, args.trials, args.effect, args.return_effect, args.return_sd,
+                         args.pooled_sd))
     if finished:
         from benchmark.record.timing import describe_times
 

@@ -499,7 +499,8 @@ ASSUMED_RHO = 0.5  # before a record shows the spread: a seed's effect half shar
 
 
 def describe_power(study: Any, finished: Mapping[str, Any], n_trials: int = 48, effect: float = 0.15,
-                   return_effect: float | None = None, return_sd: float | None = None) -> str:
+                   return_effect: float | None = None, return_sd: float | None = None,
+                   pooled_sd: float | None = None) -> str:
     """Text for `plan STUDY`: per test of the study's declared claims, the replicates the design has, the
     smallest pooled gain they detect with power 0.8 (before the Holm adjustment), and the replicates a wanted
     pooled gain needs, at the spread of that test's own per-replicate pooled differences in the record (for a
@@ -507,7 +508,8 @@ def describe_power(study: Any, finished: Mapping[str, Any], n_trials: int = 48, 
     independent across tasks, BC at 50%. A success claim's wanted gain is `effect` (in rate); a return claim's
     is one SD of its per-replicate pooled difference (returns have no common scale), stated in return as well
     where the record gives the SD; `return_effect` (in return) is the wanted gain instead, and `return_sd` the SD
-    assumed where the record has none (e.g. the spread of an earlier record's test)."""
+    assumed where the record has none (e.g. the spread of an earlier record's test); `pooled_sd` (in rate) is that
+    SD for a success claim, in place of the assumed spread."""
     from benchmark import names
     from tasks.registry import get_task
 
@@ -548,6 +550,8 @@ def describe_power(study: Any, finished: Mapping[str, Any], n_trials: int = 48, 
         else:
             if measured:
                 sd, where = got.comparison.sd, f"the record's spread ({got.comparison.n_replicates} replicates)"
+            elif pooled_sd:
+                sd, where = pooled_sd, "no spread in the record yet: the SD given"
             else:
                 blocks = [sum(1 for task, _ in t.levels if task == one) for one in sorted({x for x, _ in t.levels})]
                 sd = pw.pooled_difference_sd([pw.DEFAULT_BASE_RATE] * len(t.levels), n_trials, pw.DEFAULT_SEED_SD,
