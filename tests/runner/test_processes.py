@@ -138,13 +138,15 @@ def test_killing_one_worker_fails_only_its_cell(tmp_path, small_dataset):
     failed = [line for line in out.splitlines() if line.startswith("  FAILED")]
     assert failed and all("WorkerLost" in f and "killed by signal 9" in f for f in failed), out
     assert "BrokenProcessPool" not in out
-    if any("FAILED GraspCube bc demos=3 seed=0" in f for f in failed):  # the BC cell's worker: it alone fails
-        assert len(failed) == 1 and "done   GraspCube ccil demos=3 seed=0" in out, out
-    else:  # the dynamics model's worker: it and the CCIL cell that needs it fail, BC finishes
-        assert len(failed) == 2 and "done   GraspCube bc demos=3 seed=0" in out, out
     runs = runs_by_status(results)
     finished = [r for r in runs["FINISHED"] if r.data.tags.get(names.T_STATUS) == names.STATUS_FINISHED]
-    assert len(finished) == 1 and "RUNNING" not in runs
+    assert "RUNNING" not in runs
+    if any("FAILED GraspCube bc demos=3 seed=0" in f for f in failed):  # the BC cell's worker: it alone fails
+        assert len(failed) == 1 and "done   GraspCube ccil demos=3 seed=0" in out, out
+        assert len(finished) == 2  # the CCIL cell and the dynamics cell, both on the model that was not lost
+    else:  # the dynamics model's worker: the two cells that need the model fail, BC finishes
+        assert len(failed) == 2 and "done   GraspCube bc demos=3 seed=0" in out, out
+        assert len(finished) == 1
 
 
 GROUP = """
