@@ -262,3 +262,20 @@ def test_readme_answer_table_quotes_record_3s_claims() -> None:
         if test.method == "ccil":
             quoted += f" ({100 * c.ci_low:+.1f} to {100 * c.ci_high:+.1f})"
         assert quoted in rows[test.task], (test.method, test.task, quoted, rows[test.task])
+
+
+def test_reference_verdict_quotes_the_complete_published_record() -> None:
+    """docs/reference.md's verdict reads the locomotion_reference record at its declared 10 replicates: every
+    arm complete, its claims page pasted as the record gives it."""
+    from reports.claims import PRIMARY
+    from reports.markdown import claims_table, export_claims
+
+    record = ROOT / "results" / "published" / "locomotion_reference"
+    cells = pd.read_csv(record / "cells.csv")
+    assert len(cells) == 120 and sorted(set(cells["seed"])) == list(range(10, 20))
+    claims = export_claims(record)
+    assert claims.title == PRIMARY
+    assert {len(t.replicates) for t in claims.tests} == {10} and not any(t.mixed for t in claims.tests)
+    assert claims_table(claims) in (ROOT / "docs" / "reference.md").read_text(), (
+        "docs/reference.md's claims page differs from the record: paste `python -m reports.markdown "
+        "results/published/locomotion_reference claims`")
