@@ -1,32 +1,49 @@
 """`python -m benchmark.reference labels --checkout DIR --data FILE [--epochs N] [--seed S] [--out FILE]`: the CCIL
-authors' dynamics model and labels (their code, from the checkout) beside this harness's on the same transitions."""
+authors' dynamics model and labels (their code, from the checkout) beside this harness's on the same transitions.
+`python -m benchmark.reference bc --checkout DIR --data FILE --seed S --out DIR [--epochs N]`: their plain BC trained
+by their code (run it where d3rlpy 1.1.1 is installed: `tox -e d3rlpy`), its TorchScript policy.pt for the
+harness's `d3rlpy_torchscript` policy."""
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import sys
+import time
 from pathlib import Path
 
 from tasks.errors import InputError
+
+CHECKOUT_HELP = ("a checkout of https://github.com/personalrobotics/CCIL at a pinned commit (main 5a9e3c1 or "
+                 "label-filtering dc7068a)")
+DATA_HELP = "the data file (CCIL's pickle, e.g. hopper-expert-v2_25.pkl), read by the harness"
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmark.reference", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
     labels = commands.add_parser("labels", help="their labels against the harness's, transition by transition")
-    labels.add_argument("--checkout", type=Path, required=True,
-                        help="a checkout of https://github.com/personalrobotics/CCIL at a pinned commit "
-                             "(main 5a9e3c1 or label-filtering dc7068a)")
-    labels.add_argument("--data", type=Path, required=True, help="the data file (CCIL's pickle, e.g. "
-                                                                 "hopper-expert-v2_25.pkl), read by the harness")
+    labels.add_argument("--checkout", type=Path, required=True, help=CHECKOUT_HELP)
+    labels.add_argument("--data", type=Path, required=True, help=DATA_HELP)
     labels.add_argument("--epochs", type=int, default=None,
                         help="dynamics epochs on both sides (default: their config's 200; fewer for a short look)")
     labels.add_argument("--seed", type=int, default=0, help="training seed of both models (default 0)")
     labels.add_argument("--selection", default="raw_quantile", choices=("raw_quantile", "absolute"),
                         help="the harness's selection to compare with theirs (default raw_quantile: the branch's)")
     labels.add_argument("--out", type=Path, default=None, help="also write the figures as JSON")
+    bc = commands.add_parser("bc", help="their plain BC (d3rlpy 1.1.1) trained by their train_bc_policy; writes "
+                                        "their policy.pt")
+    bc.add_argument("--checkout", type=Path, required=True, help=CHECKOUT_HELP)
+    bc.add_argument("--data", type=Path, required=True, help=DATA_HELP)
+    bc.add_argument("--seed", type=int, required=True, help="their config's seed (utils.seed and d3rlpy.seed)")
+    bc.add_argument("--out", type=Path, required=True,
+                    help="their output.location: policy.pt lands at OUT/seed<S>/<env>/policy/naive/policy.pt")
+    bc.add_argument("--epochs", type=int, default=None,
+                    help="policy epochs (default: their config's 200; fewer for a short look)")
     args = parser.parse_args(argv)
+    if args.command == "bc":
+        return _bc(args)
     try:
         from benchmark.reference import authors
 
@@ -47,6 +64,37 @@ def main(argv: list[str] | None = None) -> int:
     print(authors.describe(figures))
     if args.out is not None:
         args.out.write_text(json.dumps(figures, indent=2) + "\n")
+    return 0
+
+
+def _bc(args: argparse.Namespace) -> int:
+    try:
+        import baselines  # noqa: F401  (the pinned numerics before any torch kernel runs, as every cell)
+        from benchmark.reference import authors
+
+        if args.epochs is not None and args.epochs < 1:
+            raise InputError(f"--epochs {args.epochs}: allowed an int >= 1")
+        commit = authors.checkout_commit(args.checkout)
+        try:
+            import d3rlpy
+        except ImportError:
+            raise InputError("bc: d3rlpy is not installed here; run it in the d3rlpy 1.1.1 environment (tox -e "
+                             "d3rlpy, docs/reference.md)") from None
+        start = time.perf_counter()
+        policy = authors.their_bc(args.checkout, args.data, args.seed, args.out, args.epochs)
+        seconds = time.perf_counter() - start
+    except InputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    import torch
+
+    made = {"checkout_commit": commit, "data": str(args.data),
+            "data_sha256": hashlib.sha256(args.data.read_bytes()).hexdigest(), "seed": args.seed,
+            "epochs": args.epochs, "d3rlpy": d3rlpy.__version__, "torch": torch.__version__,
+            "train_seconds": round(seconds, 1), "policy": str(policy),
+            "policy_sha256": hashlib.sha256(policy.read_bytes()).hexdigest()}
+    policy.with_name("made.json").write_text(json.dumps(made, indent=2) + "\n")
+    print(f"their BC, seed {args.seed}: {seconds:.0f} s; wrote {policy} (sha256 {made['policy_sha256'][:12]})")
     return 0
 
 

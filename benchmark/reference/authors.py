@@ -17,6 +17,15 @@ their selection rule (`utils.load_demo_for_policy`: `label_err <= np.quantile(la
 and `||s_G - s*|| < epsilon` where their config sets one). The harness's (`harness_labels`): `baselines.ccil`
 with the `authors` experiment's configuration of `locomotion_reference` (filter: the branch's `raw_quantile`).
 `compare` puts the two side by side transition by transition.
+
+Their BC (`their_bc`, issue 39): their `train_bc_policy.main` itself, in an environment with d3rlpy 1.1.1 (their
+fork's version; `tox -e d3rlpy`, docs/reference.md), on the command line their scripts give it (`config/<task>.yml
+seed S policy.naive true output.location DIR`): plain BC trains on the expert transitions alone, d3rlpy's BC with
+their config's policy section (lr 1e-3, batch 512, 200 epochs; d3rlpy's default encoder 256x256 ReLU, a tanh head,
+a standard scaler on observations and a min-max one on actions) and writes `policy.pt`, d3rlpy's TorchScript of
+the policy with both scalers inside. Two things differ from their run, neither of which touches the training:
+their data loader's unpickling is replaced by this harness's restricted reader (their `utils.load_data` is given
+the same arrays, built by their `utils.build_dataset`), and their `use_gpu=True` is sent to the CPU.
 """
 
 from __future__ import annotations
@@ -36,10 +45,12 @@ import numpy as np
 from tasks.errors import InputError
 
 CHECKOUT_ENV = "CCIL_AUTHORS_CHECKOUT"  # where the tests find a checkout (they skip without one)
+D3RLPY_PYTHON_ENV = "CCIL_D3RLPY_PYTHON"  # a Python with d3rlpy 1.1.1 (tox -e d3rlpy), for their BC
 # The commits read side by side with this harness (issue 39): main, and the branch whose Hopper config filters.
 PINNED = {"5a9e3c169874f876419953105fcba88cb5a3695e": "main",
           "dc7068af27d78f4a68a66d9789719a79074e3fea": "label-filtering"}
-_THEIR_MODULES = ("utils", "envs", "models", "gen_aug_label", "correct_il", "gym", "d4rl")
+_THEIR_MODULES = ("utils", "envs", "models", "gen_aug_label", "CustomBC", "train_bc_policy", "correct_il", "gym",
+                  "d4rl")
 
 
 def checkout_commit(checkout: Path) -> str:
@@ -242,3 +253,47 @@ def describe(figures: dict[str, Any]) -> str:
                  f"{figures['kept_agreement']:.1%} (Jaccard {figures['kept_jaccard']:.3f}); rank correlation of the "
                  f"scores {figures['score_rank_correlation']:.3f}")
     return "\n".join(lines)
+
+
+def _trajectory_dicts(data: Path) -> list[dict[str, np.ndarray]]:
+    """The data file's trajectories as their loader's unpickling would give them, read by the harness's restricted
+    reader (Hopper-v5's checks: dimensions, finite values) instead."""
+    from tasks.registry import get_task
+    from tasks.sources import SOURCES, resolve
+
+    task = get_task("Hopper-v5")
+    resolve("ccil_pickle", str(data), task)  # refuses a bad file before any work, naming it
+    read = SOURCES.load("ccil_pickle").read(Path(data), task)
+    return [{"observations": o, "actions": a} for o, a in zip(read.observations, read.actions, strict=True)]
+
+
+def their_bc(checkout: Path, data: Path, seed: int, out: Path, epochs: int | None = None,
+             task: str = "hopper") -> Path:
+    """Train their plain BC with their `train_bc_policy.main` (module docstring) at `seed`, their output tree under
+    `out`; `epochs` in place of their config's policy.train_epochs where given. Returns their `policy.pt`."""
+    import d3rlpy  # noqa: F401  (imported with the real gym before the block's stand-ins replace it)
+
+    trajectories = _trajectory_dicts(data)
+    overrides = ["seed", str(seed), "policy.naive", "true", "output.location", str(Path(out).resolve())]
+    if epochs is not None:
+        overrides += ["policy.train_epochs", str(epochs)]
+    saved_argv = sys.argv
+    with authors_code(checkout) as code:
+        config_path = code.checkout / "config" / f"{task}.yml"
+        if not config_path.is_file():
+            raise InputError(f"{config_path}: no such config in the checkout")
+        custom = importlib.import_module("CustomBC")
+        train = importlib.import_module("train_bc_policy")
+        code.utils.load_data = lambda *args: code.utils.build_dataset(trajectories)  # in place of their unpickling
+        on_gpu = custom.CustomBC
+        custom.CustomBC = lambda **kwargs: on_gpu(**{**kwargs, "use_gpu": False})  # their use_gpu=True
+        sys.argv = ["train_bc_policy.py", str(config_path), *overrides]
+        try:
+            config = code.utils.parse_config(train.construct_parser())
+            train.main()
+        finally:
+            sys.argv = saved_argv
+    policy = Path(config.output.policy) / "policy.pt"
+    if not policy.is_file():
+        raise RuntimeError(f"their train_bc_policy wrote no {policy}")
+    return policy
