@@ -76,6 +76,23 @@ def test_evaluate_names_it_by_its_entry_point(scripted: tuple, tmp_path: Path) -
     assert len(info["per_episode"]) == 1 and info["per_episode"][0]["sum_reward"] > 0
 
 
+def test_returns_reads_eval_files_and_prints_the_authors_statistic(tmp_path: Path,
+                                                                   capsys: pytest.CaptureFixture) -> None:
+    from benchmark.reference.__main__ import main as reference
+
+    files = []
+    for k, mean in enumerate((1000.0, 2000.0, 2600.0)):
+        files.append(tmp_path / f"seed{k}.json")
+        files[-1].write_text(json.dumps({"aggregated": {"avg_sum_reward": mean, "n_episodes": 100}}))
+    assert reference(["returns", *map(str, files)]) == 0
+    out = capsys.readouterr().out
+    assert "mean return 2600.0 over 100 episodes" in out
+    assert out.strip().splitlines()[-1] == "3 agents: mean 1866.7 +- 660.0 (np.std, ddof 0) (ddof 1: 808.3)"
+    files[1].write_text(json.dumps({"aggregated": {"pc_success": 0.0}}))  # a success-scored file: no return
+    assert reference(["returns", *map(str, files)]) == 2
+    assert capsys.readouterr().err.startswith(f"error: eval file {files[1]}: no aggregated avg_sum_reward")
+
+
 def test_a_file_that_is_no_torchscript_archive_is_refused(tmp_path: Path, scripted: tuple,
                                                           capsys: pytest.CaptureFixture) -> None:
     checkpoint = tmp_path / "state.pt"  # a zip too (torch.save), but data without code

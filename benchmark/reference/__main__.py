@@ -2,7 +2,9 @@
 authors' dynamics model and labels (their code, from the checkout) beside this harness's on the same transitions.
 `python -m benchmark.reference bc --checkout DIR --data FILE --seed S --out DIR [--epochs N]`: their plain BC trained
 by their code (run it where d3rlpy 1.1.1 is installed: `tox -e d3rlpy`), its TorchScript policy.pt for the
-harness's `d3rlpy_torchscript` policy."""
+harness's `d3rlpy_torchscript` policy.
+`python -m benchmark.reference returns EVAL_FILE...`: each eval file's mean return and the authors' statistic over
+them (mean +- np.std, ddof 0; ddof 1 beside it)."""
 
 from __future__ import annotations
 
@@ -41,9 +43,14 @@ def main(argv: list[str] | None = None) -> int:
                     help="their output.location: policy.pt lands at OUT/seed<S>/<env>/policy/naive/policy.pt")
     bc.add_argument("--epochs", type=int, default=None,
                     help="policy epochs (default: their config's 200; fewer for a short look)")
+    returns = commands.add_parser("returns", help="eval files' mean returns and the authors' statistic over them")
+    returns.add_argument("eval_files", type=Path, nargs="+",
+                         help="eval files of `evaluate` (eval_info.json layout), one per agent (a training seed)")
     args = parser.parse_args(argv)
     if args.command == "bc":
         return _bc(args)
+    if args.command == "returns":
+        return _returns(args.eval_files)
     try:
         from benchmark.reference import authors
 
@@ -95,6 +102,28 @@ def _bc(args: argparse.Namespace) -> int:
             "policy_sha256": hashlib.sha256(policy.read_bytes()).hexdigest()}
     policy.with_name("made.json").write_text(json.dumps(made, indent=2) + "\n")
     print(f"their BC, seed {args.seed}: {seconds:.0f} s; wrote {policy} (sha256 {made['policy_sha256'][:12]})")
+    return 0
+
+
+def _returns(paths: list[Path]) -> int:
+    """Each eval file's mean return over its episodes, then the mean +- SD over the files: ddof 0 (the authors'
+    tabulate_results.py, np.std) and ddof 1."""
+    import numpy as np
+
+    means = []
+    for path in paths:
+        try:
+            info = json.loads(path.read_text())
+            mean, n = float(info["aggregated"]["avg_sum_reward"]), int(info["aggregated"]["n_episodes"])
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            print(f"error: eval file {path}: no aggregated avg_sum_reward ({type(exc).__name__}: {exc}); allowed: an "
+                  "eval file of a task scored by return (python -m benchmark evaluate ... --eval-file)", file=sys.stderr)
+            return 2
+        means.append(mean)
+        print(f"{path}: mean return {mean:.1f} over {n} episodes")
+    x = np.array(means)
+    spread = f" (ddof 1: {x.std(ddof=1):.1f})" if len(x) > 1 else ""
+    print(f"{len(x)} agents: mean {x.mean():.1f} +- {x.std():.1f} (np.std, ddof 0){spread}")
     return 0
 
 
