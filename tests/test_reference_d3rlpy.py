@@ -160,3 +160,70 @@ def test_bc_refuses_a_directory_that_is_no_checkout(tmp_path: Path, capsys: pyte
     err = capsys.readouterr().err
     assert err.startswith("error: --checkout") and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "out").exists()
+
+
+POLICY_STUDY = """
+name = "their_files"
+eval_seed = 1
+
+[[experiment]]
+name = "files"
+tasks = ["Hopper-v5"]
+eval_episodes = 2
+policies = [
+{entries}
+]
+"""
+
+
+def _entry(path: Path, sha256: str | None = None) -> str:
+    digest = sha256 or hashlib.sha256(path.read_bytes()).hexdigest()
+    return f'  {{ policy = "{NAME}", file = "{path}", sha256 = "{digest}" }},'
+
+
+def test_a_study_evaluates_policy_files_as_cells_named_by_their_hashes(tmp_path: Path) -> None:
+    """Each file of a study's `policies` is a policy cell whose id holds the file's SHA-256 (not its path): two
+    files, two cells, each evaluated on the protocol as `evaluate` does, and the export's ids check without the
+    files; a file that is missing or not the declared one is refused before any work, naming the field."""
+    from benchmark.record.tracking import StudyRecord, default_tracking_uri
+    from benchmark.record.transfer import export_study, read_export
+    from benchmark.running.invocation import run_study
+    from benchmark.study.design import load_study
+    from benchmark.study.protocol import evaluate
+
+    files = []
+    for seed in (0, 1):
+        torch.manual_seed(seed)
+        path = tmp_path / f"seed{seed}" / "policy.pt"
+        path.parent.mkdir()
+        torch.jit.script(torch.nn.Sequential(torch.nn.Linear(11, 3), torch.nn.Tanh()).eval()).save(str(path))
+        files.append(path)
+    study_file = tmp_path / "study.toml"
+    study_file.write_text(POLICY_STUDY.format(entries="\n".join(_entry(f) for f in files)))
+    study = load_study(study_file)
+    assert len({c.cell_id for c in study.cells}) == 2 and {c.method for c in study.cells} == {NAME}
+    moved = tmp_path / "moved.pt"
+    moved.write_bytes(files[0].read_bytes())
+    elsewhere = tmp_path / "elsewhere.toml"
+    elsewhere.write_text(POLICY_STUDY.format(entries=_entry(moved)))
+    assert load_study(elsewhere).cells[0].cell_id == study.cells[0].cell_id  # the file's bytes, not its path
+
+    results = tmp_path / "results"
+    assert run_study(study, results_dir=results, workers=0).ok
+    runs = StudyRecord(default_tracking_uri(results), "their_files", create=False).finished_cells()
+    for cell, path in zip(study.cells, files, strict=True):
+        direct = evaluate(policy_factory.load(NAME, get_task(TASK), path)[0], TASK, 1, episodes=2)
+        assert runs[cell.cell_id].data.metrics["mean_return"] == pytest.approx(float(np.mean(direct.returns)))
+    out = export_study("their_files", default_tracking_uri(results), tmp_path / "export")
+    for f in files:
+        f.unlink()
+    _, cells, _ = read_export(out)  # every cell id recomputed from its configuration: no file needed
+    assert sorted(c.cell_id for c in cells) == sorted(c.cell_id for c in study.cells)
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text(POLICY_STUDY.format(entries=_entry(moved, "0" * 64)))
+    with pytest.raises(InputError, match=r"experiment 'files'\.policies\[0\]\.sha256: .* not the declared"):
+        load_study(bad)
+    moved.unlink()
+    with pytest.raises(InputError, match=r"policies\[0\]\.file.*no such file"):
+        load_study(elsewhere)

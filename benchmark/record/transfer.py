@@ -502,7 +502,7 @@ class _RecordedConfig:
 def _config_cell_id(path: Path, config: dict[str, Any]) -> str:
     from types import SimpleNamespace
 
-    from benchmark.study.design import make_cell, policy_cell
+    from benchmark.study.design import POLICY_SHA256, make_cell, policy_cell
     from tasks.sources import DataRef
 
     try:
@@ -512,7 +512,9 @@ def _config_cell_id(path: Path, config: dict[str, Any]) -> str:
         episodes = config.get("eval_episodes", 0)  # absent: the task's own plan (and every cell before it)
         mujoco = config.get("mujoco", "")  # absent: the project's own MuJoCo
         if kind == names.CELL_KIND_POLICY:  # a policy from elsewhere: its factory's name, no method
-            return policy_cell(task, config["method"], config["eval_seed"], noise, episodes, mujoco).cell_id
+            sha256 = (config.get("config") or {}).get(POLICY_SHA256, "")  # a file's policy: its file's hash
+            return policy_cell(task, config["method"], config["eval_seed"], noise, episodes, mujoco,
+                               sha256=sha256).cell_id
         if kind == names.CELL_KIND_AGENT:
             stages, hyper = (), _RecordedConfig(config["method"], dict(config["config"]))
         else:  # a stage's id hashes its key, which the method's code computes from the configuration

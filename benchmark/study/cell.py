@@ -271,12 +271,14 @@ def _evaluate_agent(job: CellJob, demos: Any, fit: Any) -> CellResult:
 def _policy_cell(job: CellJob) -> CellResult:
     """A policy from elsewhere (`module:factory`, benchmark.study.policy_factory): made for the task in this
     worker and evaluated on the protocol like a trained agent, with what identifies it as a tag."""
+    from benchmark.study.design import POLICY_FILE
     from benchmark.study.policy_factory import load
     from tasks.registry import get_task
 
     cell = job.cell
     _write_config(cell, job.artifact_dir)
-    policy, identity = load(cell.method, get_task(cell.task), what="policy")
+    file = cell.config.get(POLICY_FILE) or None  # checked against its SHA-256 when the study was read
+    policy, identity = load(cell.method, get_task(cell.task), file, what="policy")
     return _evaluated(job, policy, None, {}, {names.T_POLICY: json.dumps(identity, sort_keys=True)})
 
 

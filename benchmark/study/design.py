@@ -60,6 +60,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import hashlib
 import itertools
 import json
 import math
@@ -144,8 +145,9 @@ class Cell:
         return out
 
     def label(self) -> str:
-        if self.kind == names.CELL_KIND_POLICY:
-            return f"{self.task} {self.method} (policy)"
+        if self.kind == names.CELL_KIND_POLICY:  # a file's policy: the file's hash tells two apart
+            file = f" {self.config[POLICY_SHA256][:12]}" if self.config.get(POLICY_SHA256) else ""
+            return f"{self.task} {self.method}{file} (policy)"
         base = f"{self.task} {self.method} demos={self.num_demos} seed={self.seed}"
         return base if self.kind == names.CELL_KIND_AGENT else f"{base} ({self.kind})"
 
@@ -451,8 +453,8 @@ class _Expansion:
             raise self.error(f"{where}.policies", f"eval_seed = {PER_SEED!r} evaluates each training seed on its own "
                              "draw; a policy from elsewhere has none: give the study an int eval_seed")
         self.expand(len(task_list) * len(policies), where)
-        policy_cells = [policy_cell(tasks[task], spec, eval_seed, eval_noise, episodes[task], mujoco)
-                        for task in task_list for spec in policies]
+        policy_cells = [policy_cell(tasks[task], spec, eval_seed, eval_noise, episodes[task], mujoco, file, sha256)
+                        for task in task_list for spec, file, sha256 in policies]
         if policies and "methods" not in exp:  # policies alone: nothing to train
             for key in ("num_demos", "seeds", "hyperparameters", "grid"):
                 if key in exp:
@@ -493,10 +495,11 @@ class _Expansion:
                                            self.refs[task], eval_noise, episodes[task], mujoco))
         return cells + policy_cells
 
-    def policies(self, specs: list[str], where: str, kind: str) -> list[str]:
+    def policies(self, specs: list[Any], where: str, kind: str) -> list[tuple[str, str, str]]:
         """`policies`: installed policies' names, or factories of modules the command line allows (imported and
-        checked before any work); nothing else is imported (`policy_factory.check`). A record's study file
-        (`recorded_study`) is read, never run: its policies are checked by their form alone."""
+        checked before any work); nothing else is imported (`policy_factory.check`). A table's file must exist
+        and have its declared SHA-256. A record's study file (`recorded_study`) is read, never run: its policies
+        are checked by their form alone. Each as (name, file, sha256); no file: "", ""."""
         from benchmark.study.policy_factory import check, check_form
 
         if not specs:
@@ -504,15 +507,26 @@ class _Expansion:
         if kind != names.CELL_KIND_AGENT:
             raise self.error(f"{where}.policies", f"a {kind} experiment evaluates no policies; allowed in agent "
                              "experiments")
-        for spec in specs:
+        out = []
+        for j, spec in enumerate(specs):
+            name, file, sha256 = (spec, "", "") if isinstance(spec, str) else (spec.policy, spec.file, spec.sha256)
+            field = f"{where}.policies" if isinstance(spec, str) else f"{where}.policies[{j}]"
             try:
                 if self.recorded is not None:
-                    check_form(spec)
+                    check_form(name)
                 else:
-                    check(spec, self.policy_modules)
+                    check(name, self.policy_modules)
             except InputError as exc:
-                raise self.error(f"{where}.policies", str(exc)) from None
-        return specs
+                raise self.error(field if isinstance(spec, str) else f"{field}.policy", str(exc)) from None
+            if file and self.recorded is None:
+                path = Path(file)
+                if not path.is_file():
+                    raise self.error(f"{field}.file", f"{file}: no such file")
+                got = hashlib.sha256(path.read_bytes()).hexdigest()
+                if got != sha256:
+                    raise self.error(f"{field}.sha256", f"{file} has SHA-256 {got}, not the declared {sha256}")
+            out.append((name, file, sha256))
+        return out
 
     def configs(self, method: str, spec: Any, study_level: tuple[dict, dict], exp_level: tuple[dict, dict],
                 where: str, cells_each: int = 0) -> list[Any]:
@@ -583,10 +597,11 @@ def make_cell(kind: str, task: Any, method: Any, num_demos: int, seed: int, data
 
 
 def policy_cell(task: Any, spec: str, eval_seed: int, eval_noise: tuple[str, float] = ("none", 0.0),
-                eval_episodes: int = 0, mujoco: str = "") -> Cell:
+                eval_episodes: int = 0, mujoco: str = "", file: str = "", sha256: str = "") -> Cell:
     """A policy from elsewhere (`module:factory`) evaluated on `task`'s protocol. Its id hashes the factory's
-    name, the task and the evaluation: editing the module keeps the id (as editing a method without bumping
-    its version does), while the record keeps the module's SHA-256 (names.T_POLICY)."""
+    name, the task and the evaluation, and the SHA-256 of the file it loads, if any (not the file's path):
+    editing the module keeps the id (as editing a method without bumping its version does), while the record
+    keeps the module's SHA-256 (names.T_POLICY)."""
     identity = {"schema": CELL_ID_SCHEMA, "kind": names.CELL_KIND_POLICY, "task": task.name,
                 "task_version": task.version, "policy": spec, "eval_seed": eval_seed}
     if eval_noise[0] != "none":
@@ -595,10 +610,16 @@ def policy_cell(task: Any, spec: str, eval_seed: int, eval_noise: tuple[str, flo
         identity["eval_episodes"] = int(eval_episodes)
     if mujoco:
         identity["mujoco"] = mujoco
+    if sha256:
+        identity["policy_sha256"] = sha256
+    config = {POLICY_FILE: file, POLICY_SHA256: sha256} if sha256 else {}
     return Cell(kind=names.CELL_KIND_POLICY, task=task.name, task_version=task.version, method=spec,
-                method_version=0, num_demos=0, seed=0, data_seed=0, eval_seed=eval_seed, config={},
+                method_version=0, num_demos=0, seed=0, data_seed=0, eval_seed=eval_seed, config=config,
                 cell_id=stable_hash(identity), stage_ids={}, eval_noise=eval_noise[0],
                 eval_noise_size=float(eval_noise[1]), eval_episodes=int(eval_episodes), mujoco=mujoco)
+
+
+POLICY_FILE, POLICY_SHA256 = "policy_file", "policy_sha256"  # a policy cell's config, when it loads a file
 
 
 def pair_with_reference(cells: list[Cell], reference: str = an.DEFAULT_REFERENCE) -> list[Cell]:

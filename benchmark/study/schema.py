@@ -99,6 +99,20 @@ class _Table(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
 
 
+SHA256 = re.compile(r"[0-9a-f]{64}")
+
+
+class PolicyFile(_Table):
+    """A policy from elsewhere that loads a file (`factory(task, path)`). The cell id holds the file's SHA-256,
+    not its path: a record keeps its ids where the file is not, and another file is another cell."""
+
+    policy: str = Field(description="an installed policy's name (entry points ccil_bench.policies) or "
+                        "module:factory of a module the command line allows; factory(task, path) -> Policy")
+    file: str = Field(description="the file the factory loads (a path relative to the working directory)")
+    sha256: _matching(SHA256, "64 lowercase hex digits: the file's SHA-256 (sha256sum FILE)") = Field(
+        description="the file's SHA-256, checked before any work")
+
+
 def given(table: BaseModel) -> dict[str, Any]:
     """The fields the file gives (not their defaults), in the schema's order."""
     return {k: getattr(table, k) for k in type(table).model_fields if k in table.model_fields_set}
@@ -210,10 +224,11 @@ def _models(methods: tuple[_MethodEntry, ...], sources: tuple[str, ...], noises:
             None, description="non-empty list of ints >= 1")
         seeds: _values(Annotated[int, Field(ge=0)]) | None = Field(
             None, description="non-empty list of training seeds (ints >= 0)")
-        policies: _values(str) | None = Field(
+        policies: _values(str | PolicyFile) | None = Field(
             None, description="non-empty list of policies from elsewhere, each evaluated on every task beside the "
             "trained agents: an installed policy's name (entry points ccil_bench.policies) or module:factory of a "
-            "module the command line allows (--allow-policy-module; factory(task) returns a tasks.policy.Policy)")
+            "module the command line allows (--allow-policy-module; factory(task) returns a tasks.policy.Policy), "
+            "or a table {policy, file, sha256} for one that loads a file")
         hyperparameters: Hyperparameters = Field(default_factory=Hyperparameters,
                                                  description="method -> its fixed hyperparameters")
         grid: Grid = Field(default_factory=Grid, description="method -> hyperparameter -> non-empty list")
