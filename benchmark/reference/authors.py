@@ -118,10 +118,14 @@ def their_config(code: types.SimpleNamespace, task: str = "hopper") -> Any:
     """The checkout's config/<task>.yml as their code reads it (their `Namespace`: attribute access)."""
     import yaml
 
+    return code.utils.Namespace(yaml.safe_load(_config_path(code, task).read_text()))
+
+
+def _config_path(code: types.SimpleNamespace, task: str) -> Path:
     path = code.checkout / "config" / f"{task}.yml"
     if not path.is_file():
         raise InputError(f"{path}: no such config in the checkout")
-    return code.utils.Namespace(yaml.safe_load(path.read_text()))
+    return path
 
 
 @dataclass(frozen=True)
@@ -279,9 +283,7 @@ def their_bc(checkout: Path, data: Path, seed: int, out: Path, epochs: int | Non
         overrides += ["policy.train_epochs", str(epochs)]
     saved_argv = sys.argv
     with authors_code(checkout) as code:
-        config_path = code.checkout / "config" / f"{task}.yml"
-        if not config_path.is_file():
-            raise InputError(f"{config_path}: no such config in the checkout")
+        config_path = _config_path(code, task)
         custom = importlib.import_module("CustomBC")
         train = importlib.import_module("train_bc_policy")
         code.utils.load_data = lambda *args: code.utils.build_dataset(trajectories)  # in place of their unpickling

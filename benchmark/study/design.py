@@ -509,15 +509,16 @@ class _Expansion:
                              "experiments")
         out = []
         for j, spec in enumerate(specs):
-            name, file, sha256 = (spec, "", "") if isinstance(spec, str) else (spec.policy, spec.file, spec.sha256)
-            field = f"{where}.policies" if isinstance(spec, str) else f"{where}.policies[{j}]"
+            named = isinstance(spec, str)  # a name alone, or a table {policy, file, sha256}
+            name, file, sha256 = (spec, "", "") if named else (spec.policy, spec.file, spec.sha256)
+            field = f"{where}.policies" if named else f"{where}.policies[{j}]"
             try:
                 if self.recorded is not None:
                     check_form(name)
                 else:
                     check(name, self.policy_modules)
             except InputError as exc:
-                raise self.error(field if isinstance(spec, str) else f"{field}.policy", str(exc)) from None
+                raise self.error(field if named else f"{field}.policy", str(exc)) from None
             if file and self.recorded is None:
                 path = Path(file)
                 if not path.is_file():
