@@ -29,6 +29,7 @@ import numpy as np
 import torch
 
 from baselines.files import mlp_from_tensors, mlp_shapes, normalizer_shapes, read_mlp_model, write_mlp_model
+from baselines.losses import squared_error_with_grad
 from baselines.networks import MLP, forward_and_jacobian_norm, jacobian, jacobian_spectral_norm
 from baselines.normalization import Normalizer
 from baselines.numerics import single_threaded
@@ -198,8 +199,12 @@ def fit_dynamics(obs: np.ndarray, actions: np.ndarray, next_obs: np.ndarray, obs
     def mse(output: torch.Tensor, indices: torch.Tensor) -> torch.Tensor:
         return ((output * delta_norm.mask - target.index_select(0, indices)) ** 2).sum(-1).mean() / denominator
 
+    def mse_grad(output: torch.Tensor, indices: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return squared_error_with_grad(output, target.index_select(0, indices), denominator, delta_norm.mask)
+
+    loss_grad = None
     if soft is None:
-        inputs, loss, extra_passes = (lambda indices: z.index_select(0, indices)), mse, ()
+        inputs, loss, extra_passes, loss_grad = (lambda indices: z.index_select(0, indices)), mse, (), mse_grad
     else:  # the network's other pass: on the penalty's moved rows (its unmoved ones are the batch's outputs)
         steps_drawn: list[torch.Tensor] = []
 
@@ -219,7 +224,8 @@ def fit_dynamics(obs: np.ndarray, actions: np.ndarray, next_obs: np.ndarray, obs
     net.train()
     train_network(Problem(net, inputs, loss, len(s), steps=steps, batch_size=batch_size, lr=lr,
                           weight_decay=weight_decay, batches=generator(seed, STREAM_DYNAMICS_BATCHES),
-                          what="dynamics model", epochs=epochs, project=True, extra_passes=extra_passes))
+                          what="dynamics model", epochs=epochs, project=True, extra_passes=extra_passes,
+                          loss_grad=loss_grad))
     net.freeze()
     model.meta["train_mse"] = model.mse(s, a, s_next)
     return model

@@ -11,6 +11,7 @@ such as Hopper's, which the expert often saturates, it matters: see baselines/RE
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +20,7 @@ import torch
 
 from baselines.config import ACTION_HEADS, PolicyConfig
 from baselines.files import mlp_from_tensors, mlp_shapes, normalizer_shapes, read_mlp_model, write_mlp_model
-from baselines.losses import ActionLoss
+from baselines.losses import ActionLoss, quaternion_columns
 from baselines.networks import MLP
 from baselines.normalization import Normalizer
 from baselines.stacked import Problem, train_network
@@ -28,6 +29,8 @@ from tasks.errors import InputError
 from tasks.layout import Layout
 
 KIND = "policy"
+
+Backward = Callable[[torch.Tensor], torch.Tensor]
 
 
 def unit_quaternions(x: torch.Tensor, layout: Layout) -> torch.Tensor:
@@ -41,6 +44,30 @@ def unit_quaternions(x: torch.Tensor, layout: Layout) -> torch.Tensor:
         scale = torch.cat([scale[..., :part.start], (1 / norm).expand_as(x[..., part.slice]),
                            scale[..., part.stop:]], dim=-1)
     return x * scale
+
+
+def unit_quaternions_with_backward(x: torch.Tensor, layout: Layout) -> tuple[torch.Tensor, Backward]:
+    """`unit_quaternions(x, layout)` [B, D] and its backward by hand (a gradient with respect to the result ->
+    one with respect to x, as autograd's: no gradient through a norm below the clamp at 1e-12; in place)."""
+    parts = layout.of_kind("quaternion")
+    if not parts:
+        return x, lambda grad: grad
+    dims = quaternion_columns(layout)
+    raw = x[:, dims].unflatten(-1, (-1, 4))
+    norm = torch.linalg.vector_norm(raw, dim=-1, keepdim=True)
+    inverse = norm.clamp(min=1e-12).reciprocal_()
+    unit = raw * inverse
+    out = x.clone()
+    out[:, dims] = unit.flatten(-2)
+
+    def backward(grad: torch.Tensor) -> torch.Tensor:
+        grad_unit = grad[:, dims].unflatten(-1, (-1, 4))
+        # d(u / max(|u|, 1e-12)) = (d - unit (unit . d)) / |u| above the clamp, d / 1e-12 below it
+        along = torch.linalg.vecdot(grad_unit, unit).unsqueeze_(-1).masked_fill_(norm < 1e-12, 0.0)
+        grad[:, dims] = (grad_unit - unit * along).mul_(inverse).flatten(-2)
+        return grad
+
+    return out, backward
 
 
 def quaternion_dims(layout: Layout) -> list[int]:
@@ -69,6 +96,18 @@ class MLPPolicy:
         if self._squashed is not None:
             y = torch.where(self._squashed, torch.tanh(y), y)
         return unit_quaternions(y * self.act_norm.mask, self.act_layout)
+
+    def head_with_backward(self, y: torch.Tensor) -> tuple[torch.Tensor, Backward]:
+        """`head(y)` and its backward by hand (a gradient with respect to the head's output -> one with
+        respect to y, as autograd's)."""
+        if self._squashed is not None:
+            squashed = torch.tanh(y)
+            slope = torch.where(self._squashed, 1 - squashed * squashed, 1.0).mul_(self.act_norm.mask)
+            y = torch.where(self._squashed, squashed, y)
+        else:
+            slope = self.act_norm.mask
+        out, unit_backward = unit_quaternions_with_backward(y * self.act_norm.mask, self.act_layout)
+        return out, lambda grad: unit_backward(grad).mul_(slope)
 
     def reset(self, num_envs: int, seed: int | None = None) -> None:
         """Stateless: nothing to reset."""
@@ -167,6 +206,11 @@ def fit_policy(obs: np.ndarray, actions: np.ndarray, obs_layout: Layout, act_lay
     def loss(output: torch.Tensor, indices: torch.Tensor) -> torch.Tensor:
         return loss_fn(policy.head(output), target.index_select(0, indices))
 
+    def loss_grad(output: torch.Tensor, indices: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        predicted, backward = policy.head_with_backward(output)
+        value, grad = loss_fn.with_grad(predicted, target.index_select(0, indices))
+        return value, backward(grad)
+
     held_out = None
     if held_obs is not None:
         held_x = obs_norm.normalize(torch.as_tensor(held_obs, dtype=torch.float32))
@@ -181,7 +225,7 @@ def fit_policy(obs: np.ndarray, actions: np.ndarray, obs_layout: Layout, act_lay
     train_network(Problem(net, inputs, loss, len(obs), steps=config.policy_steps(len(obs), expert_rows),
                           batch_size=config.batch_size, lr=config.lr, weight_decay=config.weight_decay,
                           batches=batches, what=f"{meta.get('method', '')} policy", epochs=config.train_epochs,
-                          held_out=held_out))
+                          held_out=held_out, loss_grad=loss_grad))
     net.eval()
     return policy
 

@@ -11,7 +11,9 @@ one `torch.baddbmm` per layer, one backward of the sum of the members' losses, o
 flat buffer holding every member's parameters.
 
 The step (version 3 of the methods; issue 35) allocates nothing of a layer's size and has its own
-backward: autograd runs only from each member's loss back to its outputs; `_Stack._backward` then computes
+backward: a member whose loss gives its own gradient (`Problem.loss_grad`, by hand: the policy's pose loss,
+the dynamics model's MSE) writes it into the output's gradient without autograd, and for any other autograd
+runs only from the member's loss back to its outputs; `_Stack._backward` then computes
 every weight's gradient as grad^T input in one batched product straight into a flat gradient buffer, the
 bias's as a row sum and the input's as grad W masked by relu. Every pass of a step (the soft Lipschitz
 penalty's moved rows beside the minibatch) is one pass of all its rows. After one flush of the gradient
@@ -79,6 +81,11 @@ class Problem:
     # The network's other passes of a step, as multiples of the minibatch's rows: `inputs` then returns a
     # tuple (the minibatch's rows, then each pass's) and `loss` gets the tuple of their outputs.
     extra_passes: tuple[int, ...] = ()
+    # `loss`'s value and its gradient with respect to the output (output, indices) -> (value, gradient of the
+    # output's shape, a tuple for several passes), computed by hand: the stack then takes it instead of
+    # autograd's backward of `loss` (which stays the definition: the same numbers to float rounding).
+    loss_grad: Callable[[torch.Tensor | tuple[torch.Tensor, ...], torch.Tensor],
+                        tuple[torch.Tensor, torch.Tensor | tuple[torch.Tensor, ...]]] | None = None
     observers: tuple[Observer, ...] = field(default_factory=lambda: _OBSERVERS.get())
 
     def __post_init__(self) -> None:
@@ -188,15 +195,20 @@ class _Stack:
                     if not live[g]:
                         self.x[g].zero_()  # a failed member's slice computes on zeros, its gradient zero
                 self._forward()
-                # autograd runs from each member's loss to its outputs only; `_backward` is the stack's own
-                # backward, into fixed buffers
+                # each member's gradient with respect to its outputs: by its own loss_grad, or by autograd
+                # from its loss to its outputs only; `_backward` is then the stack's own backward, into fixed
+                # buffers
+                grads: dict[int, torch.Tensor | tuple[torch.Tensor, ...]] = {}
                 leaves, total = {}, None
                 for g, problem in enumerate(problems):
                     if not live[g]:
                         continue
-                    leaf = self.output[g].detach().requires_grad_()
+                    by_hand = problem.loss_grad is not None
+                    output = self.output[g] if by_hand else self.output[g].detach().requires_grad_()
                     try:
-                        loss = problem.loss(leaf if len(spans) == 1 else tuple(leaf[a:b] for a, b in spans), indices[g])
+                        outputs = output if len(spans) == 1 else tuple(output[a:b] for a, b in spans)
+                        loss, grad = (problem.loss_grad(outputs, indices[g]) if by_hand
+                                      else (problem.loss(outputs, indices[g]), None))
                         value = loss.item()
                     except Exception as exc:  # noqa: BLE001
                         live[g], results[g] = False, exc
@@ -204,17 +216,26 @@ class _Stack:
                     if not math.isfinite(value):
                         live[g], results[g] = False, non_finite(problem.what, value, step + 1, steps, problem.lr)
                         continue
-                    results[g], leaves[g] = value, leaf
-                    total = loss if total is None else total + loss
-                if total is None:
-                    break
-                total.backward()
-                for g in range(len(problems)):
-                    leaf = leaves.get(g)
-                    if leaf is not None and leaf.grad is not None:
-                        self.output_grad[g].copy_(leaf.grad)
+                    results[g] = value
+                    if by_hand:
+                        grads[g] = grad
                     else:
+                        leaves[g] = output
+                        total = loss if total is None else total + loss
+                if not grads and not leaves:
+                    break
+                if total is not None:
+                    total.backward()
+                    grads |= {g: leaf.grad for g, leaf in leaves.items() if leaf.grad is not None}
+                for g in range(len(problems)):
+                    grad = grads.get(g)
+                    if grad is None:
                         self.output_grad[g].zero_()
+                    elif isinstance(grad, tuple):  # a hand gradient of several passes: one per pass
+                        for (start, stop), part in zip(spans, grad, strict=True):
+                            self.output_grad[g, start:stop].copy_(part)
+                    else:
+                        self.output_grad[g].copy_(grad)
                 self._backward()
                 self.adam.step()
                 for g, problem in enumerate(problems):

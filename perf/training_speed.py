@@ -12,7 +12,8 @@ soft-penalty dynamics fit (the `locomotion_authors` study's authors' configurati
   was then, the unmoved rows a pass of their own), same network, loss and data;
 - the engine before (`ENGINE_BEFORE`, read from git: the stacked engine as it was before its own
   fused step; the soft penalty reusing the batch pass), alone and grouped;
-- new, alone: `baselines.stacked.train_network` on that one problem;
+- new, alone: `baselines.stacked.train_network` on that one problem (the policy's and the dynamics fit's
+  loss with its gradient by hand, `Problem.loss_grad`, as the fits pose it; the soft penalty by autograd);
 - new, grouped: `baselines.stacked.train_stack` on `--group` problems of the same shapes (other seeds),
   the time per agent (and the engine before likewise);
 - the GEMM floor: the same matrix products (forward, and the weight and input gradients of the
@@ -46,8 +47,8 @@ from baselines import stacked
 from baselines.ccil import CCILConfig
 from baselines.config import PolicyConfig
 from baselines.dynamics import SoftLipschitz
-from baselines.losses import ActionLoss
-from baselines.mlp_policy import unit_quaternions
+from baselines.losses import ActionLoss, squared_error_with_grad
+from baselines.mlp_policy import unit_quaternions, unit_quaternions_with_backward
 from baselines.networks import MLP
 from baselines.numerics import cpu_model, mode, single_threaded
 from baselines.training import FLUSH_BELOW, generator
@@ -96,6 +97,13 @@ class Fit:
             loss_fn = ActionLoss(act_layout, config.position_weight, config.rotation_weight, config.opening_weight)
             self.target = unit_quaternions(torch.randn(ROWS, act_layout.dim, generator=data), act_layout)
             self.loss_of_rows = lambda y, target: loss_fn(unit_quaternions(y, act_layout), target)
+
+            def grad_of_rows(y: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+                predicted, backward = unit_quaternions_with_backward(y, act_layout)
+                value, grad = loss_fn.with_grad(predicted, target)
+                return value, backward(grad)
+
+            self.grad_of_rows = grad_of_rows
         else:
             config = CCILConfig()
             self.sizes = [obs_layout.dim + act_layout.dim, *config.dynamics_hidden_sizes, obs_layout.dim]
@@ -106,6 +114,7 @@ class Fit:
                 self.rows, self.sizes, self.lipschitz, self.soft = SOFT_ROWS, SOFT_SIZES, math.inf, SOFT
             self.target = torch.randn(self.rows, self.sizes[-1], generator=data)
             self.loss_of_rows = lambda y, target: ((y - target) ** 2).sum(-1).mean() / self.sizes[-1]
+            self.grad_of_rows = lambda y, target: squared_error_with_grad(y, target, self.sizes[-1])
         self.kind, self.seed = kind, seed
         self.x = torch.randn(self.rows, self.sizes[0], generator=data)
 
@@ -117,6 +126,8 @@ class Fit:
         settings = dict(steps=steps, batch_size=self.batch_size, lr=self.lr, weight_decay=self.weight_decay,
                         batches=generator(self.seed, 2), what=self.kind, project=math.isfinite(self.lipschitz))
         if self.soft is None:
+            if engine is stacked:  # the loss's gradient by hand, as fit_policy and fit_dynamics give it
+                settings["loss_grad"] = lambda y, i: self.grad_of_rows(y, self.target.index_select(0, i))
             return engine.Problem(self.net(), lambda i: self.x.index_select(0, i),
                                   lambda y, i: self.loss_of_rows(y, self.target.index_select(0, i)), self.rows,
                                   **settings)
