@@ -26,7 +26,7 @@ holds them).
 
 Why the bits do not depend on the group: a batched matrix product computes each member's product as
 the single one (measured on the pinned kernels for every product here), the gradient of a sum reaches
-each member's loss with weight exactly 1, Adam and the subnormal flush act per element, on buffers padded
+each member's loss with weight exactly 1 (a hand gradient is computed from the member's own output alone), Adam and the subnormal flush act per element, on buffers padded
 so that no element falls in a kernel's scalar tail, and the projection acts per member. Each member draws
 its minibatches from its own generator exactly as alone. `tests/baselines/test_stacked.py` and test_stacked_step.py train agents alone
 and inside mixed groups and require equal weights.
