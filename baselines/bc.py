@@ -26,4 +26,4 @@ def fit(demos: Demos, config: BCConfig, seed: int, *, stages: dict[str, Any]) ->
     return FitResult(policy)
 
 
-METHOD = Method("bc", 3, BCConfig, fit, doc=__doc__, order=0, label="BC", color="0.3")
+METHOD = Method("bc", 4, BCConfig, fit, doc=__doc__, order=0, label="BC", color="0.3")

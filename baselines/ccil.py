@@ -228,6 +228,6 @@ DYNAMICS_STAGE = Stage(
     save=lambda model, path: model.save(path), load=DynamicsModel.load,
     cost_steps=lambda config, rows: config.dynamics_cost_steps(rows), analyse=analyse_dynamics)
 LABEL_SECONDS_PER_DEMO = 0.05  # labels, Jacobian bounds, selection (measured on the project's 2-core machine)
-METHOD = Method("ccil", 3, CCILConfig, fit, doc=__doc__.splitlines()[0], stages=(DYNAMICS_STAGE,),
+METHOD = Method("ccil", 4, CCILConfig, fit, doc=__doc__.splitlines()[0], stages=(DYNAMICS_STAGE,),
                 seconds_per_demo=LABEL_SECONDS_PER_DEMO, needs_next_obs=True, metrics=METRICS,
                 summary=SUMMARY, order=2, label="CCIL", color="tab:blue")

@@ -81,5 +81,5 @@ P_NOISE_STD = "noise_std"
 P_NOISE_FROM = "noise_from"
 M_NOISE_STD_MEAN = "noise_std_applied_mean"  # noise_from = "task": the per-dim stds (standardised units)
 M_NOISE_STD_MAX = "noise_std_applied_max"
-METHOD = Method("noise_bc", 3, NoiseBCConfig, fit, doc=__doc__, summary=(P_NOISE_STD, P_NOISE_FROM),
+METHOD = Method("noise_bc", 4, NoiseBCConfig, fit, doc=__doc__, summary=(P_NOISE_STD, P_NOISE_FROM),
                 metrics=(M_NOISE_STD_MEAN, M_NOISE_STD_MAX), order=1, label="NoiseBC", color="tab:orange")

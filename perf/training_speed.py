@@ -224,15 +224,21 @@ def seconds(fn: Callable[[], object]) -> float:
     return time.perf_counter() - start
 
 
-def alternate(runs: dict[str, Callable[[], object]], repeats: int) -> dict[str, float]:
-    """Median seconds of each run, the runs alternating in every repeat (after one warm-up each)."""
+def alternate(runs: dict[str, Callable[[], object]], repeats: int) -> dict[str, list[float]]:
+    """Seconds of each run in every repeat, the runs alternating within a repeat (after one warm-up each)."""
     for fn in runs.values():
         fn()
     times: dict[str, list[float]] = {name: [] for name in runs}
     for _ in range(repeats):
         for name, fn in runs.items():
             times[name].append(seconds(fn))
-    return {name: statistics.median(t) for name, t in times.items()}
+    return times
+
+
+def ratio_range(numerator: list[float], denominator: list[float]) -> tuple[float, float]:
+    """The lowest and highest ratio of two runs within one repeat: how far a single repeat's ratio moves."""
+    ratios = [a / b for a, b in zip(numerator, denominator, strict=True)]
+    return min(ratios), max(ratios)
 
 
 def measure_fit(kind: str, steps: int, repeats: int, group: int, before: types.ModuleType | None) -> dict[str, float]:
@@ -246,11 +252,8 @@ def measure_fit(kind: str, steps: int, repeats: int, group: int, before: types.M
              f"new {grouped}": lambda: stacked.train_stack([f.problem(steps) for f in fits]),
              "GEMM floor": fits[0].floor(steps)}
     with single_threaded():
-        result = alternate(runs, repeats)
-    for name in result:
-        if grouped in name:
-            result[name] /= group
-    return result
+        times = alternate(runs, repeats)
+    return {name: [t / group for t in ts] if grouped in name else ts for name, ts in times.items()}
 
 
 _MINIMAL = """
@@ -336,13 +339,18 @@ def main(argv: list[str] | None = None) -> int:
                                                                     alone.net.parameters(), strict=True))
         print(f"  new: alone and beside another seed the same weights: {same}; against today's loop the weights "
               f"differ by at most {drift:.2g} (other operations, the same training)")
-        result = measure_fit(kind, args.steps, args.repeats, args.group, before)
+        times = measure_fit(kind, args.steps, args.repeats, args.group, before)
+        result = {name: statistics.median(ts) for name, ts in times.items()}
         floor = result["GEMM floor"]
         for name, value in result.items():
-            print(f"  {name:40s} {value:7.3f} s   {value / floor:5.2f}x floor   "
+            low, high = ratio_range(times[name], times["GEMM floor"])
+            print(f"  {name:40s} {value:7.3f} s   {value / floor:5.2f}x floor ({low:.2f}-{high:.2f})   "
                   f"{result['today'] / value:5.2f}x today's throughput"
                   + (f"   {result[name.replace('new', 'engine before,')] / value:5.2f}x the engine before's"
                      if name.startswith("new") and before is not None else ""))
+        low, high = ratio_range(times["today"], times["GEMM floor"])
+        print(f"  (x floor: the ratio of the medians; in brackets the lowest and highest ratio within one repeat. "
+              f"Today's loop itself moved {low:.2f}-{high:.2f}x its floor.)")
     if args.pin_rounds < 1:
         print(f"load average after: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
         return 0

@@ -125,5 +125,5 @@ def load_policy(task: Any, path: Path) -> EnsemblePolicy:
 
 
 M_SPREAD = "ensemble_spread"  # the record's name of the members' disagreement on the demos
-METHOD = Method(NAME, 2, EnsembleConfig, fit, doc=__doc__.splitlines()[0], metrics=(M_SPREAD,),
+METHOD = Method(NAME, 3, EnsembleConfig, fit, doc=__doc__.splitlines()[0], metrics=(M_SPREAD,),
                 summary=(P_MEMBERS,))
