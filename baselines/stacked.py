@@ -10,7 +10,7 @@ trained as one stack: every layer's weights of G networks as one [G, out, in] te
 one `torch.baddbmm` per layer, one backward of the sum of the members' losses, one Adam step over one
 flat buffer holding every member's parameters.
 
-The step (version 3 of the methods; issue 35) allocates nothing of a layer's size and has its own
+The step (the methods' versions 3 and 4; issue 35) allocates nothing of a layer's size and has its own
 backward: a member whose loss gives its own gradient (`Problem.loss_grad`, by hand: the policy's pose loss,
 the dynamics model's MSE) writes it into the output's gradient without autograd, and for any other autograd
 runs only from the member's loss back to its outputs; `_Stack._backward` then computes
