@@ -19,10 +19,14 @@ import torch
 from tasks.layout import Layout
 
 
+def quaternion_dims(layout: Layout) -> list[int]:
+    return [i for part in layout.of_kind("quaternion") for i in range(part.start, part.stop)]
+
+
 def quaternion_columns(layout: Layout) -> slice | torch.Tensor:
     """The columns of `layout`'s quaternion parts (at least one), for x[:, columns].unflatten(-1, (-1, 4)):
     a slice (a view) when the parts are adjacent, else their indices."""
-    dims = [i for part in layout.of_kind("quaternion") for i in range(part.start, part.stop)]
+    dims = quaternion_dims(layout)
     return slice(dims[0], dims[-1] + 1) if dims == list(range(dims[0], dims[-1] + 1)) else torch.tensor(dims)
 
 

@@ -20,7 +20,7 @@ import torch
 
 from baselines.config import ACTION_HEADS, PolicyConfig
 from baselines.files import mlp_from_tensors, mlp_shapes, normalizer_shapes, read_mlp_model, write_mlp_model
-from baselines.losses import ActionLoss, quaternion_columns
+from baselines.losses import ActionLoss, quaternion_columns, quaternion_dims
 from baselines.networks import MLP
 from baselines.normalization import Normalizer
 from baselines.stacked import Problem, train_network
@@ -68,10 +68,6 @@ def unit_quaternions_with_backward(x: torch.Tensor, layout: Layout) -> tuple[tor
         return grad
 
     return out, backward
-
-
-def quaternion_dims(layout: Layout) -> list[int]:
-    return [i for part in layout.of_kind("quaternion") for i in range(part.start, part.stop)]
 
 
 class MLPPolicy:

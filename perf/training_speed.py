@@ -348,9 +348,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"{result['today'] / value:5.2f}x today's throughput"
                   + (f"   {result[name.replace('new', 'engine before,')] / value:5.2f}x the engine before's"
                      if name.startswith("new") and before is not None else ""))
-        low, high = ratio_range(times["today"], times["GEMM floor"])
-        print(f"  (x floor: the ratio of the medians; in brackets the lowest and highest ratio within one repeat. "
-              f"Today's loop itself moved {low:.2f}-{high:.2f}x its floor.)")
+        print("  (x floor: the ratio of the medians; in brackets the lowest and highest ratio within one repeat)")
     if args.pin_rounds < 1:
         print(f"load average after: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
         return 0

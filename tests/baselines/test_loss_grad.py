@@ -7,8 +7,8 @@ import math
 import pytest
 import torch
 
-from baselines.losses import ActionLoss, squared_error_with_grad
-from baselines.mlp_policy import MLPPolicy, quaternion_dims, unit_quaternions, unit_quaternions_with_backward
+from baselines.losses import ActionLoss, quaternion_dims, squared_error_with_grad
+from baselines.mlp_policy import MLPPolicy, unit_quaternions, unit_quaternions_with_backward
 from baselines.networks import MLP
 from baselines.normalization import Normalizer
 from baselines.stacked import Problem, grouped, train_network
@@ -103,7 +103,7 @@ def test_the_policy_loss_gradient_by_hand_takes_autograds_subgradients(layout, h
     assert torch.allclose(hand_value, value, rtol=1e-12)
     assert torch.allclose(hand_grad, grad, rtol=1e-10, atol=1e-12)
     if layout.of_kind("quaternion"):
-        dims = [i for p in layout.of_kind("quaternion") for i in range(p.start, p.stop)]
+        dims = quaternion_dims(layout)
         exact = slice(32, 32 + 6)  # q2 = q1, q2 = -q1, w = 0, the zero quaternion
         assert torch.equal(grad[exact][:, dims], torch.zeros_like(grad[exact][:, dims]))
         assert torch.equal(hand_grad[exact][:, dims].abs(), grad[exact][:, dims].abs())
