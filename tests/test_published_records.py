@@ -243,25 +243,70 @@ def test_the_published_paper_cells_are_cells_of_the_paper_study_today() -> None:
     assert kept > 0  # not vacuous: the study still gives most settings of the record
 
 
-def test_readme_answer_table_quotes_record_3s_claims() -> None:
+RECORD_4 = ROOT / "results" / "published" / "paper4"
+
+
+@pytest.mark.parametrize(("record", "rows"), [("paper_converged", ("GearInsertion", "GraspCube", "GraspCoin")),
+                                              ("paper4", ("GearInsertion", "GraspCube", "GraspCoin", "all tasks"))])
+def test_readme_answer_table_quotes_records_3_and_4s_claims(record: str, rows: tuple[str, ...]) -> None:
     """The README's hand-made answer table: every CCIL and NoiseBC pooled difference and CCIL's 95% interval on
-    each chopstick task are record 3's claims as the report prints them."""
-    from reports.claims import format_difference
+    each chopstick task (and, for record 4, over all three) are the record's claims as the report prints them;
+    record 4's CCIL tests also with their p Holm."""
+    from reports.claims import format_difference, format_p
     from reports.markdown import export_claims
 
-    claims = export_claims(ROOT / "results" / "published" / "paper_converged")
+    claims = export_claims(ROOT / "results" / "published" / record)
     readme = (ROOT / "README.md").read_text()
-    rows = {line.split(" | ")[0].strip("| "): line for line in readme.splitlines()
-            if line.startswith(("| GearInsertion |", "| GraspCube |", "| GraspCoin |"))}
-    assert set(rows) == {"GearInsertion", "GraspCube", "GraspCoin"}, "README.md has no answer table"
+    lines = {line.split(" | ")[0].strip("| "): line for line in readme.splitlines()
+             if line.startswith(tuple(f"| {task} |" for task in rows))}
+    assert set(lines) == set(rows), "README.md has no answer table"
+    quoted_tests = 0
     for test in claims.tests:
-        if test.task not in rows or test.comparison is None:
+        if test.task not in lines or test.comparison is None:
             continue
         c = test.comparison
         quoted = format_difference(c.mean_difference, test.kind)
         if test.method == "ccil":
             quoted += f" ({100 * c.ci_low:+.1f} to {100 * c.ci_high:+.1f})"
-        assert quoted in rows[test.task], (test.method, test.task, quoted, rows[test.task])
+            if record == "paper4":
+                quoted += f", Holm {format_p(test.p_adjusted)}"
+        assert quoted in lines[test.task], (test.claim, test.task, quoted, lines[test.task])
+        quoted_tests += 1
+    assert quoted_tests == (12 if record == "paper4" else 6)
+
+
+def test_record_4_is_complete_and_docs_results_quotes_its_claims() -> None:
+    """Record 4 is read at its declared design only: all 867 cells, 17 replicates each on its own demonstration
+    and evaluation draw, every test declared before the run and computed on all 17; docs/results.md's claims
+    page is the record's."""
+    from reports.claims import PRIMARY
+    from reports.markdown import claims_table, export_claims, export_study
+
+    cells = pd.read_csv(RECORD_4 / "cells.csv")
+    assert len(cells) == len(export_study(RECORD_4).cells) == 867
+    assert sorted(set(cells["seed"])) == list(range(20, 37))
+    assert (cells["data_seed"] == cells["seed"]).all() and (cells["eval_seed"] == cells["seed"]).all()
+    claims = export_claims(RECORD_4)
+    assert claims.title == PRIMARY
+    assert len(claims.tests) == 12 and {len(t.replicates) for t in claims.tests} == {17}
+    assert not any(t.mixed for t in claims.tests)
+    assert claims_table(claims) in RESULTS.read_text(), (
+        "docs/results.md's record 4 claims differ from the record: paste `python -m reports.markdown "
+        "results/published/paper4 claims`")
+
+
+@pytest.mark.parametrize("experiment", [*PAPER_ABLATIONS[:3], "bc_regime_GraspCube", "bc_regime_GraspCoin"])
+def test_results_record_4_tables_are_the_published_record(experiment: str) -> None:
+    """Record 4's per-size tables in docs/results.md, the ladders beside record 3's means (GearInsertion's regime
+    sizes are its ladder's 20 and 100: the same cells)."""
+    from reports.markdown import experiment_table
+
+    published = ROOT / "results" / "published"
+    beside = published / "paper_converged" if experiment.startswith("data_ablation") else None
+    table = experiment_table(published / "paper4", experiment, beside=beside)
+    command = f"python -m reports.markdown results/published/paper4 {experiment}" + (
+        " --beside results/published/paper_converged" if beside else "")
+    assert table in RESULTS.read_text(), f"docs/results.md's record 4 {experiment} table differs: paste `{command}`"
 
 
 def test_reference_verdict_quotes_the_complete_published_record() -> None:
