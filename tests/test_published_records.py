@@ -244,11 +244,14 @@ def test_the_published_paper_cells_are_cells_of_the_paper_study_today() -> None:
 
 
 RECORD_4 = ROOT / "results" / "published" / "paper4"
+CHOPSTICK = ("GearInsertion", "GraspCube", "GraspCoin")
 
 
-@pytest.mark.parametrize(("record", "rows"), [("paper_converged", ("GearInsertion", "GraspCube", "GraspCoin")),
-                                              ("paper4", ("GearInsertion", "GraspCube", "GraspCoin", "all tasks"))])
-def test_readme_answer_table_quotes_records_3_and_4s_claims(record: str, rows: tuple[str, ...]) -> None:
+# per record: the README's rows it quotes, whether its CCIL cells quote p Holm, how many of its tests they quote
+@pytest.mark.parametrize(("record", "rows", "holm", "quoted_tests"), [("paper_converged", CHOPSTICK, False, 6),
+                                                                      ("paper4", (*CHOPSTICK, "all tasks"), True, 12)])
+def test_readme_answer_table_quotes_records_3_and_4s_claims(record: str, rows: tuple[str, ...], holm: bool,
+                                                            quoted_tests: int) -> None:
     """The README's hand-made answer table: every CCIL and NoiseBC pooled difference and CCIL's 95% interval on
     each chopstick task (and, for record 4, over all three) are the record's claims as the report prints them;
     record 4's CCIL tests also with their p Holm."""
@@ -260,19 +263,16 @@ def test_readme_answer_table_quotes_records_3_and_4s_claims(record: str, rows: t
     lines = {line.split(" | ")[0].strip("| "): line for line in readme.splitlines()
              if line.startswith(tuple(f"| {task} |" for task in rows))}
     assert set(lines) == set(rows), "README.md has no answer table"
-    quoted_tests = 0
-    for test in claims.tests:
-        if test.task not in lines or test.comparison is None:
-            continue
+    quoted = [t for t in claims.tests if t.task in lines and t.comparison is not None]
+    for test in quoted:
         c = test.comparison
-        quoted = format_difference(c.mean_difference, test.kind)
+        text = format_difference(c.mean_difference, test.kind)
         if test.method == "ccil":
-            quoted += f" ({100 * c.ci_low:+.1f} to {100 * c.ci_high:+.1f})"
-            if record == "paper4":
-                quoted += f", Holm {format_p(test.p_adjusted)}"
-        assert quoted in lines[test.task], (test.claim, test.task, quoted, lines[test.task])
-        quoted_tests += 1
-    assert quoted_tests == (12 if record == "paper4" else 6)
+            text += f" ({100 * c.ci_low:+.1f} to {100 * c.ci_high:+.1f})"
+            if holm:
+                text += f", Holm {format_p(test.p_adjusted)}"
+        assert text in lines[test.task], (test.claim, test.task, text, lines[test.task])
+    assert len(quoted) == quoted_tests
 
 
 def test_record_4_is_complete_and_docs_results_quotes_its_claims() -> None:
